@@ -1,0 +1,1 @@
+"""The spiroflow command line, and later the FastAPI + viser web app."""

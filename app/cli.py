@@ -1,0 +1,150 @@
+"""The ``spiroflow`` command line: one entry point, one plain library function per subcommand.
+
+Conventions for every subcommand: ``--help`` explains it; ``--json`` prints one JSON object as the
+last line of stdout; a bad argument or input prints one line on stderr and exits with code 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any, NoReturn
+
+import numpy as np
+
+from sim import DEFAULT_TARGET, Env, ObjectSpec, SimConfig, SimError, scripted_grasp
+from sim.controls import force_controls
+from sim.render import render_grasp
+
+EXIT_BAD_INPUT = 2
+
+
+class UsageError(Exception):
+    """A bad argument: reported as one line on stderr with exit code 2."""
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse that reports errors as a single line (no usage dump) with exit code 2."""
+
+    def error(self, message: str) -> NoReturn:
+        sys.stderr.write(f"{self.prog}: error: {message} (see --help)\n")
+        raise SystemExit(EXIT_BAD_INPUT)
+
+
+# -- library functions (tests call these directly) ---------------------------------------------
+def run_grasp(
+    target: tuple[float, float] = DEFAULT_TARGET, obj: ObjectSpec | None = None, cfg: SimConfig | None = None
+) -> dict[str, Any]:
+    """Run the scripted grasp at ``target`` and return the GraspResult as a dict (plus inputs and timing)."""
+    env = Env(cfg)
+    env.reset(target=target, obj=obj or ObjectSpec())
+    sched = scripted_grasp(env.target)
+    t0 = time.perf_counter()
+    result = env.execute(sched, sched.duration)
+    wall = time.perf_counter() - t0
+    sim_s = sched.duration + env.cfg.hold_s
+    return {
+        "target": list(env.target),
+        "object": env.obj.to_dict(),
+        "duration_s": sched.duration,
+        **result.to_dict(),
+        "wall_s": round(wall, 4),
+        "realtime_factor": round(sim_s / wall, 2) if wall > 0 else None,
+    }
+
+
+def run_render(target: tuple[float, float], out: str | Path, obj: ObjectSpec | None = None) -> dict[str, Any]:
+    """Draw the arm at rest, curled, approaching and wrapped for the scripted grasp; returns paths and result."""
+    env = Env()
+    env.reset(target=target, obj=obj or ObjectSpec())
+    sched = scripted_grasp(env.target)
+    ctrl = force_controls(sched, sched.duration, 1.0, env.cfg)
+    dt = env.cfg.timestep_s
+    ends = np.cumsum(sched.durations)
+    marks = {"curled": round(ends[0] / dt), "approach": round(ends[1] / dt), "wrapped": len(ctrl)}
+    snaps = [("rest", env.get_state())]
+    done = 0
+    for label, step in marks.items():
+        env.run_controls(ctrl[done:step])
+        done = step
+        snaps.append((label, env.get_state()))
+    result = env.judge()
+    t = np.arange(1, len(ctrl) + 1) * dt
+    title = (
+        f"scripted grasp at ({target[0]:.3f}, {target[1]:.3f}) m: enclosed={result.enclosed}, caged={result.caged}, "
+        f"{result.links_in_contact} links, {result.coverage_deg:.0f}° coverage"
+    )
+    path = render_grasp(env, snaps, t, ctrl, out, title)
+    return {"png": str(path), **result.to_dict()}
+
+
+# -- argument handling ---------------------------------------------------------------------------
+def _target(values: Sequence[float] | None) -> tuple[float, float]:
+    return DEFAULT_TARGET if values is None else (float(values[0]), float(values[1]))
+
+
+def _emit(payload: dict[str, Any], as_json: bool, lines: Sequence[str]) -> None:
+    if as_json:
+        print(json.dumps(payload))
+    else:
+        print("\n".join(lines))
+
+
+def _cmd_grasp(a: argparse.Namespace) -> None:
+    res = run_grasp(_target(a.target), ObjectSpec.parse(a.object))
+    rows = [f"{k:>17}: {v}" for k, v in res.items()]
+    _emit(res, a.json, ["scripted grasp", *rows])
+
+
+def _cmd_render(a: argparse.Namespace) -> None:
+    res = run_render(_target(a.target), a.output, ObjectSpec.parse(a.object))
+    _emit(res, a.json, [f"wrote {res['png']} (enclosed={res['enclosed']}, caged={res['caged']})"])
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The ``spiroflow`` argument parser with all subcommands."""
+    p = _Parser(prog="spiroflow", description="Learn SpiRob whole-body grasps from actuation-space demonstrations.")
+    sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser, metavar="COMMAND")
+
+    def common(sp: argparse.ArgumentParser) -> None:
+        sp.add_argument("--target", nargs=2, type=float, metavar=("X", "Z"),
+                        help=f"object position in m, inside R_val (default {DEFAULT_TARGET[0]} {DEFAULT_TARGET[1]})")
+        sp.add_argument("--object", default="cylinder:0.03", metavar="SHAPE:SIZE",
+                        help="object shape and size in m: cylinder|triangle|square|hexagon|star, 0.01-0.08 (default cylinder:0.03)")
+        sp.add_argument("--json", action="store_true", help="print one JSON object as the last line of stdout")
+
+    g = sub.add_parser("grasp", help="run the hand-written grasp schedule and print the GraspResult",
+                       description="Run the scripted pack-approach-wrap schedule open loop in MuJoCo and judge it "
+                                   "(enclosed, caged, links in contact, coverage, winding).")
+    common(g)
+    g.set_defaults(func=_cmd_grasp)
+    r = sub.add_parser("render", help="draw a top view of the arm at rest, curled and wrapped",
+                       description="Run the scripted grasp and save a PNG: the arm at rest, curled, approaching and "
+                                   "wrapped over the workspace, and the force schedule.")
+    common(r)
+    r.add_argument("-o", "--output", required=True, metavar="FILE.png", help="PNG file to write")
+    r.set_defaults(func=_cmd_render)
+    return p
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point: parse, dispatch, and turn bad input into one stderr line and exit code 2."""
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        args.func(args)
+    except (SimError, UsageError) as e:
+        sys.stderr.write(f"spiroflow {args.command}: error: {e}\n")
+        return EXIT_BAD_INPUT
+    except OSError as e:
+        sys.stderr.write(f"spiroflow {args.command}: error: {e.strerror or e}: {e.filename or ''}\n")
+        return EXIT_BAD_INPUT
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

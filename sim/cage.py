@@ -1,0 +1,90 @@
+"""The caging test: release the object as a free body and pull it in 8 directions.
+
+Shared by the single-Env and the batched paths so both judge a grasp with the same inputs.
+"""
+
+from __future__ import annotations
+
+import mujoco
+import numpy as np
+
+from sim.metrics import (
+    CAGE_MAX_SLIP_M,
+    PULL_DURATION_S,
+    PULL_FORCE_N,
+    ModelIndex,
+    object_in_link_frame,
+    pull_directions,
+)
+
+STATE_SPEC = mujoco.mjtState.mjSTATE_FULLPHYSICS
+"""The state that batched rollouts take and return (time, qpos, qvel, mocap, …)."""
+
+
+def state_of(model: mujoco.MjModel, data: mujoco.MjData, spec: int = STATE_SPEC) -> np.ndarray:
+    """Copy of the data's state in ``spec`` [mixed units], shape (nstate,)."""
+    out = np.empty(mujoco.mj_stateSize(model, spec))
+    mujoco.mj_getState(model, data, out, spec)
+    return out
+
+
+def pull_steps(model: mujoco.MjModel) -> int:
+    """Physics steps in one caging pull."""
+    return round(PULL_DURATION_S / model.opt.timestep)
+
+
+def cage_inputs(
+    release_model: mujoco.MjModel,
+    scratch: mujoco.MjData,
+    n_units: int,
+    robot_qpos: np.ndarray,
+    robot_qvel: np.ndarray,
+    target: tuple[float, float],
+    forces: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Initial states and controls of the 8 pulls for one grasp.
+
+    Args:
+        release_model: Task model built with ``release=True``.
+        scratch: Any MjData of ``release_model`` (overwritten).
+        n_units: Number of arm hinges (the first qpos entries of both models).
+        robot_qpos, robot_qvel: Arm state at the end of the hold, shape (n_units,).
+        target: Object position (x, z) [m].
+        forces: Tendon tensions held during the pull (2,) [N].
+
+    Returns:
+        (states (8, nstate), controls (8, 4)): controls are [F_left, F_right, pull_x, pull_z].
+    """
+    mujoco.mj_resetData(release_model, scratch)
+    scratch.qpos[:n_units] = robot_qpos
+    scratch.qvel[:n_units] = robot_qvel
+    scratch.qpos[n_units : n_units + 2] = target
+    state = state_of(release_model, scratch)
+    dirs = pull_directions()
+    states = np.repeat(state[None, :], len(dirs), axis=0)
+    ctrl = np.column_stack([np.repeat(np.asarray(forces)[None, :], len(dirs), axis=0), PULL_FORCE_N * dirs])
+    return states, ctrl
+
+
+def cage_outcome(
+    release_model: mujoco.MjModel,
+    scratch: mujoco.MjData,
+    idx: ModelIndex,
+    ref_link: int,
+    start_states: np.ndarray,
+    end_states: np.ndarray,
+) -> tuple[bool, float]:
+    """Judge the pulls: (caged, largest slip [m]) from their start and end states (8, nstate)."""
+    body = int(idx.unit_bodies[ref_link])
+    slips = []
+    for start, end in zip(start_states, end_states, strict=True):
+        if not np.all(np.isfinite(end)):
+            return False, float("inf")
+        rel = []
+        for s in (start, end):
+            mujoco.mj_setState(release_model, scratch, s, STATE_SPEC)
+            mujoco.mj_kinematics(release_model, scratch)
+            rel.append(object_in_link_frame(scratch, body, idx.object_body))
+        slips.append(float(np.linalg.norm(rel[1] - rel[0])))
+    worst = max(slips)
+    return worst <= CAGE_MAX_SLIP_M, worst

@@ -1,0 +1,81 @@
+"""The task workspace R_val of the paper: where a target o = (x, z) may lie."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import numpy.typing as npt
+
+from sim.errors import SimError
+
+
+@dataclass(frozen=True)
+class Workspace:
+    """R_val = annulus ∩ x-band ∩ {z ≥ z_min} minus the band in front of the base (paper, eq. 6).
+
+    All fields are in metres; the defaults are the paper's numbers. The base sits at the origin
+    and the arm points along +z at rest.
+    """
+
+    r_in: float = 0.15
+    r_out: float = 0.35
+    x_min: float = -0.25
+    x_max: float = 0.25
+    z_min: float = -0.10
+    x_exc_min: float = -0.05
+    x_exc_max: float = 0.05
+
+    def __post_init__(self) -> None:
+        if not (0 <= self.r_in < self.r_out):
+            raise SimError(f"workspace needs 0 <= r_in < r_out, got {self.r_in}, {self.r_out}")
+        if not (self.x_min < self.x_max and self.x_exc_min <= self.x_exc_max):
+            raise SimError("workspace needs x_min < x_max and x_exc_min <= x_exc_max")
+
+    def contains(self, x: npt.ArrayLike, z: npt.ArrayLike) -> np.ndarray:
+        """Boolean mask of points inside R_val; x, z broadcast together [m]."""
+        x = np.asarray(x, dtype=float)
+        z = np.asarray(z, dtype=float)
+        r = np.hypot(x, z)
+        inside = (r >= self.r_in) & (r <= self.r_out)
+        inside &= (x >= self.x_min) & (x <= self.x_max) & (z >= self.z_min)
+        inside &= ~((x >= self.x_exc_min) & (x <= self.x_exc_max))
+        return inside & np.isfinite(x) & np.isfinite(z)
+
+    def describe(self) -> str:
+        """One-line human description, used in error messages."""
+        return (
+            f"R_val: {self.r_in} <= |(x, z)| <= {self.r_out} m, {self.x_min} <= x <= {self.x_max} m, "
+            f"z >= {self.z_min} m, excluding {self.x_exc_min} <= x <= {self.x_exc_max} m"
+        )
+
+    def validate(self, target: npt.ArrayLike) -> tuple[float, float]:
+        """Return ``(x, z)`` as floats, or raise :class:`SimError` naming R_val's bounds."""
+        arr = np.asarray(target, dtype=float).reshape(-1)
+        if arr.shape != (2,):
+            raise SimError(f"target must be two numbers (x, z) in m, got shape {arr.shape}")
+        x, z = float(arr[0]), float(arr[1])
+        if not (math.isfinite(x) and math.isfinite(z)):
+            raise SimError(f"target must be finite, got ({x}, {z})")
+        if not bool(self.contains(x, z)):
+            raise SimError(f"target ({x:.4f}, {z:.4f}) m is outside the workspace; {self.describe()}")
+        return x, z
+
+    def area(self, n_grid: int = 2001) -> float:
+        """Area of R_val [m²] by midpoint quadrature on an n_grid² lattice (error < 1e-5 m²)."""
+        xs = np.linspace(self.x_min, self.x_max, n_grid + 1)
+        zs = np.linspace(self.z_min, self.r_out, n_grid + 1)
+        xc, zc = 0.5 * (xs[1:] + xs[:-1]), 0.5 * (zs[1:] + zs[:-1])
+        cell = (xs[1] - xs[0]) * (zs[1] - zs[0])
+        return float(self.contains(xc[None, :], zc[:, None]).sum() * cell)
+
+    def sample_uniform(self, n: int, rng: np.random.Generator) -> np.ndarray:
+        """n targets uniform by area over R_val, shape (n, 2) [m], by rejection from the bounding box."""
+        out = np.empty((0, 2))
+        while len(out) < n:
+            cand = np.column_stack(
+                [rng.uniform(self.x_min, self.x_max, 4 * n), rng.uniform(self.z_min, self.r_out, 4 * n)]
+            )
+            out = np.vstack([out, cand[self.contains(cand[:, 0], cand[:, 1])]])
+        return out[:n]

@@ -1,0 +1,17 @@
+"""Shared fixtures: one default Env per test session keeps model compiles off the hot path."""
+
+import pytest
+
+from sim import Env, SimConfig
+
+
+@pytest.fixture(scope="session")
+def cfg() -> SimConfig:
+    return SimConfig()
+
+
+@pytest.fixture()
+def env(cfg: SimConfig) -> Env:
+    e = Env(cfg)
+    e.reset(target=(-0.144, 0.317))
+    return e
