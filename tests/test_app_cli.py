@@ -1,0 +1,62 @@
+"""The spiroflow CLI: library functions, --json, and one-line errors with exit code 2."""
+
+import json
+import subprocess
+import sys
+
+import pytest
+
+from app import cli
+from sim import DEFAULT_TARGET
+
+
+def test_run_grasp_returns_result():
+    res = cli.run_grasp(DEFAULT_TARGET)
+    assert res["enclosed"] and res["caged"] and res["links_in_contact"] >= 4
+    assert res["target"] == list(DEFAULT_TARGET) and res["object"] == {"shape": "cylinder", "size": 0.03}
+
+
+def test_grasp_json_is_last_stdout_line(capsys):
+    assert cli.main(["grasp", "--json"]) == 0
+    out = capsys.readouterr().out.strip().splitlines()
+    payload = json.loads(out[-1])
+    assert payload["enclosed"] is True and "coverage_deg" in payload and "winding_deg" in payload
+
+
+@pytest.mark.parametrize(
+    "argv, words",
+    [
+        (["grasp", "--target", "0.5", "0.5"], "outside the workspace"),
+        (["grasp", "--object", "blob:0.03"], "unknown object shape"),
+        (["grasp", "--object", "cylinder:0"], "> 0"),
+        (["grasp", "--target", "x", "0.3"], "invalid float"),
+        (["render", "--target", "-0.144", "0.317"], "required"),
+        (["nope"], "invalid choice"),
+    ],
+)
+def test_bad_input_is_one_stderr_line_and_exit_2(argv, words):
+    proc = subprocess.run([sys.executable, "-m", "app.cli", *argv], capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 2
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and words in lines[0]
+    assert "Traceback" not in proc.stderr
+
+
+def test_render_writes_png(tmp_path):
+    out = tmp_path / "grasp.png"
+    res = cli.run_render(DEFAULT_TARGET, out)
+    assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and out.stat().st_size > 20_000
+    assert res["enclosed"]
+
+
+def test_render_to_unwritable_path_exits_2(tmp_path, capsys):
+    blocker = tmp_path / "file"
+    blocker.write_text("x")
+    assert cli.main(["render", "-o", str(blocker / "sub" / "a.png")]) == 2
+    assert "error" in capsys.readouterr().err
+
+
+def test_help_explains_each_subcommand():
+    for cmd in ("grasp", "render"):
+        proc = subprocess.run([sys.executable, "-m", "app.cli", cmd, "--help"], capture_output=True, text=True, timeout=60)
+        assert proc.returncode == 0 and "--json" in proc.stdout and "--target" in proc.stdout
