@@ -29,7 +29,7 @@ test: $(STAMP)
 	$(BIN)/python -m pytest -q
 
 bench: $(STAMP)
-	$(BIN)/python benchmarks/sim.py
+	$(BIN)/python -m benchmarks.sim
 
 clean:
 	rm -rf $(VENV) .pytest_cache .ruff_cache

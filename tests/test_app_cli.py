@@ -35,7 +35,7 @@ def test_grasp_json_is_last_stdout_line(capsys):
     ],
 )
 def test_bad_input_is_one_stderr_line_and_exit_2(argv, words):
-    proc = subprocess.run([sys.executable, "-m", "app.cli", *argv], capture_output=True, text=True, timeout=120)
+    proc = subprocess.run([sys.executable, "-m", "app.cli", *argv], check=False, capture_output=True, text=True, timeout=120)
     assert proc.returncode == 2
     lines = proc.stderr.strip().splitlines()
     assert len(lines) == 1 and words in lines[0]
@@ -58,5 +58,5 @@ def test_render_to_unwritable_path_exits_2(tmp_path, capsys):
 
 def test_help_explains_each_subcommand():
     for cmd in ("grasp", "render"):
-        proc = subprocess.run([sys.executable, "-m", "app.cli", cmd, "--help"], capture_output=True, text=True, timeout=60)
+        proc = subprocess.run([sys.executable, "-m", "app.cli", cmd, "--help"], check=False, capture_output=True, text=True, timeout=60)
         assert proc.returncode == 0 and "--json" in proc.stdout and "--target" in proc.stdout
