@@ -9,9 +9,8 @@ GraspResults that :meth:`sim.env.Env.execute` returns for the same inputs.
 
 from __future__ import annotations
 
-import math
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import mujoco
 import numpy as np
@@ -21,7 +20,7 @@ from sim.cage import STATE_SPEC, cage_inputs, cage_outcome, pull_steps
 from sim.config import ObjectSpec, Obstacle, SimConfig
 from sim.controls import ForceFn, force_controls
 from sim.env import Env
-from sim.metrics import GraspResult, ModelIndex, object_contacts
+from sim.metrics import PULL_DIRECTIONS, GraspResult, ModelIndex, object_contacts
 from sim.model import build_model
 
 CONTROL_SPEC = mujoco.mjtState.mjSTATE_CTRL | mujoco.mjtState.mjSTATE_MOCAP_POS
@@ -173,9 +172,9 @@ class BatchRunner:
             ridx = ModelIndex.of(rm)
             datas = self._datas(rm)
             steps = pull_steps(rm)
-            per = None
-            for c0 in range(0, len(items), max(1, self.chunk // 8)):
-                part = items[c0 : c0 + max(1, self.chunk // 8)]
+            per_chunk = max(1, self.chunk // PULL_DIRECTIONS)  # each grasp makes PULL_DIRECTIONS rollouts
+            for c0 in range(0, len(items), per_chunk):
+                part = items[c0 : c0 + per_chunk]
                 starts, ctrls = [], []
                 for i, _ in part:
                     mujoco.mj_setState(env.model, env.data, finals[i], STATE_SPEC)
@@ -183,7 +182,6 @@ class BatchRunner:
                         rm, rd, n, env.data.qpos[:n].copy(), env.data.qvel[:n].copy(),
                         trials[i].target, trials[i].controls[-1],
                     )
-                    per = len(s)
                     starts.append(s)
                     ctrls.append(c)
                 init = np.concatenate(starts)
@@ -191,12 +189,7 @@ class BatchRunner:
                 states, _ = mj_rollout.rollout(
                     rm, datas, init, ctrl, control_spec=mujoco.mjtState.mjSTATE_CTRL, nstep=steps
                 )
-                assert per is not None
                 for r, (i, ref) in enumerate(part):
-                    sl = slice(r * per, (r + 1) * per)
+                    sl = slice(r * PULL_DIRECTIONS, (r + 1) * PULL_DIRECTIONS)
                     caged, slip = cage_outcome(rm, rd, ridx, ref, init[sl], states[sl, -1])
-                    old = results[i]
-                    results[i] = GraspResult(
-                        old.enclosed, caged, old.links_in_contact, old.coverage_deg, old.winding_deg,
-                        old.min_distance_m, slip if math.isfinite(slip) else math.inf, old.stable,
-                    )
+                    results[i] = replace(results[i], caged=caged, max_slip_m=slip)
