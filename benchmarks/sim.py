@@ -21,7 +21,6 @@ from sim import DEFAULT_TARGET, BatchRunner, Env, RampSchedule, SimConfig, make_
 def steps_per_s(env: Env, forces: np.ndarray, nstep: int, repeats: int) -> tuple[float, int]:
     """Median steps/s of mj_step(nstep) from the env's current state, and the contact count there."""
     start = env.get_state()
-    env.data.ctrl[:2] = forces
     rates = []
     for _ in range(repeats):
         env.set_state(start)
