@@ -11,6 +11,9 @@ $(STAMP): pyproject.toml constraints.txt
 	test -x $(BIN)/python || $(PY) -m venv $(VENV)
 	$(BIN)/python -m pip install -q --upgrade pip
 	$(BIN)/python -m pip install -q -c constraints.txt -e '.[test]'
+	# robomimic only for its get_dataset_info.py script (the compatibility test runs it as it is);
+	# its own dependencies (torchvision, egl_probe, ...) are not needed for that.
+	$(BIN)/python -m pip install -q --no-deps -c constraints.txt robomimic
 	touch $(STAMP)
 
 venv: $(STAMP)
@@ -30,6 +33,7 @@ test: $(STAMP)
 
 bench: $(STAMP)
 	$(BIN)/python -m benchmarks.sim
+	$(BIN)/python -m benchmarks.data
 
 clean:
 	rm -rf $(VENV) .pytest_cache .ruff_cache

@@ -19,6 +19,9 @@ from sim.model import TENDONS, build_model
 INTEGRATION_STATE = mujoco.mjtState.mjSTATE_INTEGRATION
 """The full state for get/set: physics, controls, applied forces and the solver warm start, so a
 restored simulation continues bit for bit."""
+PHYSICS_STATE = mujoco.mjtState.mjSTATE_FULLPHYSICS
+"""Time, joint positions and velocities and the mocap pose: a quarter of the integration state,
+enough to show any recorded instant exactly (datasets store this per sample)."""
 
 
 @dataclass(frozen=True)
@@ -124,19 +127,19 @@ class Env:
         return self.observe()
 
     # -- state -------------------------------------------------------------------------------
-    def get_state(self) -> np.ndarray:
-        """The full integration state (physics, ctrl, warm start), shape (nstate,)."""
-        return state_of(self.model, self.data, INTEGRATION_STATE)
+    def get_state(self, spec: int = INTEGRATION_STATE) -> np.ndarray:
+        """The state selected by ``spec`` (default: full integration state incl. ctrl and warm start), (nstate,)."""
+        return state_of(self.model, self.data, spec)
 
-    def set_state(self, state: npt.ArrayLike) -> None:
-        """Restore a state from :meth:`get_state` of an Env with the same object."""
+    def set_state(self, state: npt.ArrayLike, spec: int = INTEGRATION_STATE) -> None:
+        """Restore a state from :meth:`get_state` (same ``spec``) of an Env with the same object."""
         arr = np.asarray(state, dtype=float)
-        size = mujoco.mj_stateSize(self.model, INTEGRATION_STATE)
+        size = mujoco.mj_stateSize(self.model, spec)
         if arr.shape != (size,):
             raise SimError(f"state must have shape ({size},) for this model, got {arr.shape}")
         if not np.all(np.isfinite(arr)):
             raise SimError("state contains NaN or inf")
-        mujoco.mj_setState(self.model, self.data, arr, INTEGRATION_STATE)
+        mujoco.mj_setState(self.model, self.data, arr, spec)
         mujoco.mj_forward(self.model, self.data)
 
     def observe(self) -> Observation:

@@ -1,0 +1,221 @@
+"""CLI subcommands for demonstrations: ``dataset ...``, ``demos generate`` and ``coverage``."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+from typing import Any
+
+from tqdm import tqdm
+
+from data import dataset
+from data.expert import ExpertConfig, ExpertResult
+from data.generate import GenerateError, expert_coverage, generate_demos
+from data.region import REGIONS, TRAINING_BAND, RegionError, region
+from sim import ObjectSpec
+
+
+class DataUsageError(Exception):
+    """Bad input to a data command: one stderr line, exit code 2 (caught in app.cli.main)."""
+
+
+ERRORS = (dataset.DatasetError, RegionError, GenerateError, DataUsageError)
+
+
+def _emit(payload: dict[str, Any], as_json: bool, lines: list[str]) -> None:
+    print(json.dumps(payload) if as_json else "\n".join(lines))
+
+
+# -- library functions (tests call these) --------------------------------------------------------
+def dataset_info(path: str | Path | None = None) -> dict[str, Any]:
+    """Summary of a dataset (default: the shipped one) as a JSON-ready dict."""
+    p = Path(path) if path is not None else dataset.DEFAULT_DATASET
+    ds = dataset.read(p)
+    demos = [
+        {
+            "name": d.name, "target": list(d.target), "duration_s": d.duration_s, "num_samples": d.num_samples,
+            "object": d.obj.to_dict(), "source": d.source, "success": d.success,
+            "in_training_region": bool(TRAINING_BAND.contains(*d.target)),
+        }
+        for d in ds.demos
+    ]
+    return {
+        "path": str(p), "default": path is None, "num_demos": len(ds), "total_samples": sum(d.num_samples for d in ds.demos),
+        "masks": {k: len(v) for k, v in ds.masks.items()},
+        "training_region": TRAINING_BAND.name, "training_region_share": TRAINING_BAND.share(),
+        "demos_in_training_region": sum(d["in_training_region"] for d in demos),
+        "success_rate": (sum(d.success for d in ds.demos) / len(ds)) if len(ds) else None,
+        "f_max_n": ds.cfg.f_max_n, "created_by": ds.created_by, "size_bytes": p.stat().st_size,
+        "targets": [d["target"] for d in demos], "demos": demos,
+    }
+
+
+def _info_lines(info: dict[str, Any]) -> list[str]:
+    lines = [
+        f"{info['path']}{' (the shipped default dataset)' if info['default'] else ''}",
+        f"  demos: {info['num_demos']} ({info['total_samples']} samples), masks: "
+        + (", ".join(f"{k}={v}" for k, v in info["masks"].items()) or "none"),
+        f"  training region '{info['training_region']}': {100 * info['training_region_share']:.2f} % of R_val; "
+        f"{info['demos_in_training_region']} demos inside",
+        f"  F_max {info['f_max_n']} N, {info['size_bytes'] / 1e6:.2f} MB, written by {info['created_by']}",
+        "",
+        f"  {'demo':<9} {'x [m]':>8} {'z [m]':>8} {'T [s]':>6} {'samples':>7}  {'object':<14} {'source':<7} success",
+    ]
+    for d in info["demos"]:
+        obj = f"{d['object']['shape']}:{d['object']['size']}"
+        lines.append(
+            f"  {d['name']:<9} {d['target'][0]:>8.4f} {d['target'][1]:>8.4f} {d['duration_s']:>6.2f} "
+            f"{d['num_samples']:>7}  {obj:<14} {d['source']:<7} {d['success']}"
+        )
+    return lines
+
+
+def _expert_bar(total: int, desc: str, unit: str) -> tuple[tqdm, Any]:
+    bar = tqdm(total=total, desc=desc, unit=unit, dynamic_ncols=True)
+    stats = {"ok": 0, "done": 0, "rollouts": 0}
+
+    def on_target(res: ExpertResult) -> None:
+        stats["done"] += 1
+        stats["ok"] += int(res.success)
+        stats["rollouts"] += res.rollouts
+        bar.set_postfix(grasped=f"{stats['ok']}/{stats['done']}", rollouts=stats["rollouts"])
+        if unit == "target" or res.success:
+            bar.update(1)
+
+    return bar, on_target
+
+
+# -- handlers ----------------------------------------------------------------------------------
+def _cmd_info(a: argparse.Namespace) -> None:
+    info = dataset_info(a.file)
+    _emit(info, a.json, _info_lines(info))
+
+
+def _cmd_validate(a: argparse.Namespace) -> None:
+    ds = dataset.validate(a.file)
+    payload = {"path": str(a.file), "valid": True, "num_demos": len(ds)}
+    _emit(payload, a.json, [f"{a.file}: valid spiroflow dataset, {len(ds)} demos, every field checked"])
+
+
+def _cmd_export(a: argparse.Namespace) -> None:
+    files = dataset.export_csv(a.file, a.output)
+    _emit({"files": [str(f) for f in files]}, a.json, [f"wrote {len(files) - 1} demo CSVs and {files[0]}"])
+
+
+def _cmd_merge(a: argparse.Namespace) -> None:
+    if Path(a.output).resolve() in {Path(f).resolve() for f in a.files}:
+        raise DataUsageError("the merged file must be new; it may not be one of the inputs")
+    names = dataset.merge(a.files, a.output)
+    _emit({"path": a.output, "num_demos": len(names)}, a.json, [f"wrote {a.output}: {len(names)} demos"])
+
+
+def _cmd_delete(a: argparse.Namespace) -> None:
+    left = dataset.delete(a.file, a.demos, a.output)
+    dest = a.output or a.file
+    _emit({"path": str(dest), "deleted": a.demos, "num_demos": len(left)}, a.json,
+          [f"deleted {', '.join(a.demos)}; {dest} now has {len(left)} demos"])
+
+
+def _expert_cfg(a: argparse.Namespace, stop_when_caged: bool) -> ExpertConfig:
+    try:
+        return ExpertConfig(iterations=a.iters, population=a.population, seed=a.seed, stop_when_caged=stop_when_caged,
+                            elites=min(8, a.population))
+    except ValueError as e:
+        raise DataUsageError(str(e)) from None
+
+
+def _positive(n: int, flag: str) -> None:
+    if n < 1:
+        raise DataUsageError(f"{flag} must be at least 1, got {n}")
+
+
+def _cmd_generate(a: argparse.Namespace) -> None:
+    reg = region(a.region)
+    obj = ObjectSpec.parse(a.object)
+    ecfg = _expert_cfg(a, False)
+    _positive(a.n, "--n")
+    bar, cb = _expert_bar(a.n, f"expert demos in '{reg.name}'", "demo")
+    with bar:
+        s = generate_demos(a.output, a.n, reg, a.seed, obj, expert_cfg=ecfg, n_threads=a.threads, on_target=cb)
+    payload = {"path": str(s.path), "num_demos": len(s.names), "attempts": s.attempts,
+               "failed_targets": s.failed_targets, "rollouts": s.rollouts, "wall_s": round(s.wall_s, 1),
+               "region": reg.name, "region_share": reg.share()}
+    _emit(payload, a.json, [
+        f"wrote {s.path}: {len(s.names)} expert demos in region '{reg.name}' ({100 * reg.share():.2f} % of R_val)",
+        f"  {s.attempts} targets tried, {len(s.failed_targets)} skipped (no grasp found), {s.rollouts} rollouts, "
+        f"{s.wall_s:.0f} s",
+    ])
+
+
+def _cmd_coverage(a: argparse.Namespace) -> None:
+    obj = ObjectSpec.parse(a.object)
+    ecfg = _expert_cfg(a, True)
+    _positive(a.n, "--n")
+    bar, cb = _expert_bar(a.n, "expert coverage", "target")
+    with bar:
+        s = expert_coverage(a.output, a.n, a.seed, obj, expert_cfg=ecfg, n_threads=a.threads, on_target=cb)
+    lo, hi = s["ci95"]
+    _emit(s, a.json, [
+        f"expert grasps {100 * s['success_rate']:.1f} % of R_val (95 % CI {100 * lo:.1f}–{100 * hi:.1f} %, "
+        f"n = {s['n']}); caged {100 * s['caged_rate']:.1f} %",
+        f"training region '{s['training_region']}': {100 * s['training_region_share']:.2f} % of R_val",
+        f"wrote {a.output}/coverage.json, coverage.png, coverage.md ({s['wall_s']:.0f} s)",
+    ])
+
+
+def register(sub: argparse._SubParsersAction, parser_class: type[argparse.ArgumentParser]) -> None:
+    """Add the data subcommands to the ``spiroflow`` parser."""
+
+    def jflag(sp: argparse.ArgumentParser) -> None:
+        sp.add_argument("--json", action="store_true", help="print one JSON object as the last line of stdout")
+
+    d = sub.add_parser("dataset", help="inspect, validate, export, merge or edit an HDF5 demo dataset")
+    dsub = d.add_subparsers(dest="action", required=True, parser_class=parser_class, metavar="ACTION")
+    i = dsub.add_parser("info", help="summary and per-demo table (no FILE: the shipped default dataset)")
+    i.add_argument("file", nargs="?", help="dataset .h5 (default: the shipped 30-demo dataset)")
+    jflag(i)
+    i.set_defaults(func=_cmd_info)
+    v = dsub.add_parser("validate", help="check every field of every demo; names the first bad one")
+    v.add_argument("file")
+    jflag(v)
+    v.set_defaults(func=_cmd_validate)
+    e = dsub.add_parser("export-csv", help="one CSV per demo (t, F_left, F_right) plus index.csv")
+    e.add_argument("file")
+    e.add_argument("-o", "--output", required=True, metavar="DIR")
+    jflag(e)
+    e.set_defaults(func=_cmd_export)
+    m = dsub.add_parser("merge", help="concatenate datasets into a new file")
+    m.add_argument("files", nargs="+", metavar="FILE")
+    m.add_argument("-o", "--output", required=True, metavar="OUT.h5")
+    jflag(m)
+    m.set_defaults(func=_cmd_merge)
+    r = dsub.add_parser("delete", help="remove demos (written as a new file, renamed into place)")
+    r.add_argument("file")
+    r.add_argument("demos", nargs="+", metavar="DEMO", help="demo names, e.g. demo_3")
+    r.add_argument("-o", "--output", metavar="OUT.h5", help="write here instead of replacing FILE")
+    jflag(r)
+    r.set_defaults(func=_cmd_delete)
+
+    def expert_args(sp: argparse.ArgumentParser, iters: int, pop: int) -> None:
+        sp.add_argument("--seed", type=int, default=0, help="seeds targets and search (default 0)")
+        sp.add_argument("--object", default="cylinder:0.03", metavar="SHAPE:SIZE", help="default cylinder:0.03")
+        sp.add_argument("--iters", type=int, default=iters, help=f"CEM iterations per target (default {iters})")
+        sp.add_argument("--population", type=int, default=pop, help=f"rollouts per CEM iteration (default {pop})")
+        sp.add_argument("--threads", type=int, default=2, help="rollout threads (default 2)")
+        jflag(sp)
+
+    g = sub.add_parser("demos", help="make demonstrations with the expert demonstrator")
+    gsub = g.add_subparsers(dest="action", required=True, parser_class=parser_class, metavar="ACTION")
+    gen = gsub.add_parser("generate", help="n successful expert demos at spread targets in a region")
+    gen.add_argument("--n", type=int, default=30, help="demos to make (default 30)")
+    gen.add_argument("--region", default="train", choices=sorted(REGIONS), help="target region (default train)")
+    gen.add_argument("-o", "--output", required=True, metavar="OUT.h5")
+    expert_args(gen, ExpertConfig.iterations, ExpertConfig.population)
+    gen.set_defaults(func=_cmd_generate)
+
+    c = sub.add_parser("coverage", help="share of uniform R_val targets the expert grasps (the policy's upper bound)")
+    c.add_argument("--n", type=int, default=200, help="uniform targets (default 200)")
+    c.add_argument("-o", "--output", required=True, metavar="DIR")
+    expert_args(c, ExpertConfig.iterations, ExpertConfig.population)
+    c.set_defaults(func=_cmd_coverage)

@@ -1,0 +1,316 @@
+"""The expert demonstrator: a parametric two-tendon schedule family and a per-target CEM optimiser.
+
+The paper's demonstrations came from a person teleoperating the tendons. Here an optimiser plays
+that person: for one target and object it searches an 8-parameter family of smooth ramp schedules
+(pack, sweep, wrap, settle) with the cross-entropy method over batched MuJoCo rollouts, and returns
+a deterministic continuous U*(t) on [0, T] that grasps. The family and the search follow
+research/coverage.md §3–4 (successful wraps at F_max = 15 N are mostly "hook" wraps: the near
+tendon swings the distal spiral past the object, then the far tendon curls it back around).
+
+"Near" is the tendon on the target's side (left for x < 0), so one parameter vector means the
+mirror-image motion for a mirrored target.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from data.curves import ForceCurve, fit, sample
+from sim.config import ObjectSpec, SimConfig
+from sim.metrics import GraspResult
+from sim.rollout import BatchRunner, Trial, make_trial
+from sim.schedule import RampSchedule
+
+N_PARAMS = 8
+"""(P1, t1, Bn, Bf, t2, A3, ρ, t3): see :func:`decode`."""
+PHASE_MIN_S = 0.2
+"""Shortest ramp phase [s]: shorter ramps are not resolved by the 80-sample spline of I∘I^-1 in a
+4 s demo, so a schedule relying on them would not survive the policy's action representation."""
+SETTLE_S = 0.3
+"""Constant-force tail inside T, so the sampled sequence ends flat before the simulator's hold."""
+UNSTABLE_SCORE = -10.0
+
+
+def _signed_sq(u: float) -> float:
+    s = 2.0 * u - 1.0
+    return math.copysign(s * s, s)
+
+
+def decode(u: Sequence[float], near_is_left: bool, f_max_n: float) -> RampSchedule:
+    """Map a parameter vector u ∈ [0, 1]^8 to a schedule.
+
+    Forces use F = F_max·u² (fine resolution at low force: the arm already curls 275° at 0.2 N).
+
+    - Phase a (pack, t1 = 0.2–1.0 s): P1 = ±F_max/2·s², s = 2u₀−1. P1 > 0 pre-curls away with the
+      far tendon, P1 < 0 curls toward the object with the near tendon.
+    - Phase b (sweep, t2 = 0.2–1.2 s): near → Bn, far → Bf (both > 0: co-contraction).
+    - Phase c (wrap, t3 = 0.2–1.2 s): near → A3, far → ρ·Bf.
+    - Settle: held for SETTLE_S.
+    """
+    u = np.clip(np.asarray(u, dtype=float).reshape(N_PARAMS), 0.0, 1.0)
+    p1 = 0.5 * f_max_n * _signed_sq(u[0])
+    t1 = PHASE_MIN_S + 0.8 * u[1]
+    bn, bf = f_max_n * u[2] ** 2, f_max_n * u[3] ** 2
+    t2 = PHASE_MIN_S + 1.0 * u[4]
+    a3, rho = f_max_n * u[5] ** 2, u[6]
+    t3 = PHASE_MIN_S + 1.0 * u[7]
+    near_far = [
+        (t1, max(-p1, 0.0), max(p1, 0.0)),
+        (t2, bn, bf),
+        (t3, a3, rho * bf),
+        (SETTLE_S, a3, rho * bf),
+    ]
+    rows = [(d, n, f) if near_is_left else (d, f, n) for d, n, f in near_far]
+    return RampSchedule.of(rows)
+
+
+def encode(params: Sequence[float], f_max_n: float) -> np.ndarray:
+    """Inverse of :func:`decode` for physical (P1, t1, Bn, Bf, t2, A3, ρ, t3) in N and s, clipped to range."""
+    p1, t1, bn, bf, t2, a3, rho, t3 = (float(v) for v in params)
+    s = math.copysign(math.sqrt(min(abs(p1) / (0.5 * f_max_n), 1.0)), p1)
+
+    def sq(f: float) -> float:
+        return math.sqrt(min(max(f, 0.0) / f_max_n, 1.0))
+
+    u = [(s + 1) / 2, (t1 - PHASE_MIN_S) / 0.8, sq(bn), sq(bf), t2 - PHASE_MIN_S, sq(a3), rho, t3 - PHASE_MIN_S]
+    return np.clip(np.array(u), 0.0, 1.0)
+
+
+def hand_seeds(f_max_n: float) -> np.ndarray:
+    """Hand-made starting schedules (research/coverage.md §3 plus the scripted grasp), shape (6, 8)."""
+    f = f_max_n
+    phys = [
+        (0.3, 1.0, 0.0, 0.0, 1.0, f / 2, 0.0, 1.2),  # uncurl, then curl
+        (f / 3, 1.0, f / 2.5, f / 3, 1.2, f, 0.0, 1.2),  # pack, reach, relax, grasp
+        (-0.3, 0.6, 0.1, 0.0, 0.8, f / 2, 0.0, 1.0),  # toward-first
+        (0.0, 0.3, 2.0, 1.5, 1.0, 0.4 * f, 0.5, 1.0),  # co-contraction
+        (-0.33, 0.75, 9.6, 9.4, 0.7, 1.0, 6.0 / 9.4, 1.2),  # the scripted hook grasp
+        (-0.63, 0.52, 4.69, 5.03, 0.44, 0.0, 0.59, 1.01),  # a far-rim hook (coverage.md §7)
+    ]
+    return np.array([encode(p, f) for p in phys])
+
+
+def score(r: GraspResult) -> float:
+    """Smooth CEM objective: links + 3·coverage/360° + 0.5·min(|winding|, 540°)/360° − 20·d_min [m]."""
+    if not r.stable:
+        return UNSTABLE_SCORE
+    d = r.min_distance_m if math.isfinite(r.min_distance_m) else 1.0
+    return r.links_in_contact + 3.0 * r.coverage_deg / 360.0 + 0.5 * min(abs(r.winding_deg), 540.0) / 360.0 - 20.0 * d
+
+
+@dataclass(frozen=True)
+class ExpertConfig:
+    """CEM settings (research/coverage.md §4; 4 × 32 rollouts per target, between its screening and final budgets).
+
+    Attributes:
+        iterations: CEM iterations per target.
+        population: Rollouts per iteration (the first also holds the seeds).
+        elites: Best samples that update the search distribution.
+        init_std: Initial standard deviation in u-space.
+        min_std: Floor on the standard deviation, keeps exploring.
+        keep: Weight of the old mean/std in the update (0.2 → mostly the elites).
+        verify_top: Enclosing candidates re-checked per iteration with the caging test.
+        stop_when_caged: Stop at the first iteration that yields a caged grasp (coverage runs);
+            otherwise spend the whole budget and keep the best-scoring caged one (demos).
+        seed: Seeds the sampling; the search is deterministic given it.
+    """
+
+    iterations: int = 4
+    population: int = 32
+    elites: int = 8
+    init_std: float = 0.3
+    min_std: float = 0.04
+    keep: float = 0.2
+    verify_top: int = 3
+    stop_when_caged: bool = True
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        if self.iterations < 1 or self.population < 2 or not (1 <= self.elites <= self.population):
+            raise ValueError("ExpertConfig needs iterations >= 1, population >= 2 and 1 <= elites <= population")
+        if not (0 < self.init_std and 0 < self.min_std and 0 <= self.keep < 1 and self.verify_top >= 1):
+            raise ValueError("ExpertConfig needs positive stds, 0 <= keep < 1 and verify_top >= 1")
+
+
+@dataclass(frozen=True)
+class ExpertResult:
+    """What the expert found for one target.
+
+    Attributes:
+        target: (x, z) [m].
+        obj: The object.
+        params: Best parameter vector u (8,).
+        curve: U*(t), the continuous force function; ``curve.duration_s`` is T [s].
+        result: GraspResult of executing U*(t), with the caging test.
+        rollouts: Rollouts spent.
+        best_scores: Best score after each iteration.
+    """
+
+    target: tuple[float, float]
+    obj: ObjectSpec
+    params: np.ndarray = field(repr=False)
+    curve: ForceCurve = field(repr=False)
+    result: GraspResult
+    rollouts: int
+    best_scores: tuple[float, ...]
+
+    @property
+    def success(self) -> bool:
+        """U* encloses the object."""
+        return self.result.enclosed
+
+    @property
+    def duration_s(self) -> float:
+        return self.curve.duration_s
+
+
+class Expert:
+    """Finds a grasping schedule per target with CEM over batched rollouts.
+
+    Args:
+        cfg: Simulator configuration.
+        expert_cfg: CEM settings.
+        runner: Batched rollout runner (2 threads by default).
+    """
+
+    def __init__(
+        self, cfg: SimConfig | None = None, expert_cfg: ExpertConfig | None = None, runner: BatchRunner | None = None
+    ) -> None:
+        self.cfg = cfg or SimConfig()
+        self.ecfg = expert_cfg or ExpertConfig()
+        self.runner = runner or BatchRunner(self.cfg)
+
+    def curve(self, u: np.ndarray, target: tuple[float, float]) -> ForceCurve:
+        """U*(t) for parameters u at ``target``: the ramp schedule, sampled by I^-1 and fitted by I."""
+        return schedule_curve(decode(u, target[0] < 0, self.cfg.f_max_n), self.cfg.f_max_n)
+
+    def _trials(self, us: np.ndarray, target: tuple[float, float], obj: ObjectSpec) -> list[Trial]:
+        out = []
+        for u in us:
+            c = self.curve(u, target)
+            out.append(make_trial(c, c.duration_s, target, self.cfg, obj))
+        return out
+
+    def _verify(
+        self, us: np.ndarray, scores: np.ndarray, target: tuple[float, float], obj: ObjectSpec
+    ) -> list[tuple[int, float, np.ndarray, GraspResult]]:
+        """Re-run candidates with the caging test → (rank, score, u, result) each.
+
+        Rank 2: caged; 1: enclosed; 0: otherwise.
+        """
+        checked = self.runner.run(self._trials(us, target, obj), check_cage=True)
+        return [(2 if r.caged else 1 if r.enclosed else 0, float(s), u.copy(), r)
+                for u, s, r in zip(us, scores, checked, strict=True)]
+
+    def solve(
+        self,
+        target: tuple[float, float],
+        obj: ObjectSpec = ObjectSpec(),
+        warm: np.ndarray | None = None,
+        seed: int | None = None,
+        progress: Callable[[int], None] | None = None,
+    ) -> ExpertResult:
+        """Search a grasping schedule for ``target``.
+
+        Args:
+            target: (x, z) [m] inside R_val.
+            obj: The object to grasp.
+            warm: Extra starting vectors (k, 8), e.g. solutions of nearby targets; tried first.
+            seed: Overrides ``ExpertConfig.seed``.
+            progress: Called with the number of rollouts just finished.
+
+        Returns:
+            The best verified schedule (caged preferred, then enclosed, then the best score).
+        """
+        ec = self.ecfg
+        target = self.cfg.workspace.validate(target)
+        rng = np.random.default_rng(ec.seed if seed is None else seed)
+        seeds = hand_seeds(self.cfg.f_max_n)
+        if warm is not None and len(warm):
+            seeds = np.vstack([np.asarray(warm, dtype=float).reshape(-1, N_PARAMS), seeds])
+        seeds = seeds[: ec.population]
+        mean, std = np.full(N_PARAMS, 0.5), np.full(N_PARAMS, ec.init_std)
+        elite_u = np.empty((0, N_PARAMS))
+        elite_s = np.empty(0)
+        best: tuple[int, float, np.ndarray, GraspResult] | None = None  # (rank, score, u, result)
+        best_scores: list[float] = []
+        verified: set[bytes] = set()
+        rollouts = 0
+        for it in range(ec.iterations):
+            n_rand = ec.population - (len(seeds) if it == 0 else 0)
+            us = np.clip(rng.normal(mean, std, (n_rand, N_PARAMS)), 0.0, 1.0)
+            if it == 0:
+                us = np.vstack([seeds, us])
+            results = self.runner.run(self._trials(us, target, obj), check_cage=False, progress=progress)
+            rollouts += len(us)
+            scores = np.array([score(r) for r in results])
+            # Elitist memory: elites come from this population and the previous elites.
+            pool_u, pool_s = np.vstack([elite_u, us]), np.concatenate([elite_s, scores])
+            order = np.argsort(-pool_s, kind="stable")[: ec.elites]
+            elite_u, elite_s = pool_u[order], pool_s[order]
+            mean = ec.keep * mean + (1 - ec.keep) * elite_u.mean(axis=0)
+            std = np.maximum(ec.keep * std + (1 - ec.keep) * elite_u.std(axis=0), ec.min_std)
+            best_scores.append(float(elite_s[0]))
+            # Verify the best enclosing candidates with the caging test.
+            cands = [i for i in np.argsort(-scores, kind="stable") if results[i].enclosed]
+            cands = [i for i in cands if us[i].tobytes() not in verified][: ec.verify_top]
+            if cands:
+                verified.update(us[i].tobytes() for i in cands)
+                for cand in self._verify(us[cands], scores[cands], target, obj):
+                    if best is None or (cand[0], cand[1]) > (best[0], best[1]):
+                        best = cand
+                rollouts += len(cands)
+            if ec.stop_when_caged and best is not None and best[0] == 2:
+                break  # caged: as good as it gets
+        if best is None or best[0] == 0:
+            # Nothing verified: report the best-scoring schedule ever seen (the top elite).
+            u0 = elite_u[0]
+            if u0.tobytes() not in verified:
+                cand = self._verify(u0[None], elite_s[:1], target, obj)[0]
+                rollouts += 1
+                if best is None or (cand[0], cand[1]) > (best[0], best[1]):
+                    best = cand
+        assert best is not None
+        _, _, u, res = best
+        return ExpertResult(target, obj, u, self.curve(u, target), res, rollouts, tuple(best_scores))
+
+
+def schedule_curve(sched: RampSchedule, f_max_n: float) -> ForceCurve:
+    """I(I^-1(schedule)): a ramp schedule as 80 samples fitted back to a continuous curve.
+
+    The expert's U* is this curve, not the raw ramps: it lies in the spline space of I, so
+    I(I^-1(U*)) reproduces it and a demo loses nothing in the policy's action representation
+    (raw 0.2 s ramps do not survive the fit, and some grasps are lost with them).
+    """
+    return fit(None, sample(sched, sched.duration), sched.duration, f_max_n)
+
+
+class SolutionLibrary:
+    """Parameters that grasped at earlier targets, offered as warm starts for nearby ones.
+
+    Distances use |x| because a parameter vector means the mirror-image motion for a mirrored
+    target (the near tendon is the one on the target's side).
+    """
+
+    def __init__(self) -> None:
+        self.targets: list[tuple[float, float]] = []
+        self.params: list[np.ndarray] = []
+
+    def __len__(self) -> int:
+        return len(self.targets)
+
+    def add(self, target: tuple[float, float], u: np.ndarray) -> None:
+        self.targets.append((float(target[0]), float(target[1])))
+        self.params.append(np.asarray(u, dtype=float).copy())
+
+    def nearest(self, target: tuple[float, float], k: int = 4) -> np.ndarray:
+        """Up to k parameter vectors of the closest solved targets, nearest first, shape (≤k, 8)."""
+        if not self.targets:
+            return np.empty((0, N_PARAMS))
+        t = np.array(self.targets)
+        d = np.hypot(np.abs(t[:, 0]) - abs(target[0]), t[:, 1] - target[1])
+        return np.array([self.params[i] for i in np.argsort(d, kind="stable")[:k]])

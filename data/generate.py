@@ -1,0 +1,163 @@
+"""Expert-driven jobs: generate a demo dataset in a region, and measure the expert's coverage of R_val."""
+
+from __future__ import annotations
+
+import json
+import time
+from collections.abc import Callable
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from data import dataset
+from data.demo import record_demo
+from data.expert import Expert, ExpertConfig, ExpertResult, SolutionLibrary
+from data.plots import target_map
+from data.region import TRAINING_BAND, WHOLE, Region
+from data.stats import wilson_interval
+from sim.config import ObjectSpec, SimConfig
+from sim.env import Env
+from sim.rollout import BatchRunner
+
+OnTarget = Callable[[ExpertResult], None]
+"""Called after each target with the expert's result (drives progress bars)."""
+MAX_ATTEMPTS_PER_DEMO = 3
+"""``generate_demos`` draws up to this many targets per requested demo before giving up."""
+VALID_RATIO = 0.1
+
+
+class GenerateError(RuntimeError):
+    """The expert could not produce the requested demos."""
+
+
+@dataclass(frozen=True)
+class GenerateSummary:
+    path: Path
+    names: list[str]
+    attempts: int
+    failed_targets: list[tuple[float, float]]
+    rollouts: int
+    wall_s: float
+
+
+def generate_demos(
+    out: str | Path,
+    n: int = 30,
+    region: Region = TRAINING_BAND,
+    seed: int = 0,
+    obj: ObjectSpec = ObjectSpec(),
+    cfg: SimConfig | None = None,
+    expert_cfg: ExpertConfig | None = None,
+    n_threads: int = 2,
+    on_target: OnTarget | None = None,
+) -> GenerateSummary:
+    """Write ``n`` successful expert demos at targets spread over ``region`` to a new dataset.
+
+    Targets come from a seeded low-discrepancy draw over the region; a target where the expert
+    fails is skipped (and reported) and the next one is tried. Each demo is appended as soon as it
+    is found, so an interrupted run keeps what it made. The same seed gives the same dataset
+    (apart from time stamps).
+    """
+    cfg = cfg or SimConfig()
+    out = Path(out)
+    if n < 1:
+        raise GenerateError(f"n must be at least 1, got {n}")
+    # Demos get the full search budget: the best-scoring wrap is a cleaner training target than
+    # the first one that happens to cage.
+    expert = Expert(cfg, expert_cfg or ExpertConfig(seed=seed, stop_when_caged=False), BatchRunner(cfg, n_threads=n_threads))
+    env = Env(cfg)
+    lib = SolutionLibrary()
+    targets = region.sample(MAX_ATTEMPTS_PER_DEMO * n, seed=seed)
+    dataset.create(out, cfg)
+    names: list[str] = []
+    failed: list[tuple[float, float]] = []
+    rollouts, attempts = 0, 0
+    t0 = time.perf_counter()
+    for k, tgt in enumerate(targets):
+        if len(names) == n:
+            break
+        attempts += 1
+        target = (float(tgt[0]), float(tgt[1]))
+        res = expert.solve(target, obj, warm=lib.nearest(target), seed=seed * 100_003 + k)
+        rollouts += res.rollouts
+        if res.success:
+            lib.add(target, res.params)
+            demo, _ = record_demo(res.curve, res.duration_s, target, cfg, obj, "expert", seed=0, env=env)
+            names += dataset.append(out, [demo])
+        else:
+            failed.append(target)
+        if on_target is not None:
+            on_target(res)
+    if len(names) < n:
+        raise GenerateError(
+            f"the expert grasped only {len(names)} of {attempts} targets in region '{region.name}'; "
+            f"{out} keeps those {len(names)} demos"
+        )
+    dataset.split(out, VALID_RATIO, seed)
+    return GenerateSummary(out, names, attempts, failed, rollouts, time.perf_counter() - t0)
+
+
+def expert_coverage(
+    out_dir: str | Path,
+    n: int = 200,
+    seed: int = 0,
+    obj: ObjectSpec = ObjectSpec(),
+    cfg: SimConfig | None = None,
+    expert_cfg: ExpertConfig | None = None,
+    n_threads: int = 2,
+    on_target: OnTarget | None = None,
+) -> dict[str, Any]:
+    """Share of i.i.d. uniform R_val targets the expert grasps, with a Wilson 95 % interval.
+
+    Writes ``coverage.json`` (summary and per-target records), ``coverage.png`` (map with the
+    training region) and ``coverage.md`` into ``out_dir``; returns the summary dict.
+    """
+    cfg = cfg or SimConfig()
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    expert = Expert(cfg, expert_cfg or ExpertConfig(seed=seed), BatchRunner(cfg, n_threads=n_threads))
+    lib = SolutionLibrary()
+    targets = WHOLE.sample(n, seed=seed, spread=False)
+    records = []
+    t0 = time.perf_counter()
+    for k, tgt in enumerate(targets):
+        target = (float(tgt[0]), float(tgt[1]))
+        res = expert.solve(target, obj, warm=lib.nearest(target), seed=seed * 100_003 + k)
+        if res.success:
+            lib.add(target, res.params)
+        records.append({
+            "target": list(target), "success": res.success, "in_training_region": bool(TRAINING_BAND.contains(*target)),
+            "duration_s": res.duration_s, "rollouts": res.rollouts, **res.result.to_dict(),
+        })
+        if on_target is not None:
+            on_target(res)
+    wall = time.perf_counter() - t0
+    ok = np.array([r["success"] for r in records])
+    caged = np.array([r["caged"] for r in records])
+    in_train = np.array([r["in_training_region"] for r in records])
+    lo, hi = wilson_interval(int(ok.sum()), n)
+    summary = {
+        "n": n, "seed": seed, "object": obj.to_dict(),
+        "success_rate": float(ok.mean()), "ci95": [lo, hi],
+        "caged_rate": float(caged.mean()), "caged_ci95": list(wilson_interval(int(caged.sum()), n)),
+        "training_region": TRAINING_BAND.name, "training_region_share": TRAINING_BAND.share(),
+        "training_region_n": int(in_train.sum()),
+        "training_region_success_rate": float(ok[in_train].mean()) if in_train.any() else None,
+        "rollouts": int(sum(r["rollouts"] for r in records)), "wall_s": round(wall, 1),
+        "expert_config": asdict(expert.ecfg),
+    }
+    title = (f"expert coverage of R_val: {100 * ok.mean():.1f} % grasped (95 % CI {100 * lo:.1f}–{100 * hi:.1f} %), "
+             f"n = {n}, seed {seed}")
+    target_map(targets, ok, out / "coverage.png", title, TRAINING_BAND, cfg.workspace)
+    (out / "coverage.json").write_text(json.dumps({**summary, "trials": records}, indent=1))
+    (out / "coverage.md").write_text(
+        "| measure | value |\n| --- | --- |\n"
+        f"| targets (uniform over R_val) | {n} |\n"
+        f"| grasped (enclosed) | {100 * ok.mean():.1f} % (95 % CI {100 * lo:.1f}–{100 * hi:.1f} %) |\n"
+        f"| caged | {100 * caged.mean():.1f} % |\n"
+        f"| training region share of R_val | {100 * TRAINING_BAND.share():.2f} % |\n"
+        f"| rollouts | {summary['rollouts']} |\n| wall time | {wall:.0f} s |\n"
+    )
+    return summary

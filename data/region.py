@@ -1,0 +1,100 @@
+"""Named target regions: the whole workspace R_val and the narrow training band inside it."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+import numpy.typing as npt
+from scipy.stats import qmc
+
+from sim.workspace import Workspace
+
+
+class RegionError(ValueError):
+    """An unknown region name or a bad sample request."""
+
+
+@dataclass(frozen=True)
+class Region:
+    """R_val ∩ {r_min ≤ |(x, z)| ≤ r_max} ∩ {|angle from +z| ≤ max_angle_deg}.
+
+    Attributes:
+        name: How the CLI and datasets refer to it.
+        r_min: Inner radius [m].
+        r_max: Outer radius [m].
+        max_angle_deg: Largest angle between the target direction and the arm's rest axis (+z) [deg].
+        workspace: The enclosing R_val.
+    """
+
+    name: str
+    r_min: float = 0.0
+    r_max: float = math.inf
+    max_angle_deg: float = 180.0
+    workspace: Workspace = field(default_factory=Workspace)
+
+    def contains(self, x: npt.ArrayLike, z: npt.ArrayLike) -> np.ndarray:
+        """Boolean mask of points (x, z) [m] inside the region."""
+        x = np.asarray(x, dtype=float)
+        z = np.asarray(z, dtype=float)
+        r = np.hypot(x, z)
+        ang = np.degrees(np.abs(np.arctan2(x, z)))
+        return self.workspace.contains(x, z) & (r >= self.r_min) & (r <= self.r_max) & (ang <= self.max_angle_deg)
+
+    def area(self, n_grid: int = 2001) -> float:
+        """Area [m²] by midpoint quadrature over R_val's bounding box."""
+        w = self.workspace
+        xs = np.linspace(w.x_min, w.x_max, n_grid + 1)
+        zs = np.linspace(w.z_min, w.r_out, n_grid + 1)
+        xc, zc = 0.5 * (xs[1:] + xs[:-1]), 0.5 * (zs[1:] + zs[:-1])
+        cell = (xs[1] - xs[0]) * (zs[1] - zs[0])
+        return float(self.contains(xc[None, :], zc[:, None]).sum() * cell)
+
+    def share(self) -> float:
+        """Area share of R_val, computed (not asserted)."""
+        return self.area() / self.workspace.area()
+
+    def sample(self, n: int, seed: int = 0, spread: bool = True) -> np.ndarray:
+        """n targets in the region, shape (n, 2) [m], uniform by area.
+
+        Args:
+            n: Number of targets.
+            seed: Seeds the draw; the same seed gives the same targets.
+            spread: Scrambled Halton points (low discrepancy: demos cover the region evenly, as the
+                paper's sampling "designed to ensure coverage") rather than i.i.d. uniform ones.
+        """
+        if n < 1:
+            raise RegionError(f"need at least one target, got {n}")
+        w = self.workspace
+        lo = np.array([w.x_min, w.z_min])
+        hi = np.array([w.x_max, w.r_out])
+        rng = np.random.default_rng(seed)
+        halton = qmc.Halton(d=2, scramble=True, seed=rng) if spread else None
+        out = np.empty((0, 2))
+        while len(out) < n:
+            m = 8 * max(n, 16)
+            u = halton.random(m) if halton is not None else rng.random((m, 2))
+            cand = lo + u * (hi - lo)
+            out = np.vstack([out, cand[self.contains(cand[:, 0], cand[:, 1])]])
+        return out[:n]
+
+
+TRAINING_BAND = Region("train", r_min=0.30, r_max=0.325, max_angle_deg=42.0)
+"""The training region: a 25 mm band near R_val's outer rim on both sides of the base, within 42°
+of the rest axis. The arm reaches it nearly straight, and the expert's hook wraps succeed there
+reliably (like the paper's green band: narrow, well inside the feasible grasping workspace).
+Its share of R_val is computed by :meth:`Region.share` (about 7 %)."""
+
+WHOLE = Region("all")
+"""R_val itself."""
+
+REGIONS: dict[str, Region] = {r.name: r for r in (TRAINING_BAND, WHOLE)}
+
+
+def region(name: str) -> Region:
+    """Look up a named region ('train' or 'all')."""
+    try:
+        return REGIONS[name]
+    except KeyError:
+        raise RegionError(f"unknown region {name!r}; choose one of {', '.join(REGIONS)}") from None

@@ -1,0 +1,116 @@
+"""The data subcommands of the CLI: dataset info/validate/export-csv/merge/delete, demos generate, coverage."""
+
+import json
+import subprocess
+import sys
+
+import h5py
+import numpy as np
+import pytest
+
+from app import cli
+from data import dataset as D
+from data.demo import record_demo
+from sim import RampSchedule
+
+
+@pytest.fixture(scope="module")
+def h5(tmp_path_factory):
+    s = RampSchedule.of([(0.5, 2.0, 1.0)])
+    demos = [record_demo(s, s.duration, t)[0] for t in [(-0.144, 0.317), (0.2, 0.25)]]
+    p = tmp_path_factory.mktemp("ds") / "two.h5"
+    D.create(p, demos=demos)
+    return p
+
+
+def _json(capsys) -> dict:
+    return json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+
+
+def _run(*argv: str) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "app.cli", *argv], capture_output=True, text=True, timeout=300, check=False)
+
+
+def test_default_dataset_info_json(capsys):
+    assert cli.main(["dataset", "info", "--json"]) == 0
+    info = _json(capsys)
+    assert info["default"] is True and info["num_demos"] == 30 and len(info["targets"]) == 30
+    assert 0 < info["training_region_share"] < 0.08
+    assert info["demos_in_training_region"] == 30 and info["success_rate"] == 1.0
+    assert info["masks"]["train"] + info["masks"]["valid"] == 30 and info["masks"]["valid"] >= 1
+    assert all(d["source"] == "expert" for d in info["demos"])
+
+
+def test_info_table_for_a_person(h5, capsys):
+    assert cli.main(["dataset", "info", str(h5)]) == 0
+    out = capsys.readouterr().out
+    assert "demos: 2" in out and "demo_1" in out and "0.2000" in out and "% of R_val" in out
+
+
+def test_validate_export_merge_delete(h5, tmp_path, capsys):
+    assert cli.main(["dataset", "validate", str(h5), "--json"]) == 0
+    assert _json(capsys) == {"path": str(h5), "valid": True, "num_demos": 2}
+    assert cli.main(["dataset", "export-csv", str(h5), "-o", str(tmp_path / "csv"), "--json"]) == 0
+    assert len(_json(capsys)["files"]) == 3
+    merged = tmp_path / "m.h5"
+    assert cli.main(["dataset", "merge", str(h5), str(h5), "-o", str(merged), "--json"]) == 0
+    assert _json(capsys)["num_demos"] == 4
+    assert cli.main(["dataset", "delete", str(merged), "demo_0", "demo_3", "--json"]) == 0
+    assert _json(capsys)["num_demos"] == 2 and D.read(merged).names == ["demo_1", "demo_2"]
+
+
+@pytest.mark.parametrize(
+    "argv, words",
+    [
+        (["dataset", "validate", "/nonexistent.h5"], "no such dataset file"),
+        (["dataset", "info", "/etc/hostname"], "not an HDF5 file"),
+        (["dataset", "delete", "{h5}", "demo_9"], "no such demo demo_9"),
+        (["dataset", "merge", "{h5}", "-o", "{h5}"], "must be new"),
+        (["dataset", "nope"], "invalid choice"),
+        (["demos", "generate", "--region", "green", "-o", "x.h5"], "invalid choice"),
+        (["demos", "generate", "--n", "0", "-o", "{tmp}/x.h5"], "--n must be at least 1"),
+        (["coverage", "--population", "1", "-o", "{tmp}/c"], "population >= 2"),
+    ],
+)
+def test_bad_input_is_one_line_exit_2(h5, tmp_path, argv, words):
+    argv = [a.format(h5=h5, tmp=tmp_path) for a in argv]
+    proc = _run(*argv)
+    lines = proc.stderr.strip().splitlines()
+    assert proc.returncode == 2 and len(lines) == 1 and words in lines[0], proc.stderr
+    assert "Traceback" not in proc.stderr
+
+
+def test_validate_names_the_bad_demo(h5, tmp_path):
+    bad = tmp_path / "bad.h5"
+    bad.write_bytes(h5.read_bytes())
+    with h5py.File(bad, "a") as f:
+        f["data/demo_1"].attrs["target"] = [0.0, 0.0]
+    proc = _run("dataset", "validate", str(bad))
+    assert proc.returncode == 2 and "demo_1 attribute target" in proc.stderr
+
+
+def test_demos_generate_reproduces_the_shipped_dataset(tmp_path, capsys):
+    """The same command and seed make the same first demo as the shipped default dataset."""
+    out = tmp_path / "demos.h5"
+    assert cli.main(["demos", "generate", "--n", "1", "--seed", "0", "-o", str(out), "--json"]) == 0
+    res = _json(capsys)
+    ds = D.read(out)
+    assert res["num_demos"] == 1 and len(ds) == 1
+    d = ds.demos[0]
+    from data.region import TRAINING_BAND
+
+    assert d.source == "expert" and d.success and TRAINING_BAND.contains(*d.target)
+    shipped = D.read(D.DEFAULT_DATASET).demos[0]
+    assert d.target == shipped.target and d.duration_s == shipped.duration_s
+    np.testing.assert_array_equal(d.forces, shipped.forces)
+    np.testing.assert_array_equal(d.states, shipped.states)
+
+
+def test_coverage_small(tmp_path, capsys):
+    out = tmp_path / "cov"
+    assert cli.main(["coverage", "--n", "3", "--seed", "0", "--iters", "1", "--population", "6", "-o", str(out), "--json"]) == 0
+    s = _json(capsys)
+    assert s["n"] == 3 and 0 <= s["ci95"][0] <= s["success_rate"] <= s["ci95"][1] <= 1
+    trials = json.loads((out / "coverage.json").read_text())["trials"]
+    assert len(trials) == 3 and sum(t["success"] for t in trials) / 3 == pytest.approx(s["success_rate"])
+    assert (out / "coverage.png").read_bytes()[:4] == b"\x89PNG" and "training region" in (out / "coverage.md").read_text()
