@@ -16,7 +16,7 @@ from typing import Any, NoReturn
 
 import numpy as np
 
-from app import cli_data
+from app import cli_data, cli_policy
 from sim import DEFAULT_TARGET, Env, ObjectSpec, SimConfig, SimError, scripted_grasp
 from sim.controls import force_controls
 from sim.render import render_grasp
@@ -130,6 +130,7 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("-o", "--output", required=True, metavar="FILE.png", help="PNG file to write")
     r.set_defaults(func=_cmd_render)
     cli_data.register(sub, _Parser)
+    cli_policy.register(sub)
     return p
 
 
@@ -139,7 +140,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         args.func(args)
-    except (SimError, UsageError, *cli_data.ERRORS) as e:
+    except (SimError, UsageError, *cli_data.ERRORS, *cli_policy.ERRORS) as e:
         sys.stderr.write(f"spiroflow {args.command}: error: {e}\n")
         return EXIT_BAD_INPUT
     except OSError as e:

@@ -120,7 +120,7 @@ def _cmd_delete(a: argparse.Namespace) -> None:
 def _expert_cfg(a: argparse.Namespace, stop_when_caged: bool) -> ExpertConfig:
     try:
         return ExpertConfig(iterations=a.iters, population=a.population, seed=a.seed, stop_when_caged=stop_when_caged,
-                            elites=min(8, a.population))
+                            elites=min(8, a.population), restarts=a.restarts)
     except ValueError as e:
         raise DataUsageError(str(e)) from None
 
@@ -197,11 +197,13 @@ def register(sub: argparse._SubParsersAction, parser_class: type[argparse.Argume
     jflag(r)
     r.set_defaults(func=_cmd_delete)
 
-    def expert_args(sp: argparse.ArgumentParser, iters: int, pop: int) -> None:
+    def expert_args(sp: argparse.ArgumentParser, iters: int, pop: int, restarts: int) -> None:
         sp.add_argument("--seed", type=int, default=0, help="seeds targets and search (default 0)")
         sp.add_argument("--object", default="cylinder:0.03", metavar="SHAPE:SIZE", help="default cylinder:0.03")
         sp.add_argument("--iters", type=int, default=iters, help=f"CEM iterations per target (default {iters})")
         sp.add_argument("--population", type=int, default=pop, help=f"rollouts per CEM iteration (default {pop})")
+        sp.add_argument("--restarts", type=int, default=restarts,
+                        help=f"fresh CEM runs for a target where none enclosed (default {restarts})")
         sp.add_argument("--threads", type=int, default=2, help="rollout threads (default 2)")
         jflag(sp)
 
@@ -211,11 +213,11 @@ def register(sub: argparse._SubParsersAction, parser_class: type[argparse.Argume
     gen.add_argument("--n", type=int, default=30, help="demos to make (default 30)")
     gen.add_argument("--region", default="train", choices=sorted(REGIONS), help="target region (default train)")
     gen.add_argument("-o", "--output", required=True, metavar="OUT.h5")
-    expert_args(gen, ExpertConfig.iterations, ExpertConfig.population)
+    expert_args(gen, ExpertConfig.iterations, ExpertConfig.population, 0)  # a failed target is skipped anyway
     gen.set_defaults(func=_cmd_generate)
 
     c = sub.add_parser("coverage", help="share of uniform R_val targets the expert grasps (the policy's upper bound)")
     c.add_argument("--n", type=int, default=200, help="uniform targets (default 200)")
     c.add_argument("-o", "--output", required=True, metavar="DIR")
-    expert_args(c, ExpertConfig.iterations, ExpertConfig.population)
+    expert_args(c, ExpertConfig.iterations, ExpertConfig.population, ExpertConfig.restarts)
     c.set_defaults(func=_cmd_coverage)

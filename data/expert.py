@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -114,6 +114,7 @@ class ExpertConfig:
         min_std: Floor on the standard deviation, keeps exploring.
         keep: Weight of the old mean/std in the update (0.2 → mostly the elites).
         verify_top: Enclosing candidates re-checked per iteration with the caging test.
+        restarts: Fresh CEM runs (new seed, no starting vectors) when a run found no enclosing grasp.
         stop_when_caged: Stop at the first iteration that yields a caged grasp (coverage runs);
             otherwise spend the whole budget and keep the best-scoring caged one (demos).
         seed: Seeds the sampling; the search is deterministic given it.
@@ -126,14 +127,15 @@ class ExpertConfig:
     min_std: float = 0.04
     keep: float = 0.2
     verify_top: int = 3
+    restarts: int = 1
     stop_when_caged: bool = True
     seed: int = 0
 
     def __post_init__(self) -> None:
         if self.iterations < 1 or self.population < 2 or not (1 <= self.elites <= self.population):
             raise ValueError("ExpertConfig needs iterations >= 1, population >= 2 and 1 <= elites <= population")
-        if not (0 < self.init_std and 0 < self.min_std and 0 <= self.keep < 1 and self.verify_top >= 1):
-            raise ValueError("ExpertConfig needs positive stds, 0 <= keep < 1 and verify_top >= 1")
+        if not (0 < self.init_std and 0 < self.min_std and 0 <= self.keep < 1 and self.verify_top >= 1 and self.restarts >= 0):
+            raise ValueError("ExpertConfig needs positive stds, 0 <= keep < 1, verify_top >= 1 and restarts >= 0")
 
 
 @dataclass(frozen=True)
@@ -228,11 +230,32 @@ class Expert:
         """
         ec = self.ecfg
         target = self.cfg.workspace.validate(target)
-        rng = np.random.default_rng(ec.seed if seed is None else seed)
+        base_seed = ec.seed if seed is None else seed
         seeds = hand_seeds(self.cfg.f_max_n)
         if warm is not None and len(warm):
             seeds = np.vstack([np.asarray(warm, dtype=float).reshape(-1, N_PARAMS), seeds])
-        seeds = seeds[: ec.population]
+        res = self._search(target, obj, seeds[: ec.population], np.random.default_rng(base_seed), progress)
+        for r in range(1, ec.restarts + 1):
+            if res.success:
+                break
+            # A fresh search from a new seed: successes are often needles that one population misses.
+            alt = self._search(target, obj, np.empty((0, N_PARAMS)), np.random.default_rng([base_seed, r]), progress)
+            better = (alt.result.caged, alt.result.enclosed, alt.best_scores[-1]) > (
+                res.result.caged, res.result.enclosed, res.best_scores[-1])
+            keep = alt if better else res
+            res = replace(keep, rollouts=res.rollouts + alt.rollouts, best_scores=res.best_scores + alt.best_scores)
+        return res
+
+    def _search(
+        self,
+        target: tuple[float, float],
+        obj: ObjectSpec,
+        seeds: np.ndarray,
+        rng: np.random.Generator,
+        progress: Callable[[int], None] | None,
+    ) -> ExpertResult:
+        """One CEM run (ExpertConfig.iterations), starting with ``seeds`` in its first population."""
+        ec = self.ecfg
         mean, std = np.full(N_PARAMS, 0.5), np.full(N_PARAMS, ec.init_std)
         elite_u = np.empty((0, N_PARAMS))
         elite_s = np.empty(0)

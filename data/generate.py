@@ -66,7 +66,7 @@ def generate_demos(
         raise GenerateError(f"n must be at least 1, got {n}")
     # Demos get the full search budget: the best-scoring wrap is a cleaner training target than
     # the first one that happens to cage.
-    expert = Expert(cfg, expert_cfg or ExpertConfig(seed=seed, stop_when_caged=False), BatchRunner(cfg, n_threads=n_threads))
+    expert = Expert(cfg, expert_cfg or ExpertConfig(seed=seed, stop_when_caged=False, restarts=0), BatchRunner(cfg, n_threads=n_threads))
     env = Env(cfg)
     lib = SolutionLibrary()
     targets = region.sample(MAX_ATTEMPTS_PER_DEMO * n, seed=seed)

@@ -113,3 +113,12 @@ def test_library_offers_nearest_mirrored_solutions():
 def test_bad_expert_config_is_refused():
     with pytest.raises(ValueError, match="elites"):
         ExpertConfig(population=4, elites=8)
+
+
+def test_a_failed_search_gets_a_fresh_restart():
+    """Behind the base plane nothing encloses with a tiny budget: the restart runs and is counted."""
+    target = (-0.17, -0.05)
+    once = Expert(expert_cfg=ExpertConfig(iterations=1, population=4, elites=2, restarts=0)).solve(target)
+    twice = Expert(expert_cfg=ExpertConfig(iterations=1, population=4, elites=2, restarts=1)).solve(target)
+    assert not once.success and len(once.best_scores) == 1
+    assert len(twice.best_scores) == 2 and twice.rollouts >= once.rollouts + 4

@@ -1,0 +1,182 @@
+"""CLI subcommands for policies: ``train``, ``eval`` and ``sample``."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from tqdm import tqdm
+
+from data import dataset
+from data.region import REGIONS, region
+from policy.evaluate import evaluate, execute, force_band_plot
+from policy.policy import PolicyError, load
+from policy.train import MODELS, Progress, TrainConfig, Trainer, TrainError
+from sim import ObjectSpec
+
+
+class PolicyUsageError(Exception):
+    """Bad input to a policy command: one stderr line, exit code 2."""
+
+
+ERRORS = (PolicyError, TrainError, PolicyUsageError)
+
+
+def _emit(payload: dict[str, Any], as_json: bool, lines: list[str]) -> None:
+    print(json.dumps(payload) if as_json else "\n".join(lines))
+
+
+def _check_range(value: int, lo: int, hi: int, flag: str) -> None:
+    if not lo <= value <= hi:
+        raise PolicyUsageError(f"{flag} must be in {lo}..{hi}, got {value}")
+
+
+# -- library functions -------------------------------------------------------------------------
+def run_train(data: str | Path | None, cfg: TrainConfig, out: str | Path, resume: str | Path | None = None,
+              show_progress: bool = True) -> dict[str, Any]:
+    """Train (or resume) and return a summary with the checkpoint paths."""
+    trainer = Trainer(data or dataset.DEFAULT_DATASET, cfg, out)
+    if resume is not None:
+        trainer.resume(resume)
+    bar = tqdm(total=cfg.iters, initial=trainer.state.step, desc=f"train {cfg.model}", unit="it",
+               dynamic_ncols=True, disable=not show_progress)
+
+    def on_progress(p: Progress) -> None:
+        bar.update(p.step - bar.n)
+        post = {"loss": f"{p.loss:.4f}"}
+        if trainer.state.history:
+            post["val"] = f"{trainer.state.history[-1]['val']:.4f}"
+        bar.set_postfix(post)
+
+    with bar:
+        st = trainer.run(on_progress)
+    return {
+        "model": cfg.model, "kind": cfg.kind, "params": trainer.policy().num_params(), "iters": st.step,
+        "best_val": st.best_val, "best_step": st.best_step, "wall_s": round(st.wall_s, 1),
+        "n_train_demos": trainer.n_train, "n_valid_demos": trainer.n_valid,
+        "best": str(Path(out) / "best.pt"), "last": str(Path(out) / "last.pt"), "history": st.history,
+    }
+
+
+def run_sample(ckpt: str | Path, target: tuple[float, float], n: int = 100, steps: int = 30, seed: int = 0,
+               out: str | Path | None = None, execute_them: bool = True) -> dict[str, Any]:
+    """Sample n sequences at one target; optionally execute them all and plot the distribution."""
+    pol = load(ckpt)
+    target = pol.sim_config.workspace.validate(target)
+    targets = np.repeat(np.array([target]), n, axis=0)
+    s = pol.sample(targets, steps=steps, seed=seed)
+    payload: dict[str, Any] = {
+        "target": list(target), "n": n, "steps": s.steps, "seed": seed,
+        "forces": np.round(s.forces, 4).tolist(), "durations": np.round(s.durations, 4).tolist(),
+    }
+    grasped = None
+    if execute_them:
+        results = execute(pol, targets, s)
+        grasped = np.array([r.enclosed for r in results])
+        payload["grasped"] = int(grasped.sum())
+        payload["caged"] = int(sum(r.caged for r in results))
+    if out is not None:
+        title = (f"{n} samples at ({target[0]:.3f}, {target[1]:.3f}) m, {s.steps} steps"
+                 + (f": {payload['grasped']}/{n} grasp" if grasped is not None else ""))
+        payload["png"] = str(force_band_plot(s, out, title, grasped))
+    return payload
+
+
+# -- handlers ----------------------------------------------------------------------------------
+def _cmd_train(a: argparse.Namespace) -> None:
+    try:
+        cfg = TrainConfig(model=a.model, iters=a.iters, batch=a.batch, lr=a.lr, seed=a.seed, tau=a.tau, patch=a.patch,
+                          val_every=a.val_every, mirror=not a.no_mirror, max_demos=a.max_demos)
+    except ValueError as e:
+        raise PolicyUsageError(str(e)) from None
+    res = run_train(a.data, cfg, a.output, a.resume, show_progress=not a.json)
+    _emit(res, a.json, [
+        f"trained {res['model']} ({res['params']:,} parameters) for {res['iters']} iterations in {res['wall_s']:.0f} s "
+        f"on {res['n_train_demos']} demos",
+        f"best validation MSE {res['best_val']:.4f} at step {res['best_step']}: {res['best']}",
+    ])
+
+
+def _cmd_eval(a: argparse.Namespace) -> None:
+    _check_range(a.n, 1, 100_000, "--n")
+    _check_range(a.steps, 1, 1000, "--steps")
+    pol = load(a.policy)
+    bar = tqdm(total=a.n, desc="rollouts", unit="trial", dynamic_ncols=True, disable=a.json)
+    with bar:
+        s = evaluate(pol, a.n, a.seed, a.steps, region(a.region), ObjectSpec.parse(a.object), a.time_scale,
+                     out_dir=a.output, progress=bar.update)
+    lo, hi = s["ci95"]
+    tr = s["training_region"]
+    lines = [
+        f"{s['policy']} policy, {s['steps']} Euler steps: {100 * s['success_rate']:.1f} % grasped "
+        f"(95 % CI {100 * lo:.1f}–{100 * hi:.1f} %) over {s['n']} uniform targets in '{s['region']}'",
+        f"  caged {100 * s['caged']['success_rate']:.1f} %; inside the training region "
+        + (f"{100 * tr['success_rate']:.1f} % of {tr['n']}" if tr["n"] else "no targets"),
+        f"  sampling {s['sample_s']:.1f} s, simulation {s['simulate_s']:.1f} s",
+    ]
+    if a.output:
+        lines.append(f"  wrote {a.output}/eval.json and eval.png")
+    _emit(s, a.json, lines)
+
+
+def _cmd_sample(a: argparse.Namespace) -> None:
+    _check_range(a.n, 1, 10_000, "--n")
+    _check_range(a.steps, 1, 1000, "--steps")
+    res = run_sample(a.policy, (a.target[0], a.target[1]), a.n, a.steps, a.seed, a.output, not a.no_execute)
+    lines = [f"{res['n']} sequences at ({res['target'][0]:.3f}, {res['target'][1]:.3f}) m, {res['steps']} steps; "
+             f"durations {min(res['durations']):.2f}–{max(res['durations']):.2f} s"]
+    if "grasped" in res:
+        lines.append(f"  {res['grasped']}/{res['n']} grasp (enclosed), {res['caged']} caged")
+    if "png" in res:
+        lines.append(f"  wrote {res['png']}")
+    _emit(res, a.json, lines)
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    """Add the policy subcommands to the ``spiroflow`` parser."""
+
+    def jflag(sp: argparse.ArgumentParser) -> None:
+        sp.add_argument("--json", action="store_true", help="print one JSON object as the last line of stdout")
+
+    t = sub.add_parser("train", help="train a flow policy or a baseline on a demo dataset")
+    t.add_argument("--data", help="dataset .h5 (default: the shipped 30-demo dataset)")
+    t.add_argument("--model", default="light", choices=MODELS, help="flow sizes light|paper, or a baseline (default light)")
+    t.add_argument("--iters", type=int, default=TrainConfig.iters, help=f"optimiser steps (default {TrainConfig.iters})")
+    t.add_argument("--batch", type=int, default=TrainConfig.batch)
+    t.add_argument("--lr", type=float, default=TrainConfig.lr, help="Adam learning rate (paper 1e-4)")
+    t.add_argument("--seed", type=int, default=0)
+    t.add_argument("--tau", default="uniform", help="flow-time sampler: uniform|beta|logit_normal")
+    t.add_argument("--patch", type=int, default=1, help="timesteps per DiT token (1 = the paper)")
+    t.add_argument("--val-every", type=int, default=TrainConfig.val_every)
+    t.add_argument("--max-demos", type=int, default=0, help="use only the first K training demos (0 = all)")
+    t.add_argument("--no-mirror", action="store_true", help="do not add mirrored demos")
+    t.add_argument("--resume", metavar="LAST.pt", help="continue a run exactly from its last.pt")
+    t.add_argument("-o", "--output", required=True, metavar="DIR")
+    jflag(t)
+    t.set_defaults(func=_cmd_train)
+
+    e = sub.add_parser("eval", help="success rate over uniform targets, one open-loop execution each")
+    e.add_argument("--policy", required=True, metavar="CKPT")
+    e.add_argument("--n", type=int, default=1000)
+    e.add_argument("--seed", type=int, default=0)
+    e.add_argument("--steps", type=int, default=30, help="Euler steps (default 30)")
+    e.add_argument("--region", default="all", choices=sorted(REGIONS))
+    e.add_argument("--object", default="cylinder:0.03", metavar="SHAPE:SIZE")
+    e.add_argument("--time-scale", type=float, default=1.0)
+    e.add_argument("-o", "--output", metavar="DIR", help="write eval.json and eval.png here")
+    jflag(e)
+    e.set_defaults(func=_cmd_eval)
+
+    s = sub.add_parser("sample", help="sample force sequences at one target, plot them and count grasps")
+    s.add_argument("--policy", required=True, metavar="CKPT")
+    s.add_argument("--target", nargs=2, type=float, required=True, metavar=("X", "Z"))
+    s.add_argument("--n", type=int, default=100)
+    s.add_argument("--steps", type=int, default=30)
+    s.add_argument("--seed", type=int, default=0)
+    s.add_argument("--no-execute", action="store_true", help="only sample, do not simulate")
+    s.add_argument("-o", "--output", metavar="FILE.png", help="force-distribution plot")
+    jflag(s)
+    s.set_defaults(func=_cmd_sample)

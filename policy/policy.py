@@ -1,0 +1,203 @@
+"""A trained policy: network + normalisation + kind, with seeded batched sampling and checkpoints.
+
+Kinds: 'flow' (the rectified-flow DiT), the regressors 'mlp' | 'cnn' | 'transformer', and 'nearest'
+(replays the demo whose target is closest). Every kind answers :meth:`Policy.sample` the same way,
+so evaluation, the CLI and the app treat them alike.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from data.curves import ForceCurve, fit
+from policy.baselines import REGRESSORS, RegressorConfig, make_regressor
+from policy.data import Normalizer
+from policy.dit import DiTConfig, VelocityDiT
+from policy.flow import euler_grid, euler_sample
+from sim.config import SimConfig
+
+KINDS = ("flow", *REGRESSORS, "nearest")
+CHECKPOINT_FORMAT = "spiroflow-policy"
+CHECKPOINT_VERSION = 1
+SAMPLE_CHUNK = 256
+"""Sequences per forward pass when sampling many (bounds memory for 1000-target evaluations)."""
+
+
+class PolicyError(ValueError):
+    """A checkpoint that is not a spiroflow policy, or of another model, or bad sampling input."""
+
+
+@dataclass(frozen=True)
+class Samples:
+    """Sampled action sequences.
+
+    Attributes:
+        forces: (M, N, 2) tendon tensions [N], within [0, F_max].
+        durations: (M,) execution durations T [s].
+        seed: The sampling seed.
+        steps: Euler steps (flow only; 0 for deterministic kinds).
+    """
+
+    forces: np.ndarray
+    durations: np.ndarray
+    seed: int
+    steps: int
+
+    def curve(self, i: int, f_max_n: float) -> ForceCurve:
+        """I(Û1) of sample i: the continuous force function to execute."""
+        return fit(None, self.forces[i], float(self.durations[i]), f_max_n)
+
+
+class Policy:
+    """A policy ready to sample.
+
+    Args:
+        kind: One of KINDS.
+        net: The network (None for 'nearest').
+        model_config: DiTConfig or RegressorConfig as a dict (None for 'nearest').
+        norm: The normalisation fitted on the training data.
+        sim_config: The simulator configuration the demos came from.
+        memory: For 'nearest': physical (targets (k, 2), actions (k, N, 3)).
+        meta: Anything else recorded with the checkpoint (training config, step, validation).
+    """
+
+    def __init__(
+        self,
+        kind: str,
+        net: torch.nn.Module | None,
+        model_config: dict | None,
+        norm: Normalizer,
+        sim_config: SimConfig,
+        memory: tuple[np.ndarray, np.ndarray] | None = None,
+        meta: dict | None = None,
+    ) -> None:
+        if kind not in KINDS:
+            raise PolicyError(f"unknown policy kind {kind!r}; choose one of {', '.join(KINDS)}")
+        self.kind = kind
+        self.net = net.eval() if net is not None else None
+        self.model_config = model_config
+        self.norm = norm
+        self.sim_config = sim_config
+        self.memory = memory
+        self.meta = meta or {}
+
+    @property
+    def f_max_n(self) -> float:
+        return self.sim_config.f_max_n
+
+    def num_params(self) -> int:
+        return 0 if self.net is None else sum(p.numel() for p in self.net.parameters())
+
+    # -- sampling ----------------------------------------------------------------------------------
+    def sample(self, targets: np.ndarray, steps: int = 30, seed: int = 0) -> Samples:
+        """One action sequence per target row.
+
+        Args:
+            targets: (M, 2) [m]; repeat a row to draw several samples for one target.
+            steps: Euler steps (flow); ignored by deterministic kinds.
+            seed: Seeds the starting noise: the same seed and targets give the same samples,
+                however they are chunked.
+        """
+        o = np.asarray(targets, dtype=float).reshape(-1, 2)
+        if not np.all(np.isfinite(o)):
+            raise PolicyError("targets must be finite (x, z) pairs in m")
+        if self.kind == "nearest":
+            assert self.memory is not None
+            mt, ma = self.memory
+            idx = np.argmin(((o[:, None, :] - mt[None]) ** 2).sum(-1), axis=1)
+            acts = ma[idx]
+            forces = np.clip(acts[..., :2], 0.0, self.f_max_n)
+            return Samples(forces, np.maximum(acts[..., 2].mean(-1), 0.2), seed, 0)
+        assert self.net is not None
+        cond = torch.as_tensor(self.norm.targets(o), dtype=torch.float32)  # (M, 2)
+        if self.kind == "flow":
+            if not (isinstance(steps, int) and 1 <= steps <= 1000):
+                raise PolicyError(f"steps must be an integer in 1..1000, got {steps!r}")
+            cfg = self.net.cfg
+            gen = torch.Generator().manual_seed(int(seed))
+            noise = torch.randn((len(o), cfg.n_steps, cfg.channels), generator=gen)  # (M, N, C)
+            taus = euler_grid(steps)
+            out = []
+            for c0 in range(0, len(o), SAMPLE_CHUNK):
+                c, u0 = cond[c0 : c0 + SAMPLE_CHUNK], noise[c0 : c0 + SAMPLE_CHUNK]
+                prep = self.net.prepare(c, taus)
+                out.append(euler_sample(lambda u, k, prep=prep: self.net.velocity_at(u, k, prep), u0, steps))
+            a = torch.cat(out).numpy()
+        else:
+            with torch.no_grad():
+                a = torch.cat([self.net(cond[c0 : c0 + SAMPLE_CHUNK]) for c0 in range(0, len(o), SAMPLE_CHUNK)]).numpy()
+            steps = 0
+        forces, durations = self.norm.unactions(a)
+        return Samples(forces, durations, int(seed), int(steps))
+
+    # -- checkpoints -----------------------------------------------------------------------------
+    def checkpoint(self, extra: dict | None = None) -> dict[str, Any]:
+        """A plain dict that ``torch.load(weights_only=True)`` reads (tensors, numbers, strings, lists)."""
+        d: dict[str, Any] = {
+            "format": CHECKPOINT_FORMAT, "version": CHECKPOINT_VERSION, "kind": self.kind,
+            "model_config": self.model_config, "normalizer": self.norm.to_dict(),
+            "sim_config": self.sim_config.to_dict(), "meta": self.meta,
+            "state_dict": None if self.net is None else {k: v.detach().clone() for k, v in self.net.state_dict().items()},
+        }
+        if self.memory is not None:
+            d["memory"] = {"targets": torch.as_tensor(self.memory[0]), "actions": torch.as_tensor(self.memory[1])}
+        if extra:
+            d.update(extra)
+        return d
+
+    def save(self, path: str | Path, extra: dict | None = None) -> Path:
+        """Write the checkpoint atomically (temp file + rename)."""
+        path = Path(path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_name(f".{path.name}.partial")
+        torch.save(self.checkpoint(extra), tmp)
+        tmp.replace(path)
+        return path
+
+    @classmethod
+    def from_checkpoint(cls, ck: dict[str, Any]) -> Policy:
+        if not isinstance(ck, dict) or ck.get("format") != CHECKPOINT_FORMAT:
+            raise PolicyError("not a spiroflow policy checkpoint")
+        if int(ck.get("version", 0)) > CHECKPOINT_VERSION:
+            raise PolicyError(f"checkpoint version {ck.get('version')} is newer than this spiroflow")
+        kind = ck["kind"]
+        norm = Normalizer.from_dict(ck["normalizer"])
+        sim_cfg = SimConfig.from_dict(ck["sim_config"])
+        net = build_net(kind, ck["model_config"])
+        if net is not None:
+            try:
+                net.load_state_dict(ck["state_dict"])
+            except RuntimeError as e:
+                raise PolicyError(f"checkpoint weights do not fit a {kind} model of its config: {str(e)[:200]}") from None
+        memory = None
+        if "memory" in ck:
+            memory = (ck["memory"]["targets"].numpy(), ck["memory"]["actions"].numpy())
+        return cls(kind, net, ck["model_config"], norm, sim_cfg, memory, ck.get("meta", {}))
+
+
+def build_net(kind: str, model_config: dict | None) -> torch.nn.Module | None:
+    """A fresh network of ``kind`` from its config dict."""
+    if kind == "flow":
+        return VelocityDiT(DiTConfig(**model_config))
+    if kind in REGRESSORS:
+        return make_regressor(RegressorConfig(**model_config))
+    if kind == "nearest":
+        return None
+    raise PolicyError(f"unknown policy kind {kind!r}; choose one of {', '.join(KINDS)}")
+
+
+def load(path: str | Path) -> Policy:
+    """Load a policy checkpoint (``torch.load(weights_only=True)``: no code runs from the file)."""
+    path = Path(path)
+    if not path.is_file():
+        raise PolicyError(f"{path}: no such checkpoint file")
+    try:
+        ck = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as e:  # noqa: BLE001 — torch raises many types for a non-checkpoint file
+        raise PolicyError(f"{path}: not a readable policy checkpoint ({type(e).__name__})") from None
+    return Policy.from_checkpoint(ck)

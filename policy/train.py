@@ -1,0 +1,284 @@
+"""Training: Adam at 1e-4 (paper), EMA weights, seeded validation on held-out demos, exact resume.
+
+Checkpoints in the output folder (plain dicts, ``torch.load(weights_only=True)``):
+``last.pt`` (EMA weights + the full training state for ``--resume``), ``best.pt`` (the EMA weights
+with the best validation score so far) and ``log.json`` (loss and validation history).
+"""
+
+from __future__ import annotations
+
+import copy
+import json
+import math
+import time
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from data import dataset
+from data.dataset import DatasetError
+from policy.baselines import REGRESSORS, RegressorConfig
+from policy.data import Normalizer, build_set, demo_actions
+from policy.dit import SIZES
+from policy.flow import TAU_SAMPLERS, flow_loss
+from policy.policy import KINDS, Policy, build_net
+
+MODELS = (*SIZES, *REGRESSORS, "nearest")
+"""What ``spiroflow train --model`` accepts: the flow sizes, the regressors, nearest-demo replay."""
+MIN_DEMOS = 2
+
+
+class TrainError(ValueError):
+    """Bad training input: unusable dataset, too few demos, an incompatible checkpoint."""
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """Training settings; defaults suit 2 CPU cores (the paper: Adam 1e-4, 50 k iterations on a GPU).
+
+    Attributes:
+        model: 'light' | 'paper' (flow DiT sizes), 'mlp' | 'cnn' | 'transformer', or 'nearest'.
+        iters: Optimiser steps.
+        batch: Sequences per step.
+        lr: Adam learning rate (paper: 1e-4).
+        seed: Seeds initialisation, batches, noise and τ.
+        tau: Flow-time sampler ('uniform' as the paper, 'beta', 'logit_normal').
+        ema: EMA decay of the weights that are validated and saved.
+        mirror: Add the mirror image of every demo ((x, z) → (−x, z), tendons swapped: an exact
+            symmetry of the arm).
+        patch: Temporal patch of the DiT (1 = the paper's per-timestep tokens).
+        val_every: Validate and checkpoint every this many steps (and at the end).
+        val_samples: Seeded samples per held-out demo for the flow's validation.
+        val_steps: Euler steps for validation sampling.
+        grad_clip: Gradient-norm clip.
+        max_demos: Use only the first this many training demos (0 = all), e.g. 10 for the paper's table.
+    """
+
+    model: str = "light"
+    iters: int = 3000
+    batch: int = 64
+    lr: float = 1e-4
+    seed: int = 0
+    tau: str = "uniform"
+    ema: float = 0.995
+    mirror: bool = True
+    patch: int = 1
+    val_every: int = 250
+    val_samples: int = 4
+    val_steps: int = 10
+    grad_clip: float = 1.0
+    max_demos: int = 0
+
+    def __post_init__(self) -> None:
+        if self.model not in MODELS:
+            raise TrainError(f"unknown model {self.model!r}; choose one of {', '.join(MODELS)}")
+        if self.tau not in TAU_SAMPLERS:
+            raise TrainError(f"unknown tau sampler {self.tau!r}; choose one of {', '.join(TAU_SAMPLERS)}")
+        if self.iters < 0 or self.batch < 1 or not (self.lr > 0) or not (0 <= self.ema < 1) or self.val_every < 1:
+            raise TrainError("need iters >= 0, batch >= 1, lr > 0, 0 <= ema < 1 and val_every >= 1")
+
+    @property
+    def kind(self) -> str:
+        return "flow" if self.model in SIZES else self.model
+
+    def model_config(self) -> dict | None:
+        if self.kind == "flow":
+            return replace(SIZES[self.model], patch=self.patch).to_dict()
+        if self.kind in REGRESSORS:
+            return RegressorConfig(kind=self.kind).to_dict()
+        return None
+
+
+@dataclass
+class TrainState:
+    """Everything that changes while training; saved in ``last.pt`` so a resume continues exactly."""
+
+    step: int = 0
+    best_val: float = math.inf
+    best_step: int = -1
+    history: list[dict[str, float]] = field(default_factory=list)
+    wall_s: float = 0.0
+
+
+@dataclass(frozen=True)
+class Progress:
+    """One training report: step, total, training loss (EMA-smoothed) and the latest validation."""
+
+    step: int
+    total: int
+    loss: float
+    val: float | None
+    elapsed_s: float
+
+
+def load_demos(path: str | Path, max_demos: int = 0) -> tuple[dataset.Dataset, list, list]:
+    """(dataset, train demos, held-out demos); the 'valid' mask is held out, or 10 % when it is empty."""
+    try:
+        ds = dataset.read(path)
+    except DatasetError as e:
+        raise TrainError(f"cannot train on {path}: {e}") from None
+    if len(ds) < MIN_DEMOS:
+        raise TrainError(f"{path} has {len(ds)} demos; training needs at least {MIN_DEMOS}")
+    valid_names = set(ds.masks.get("valid", ()))
+    if not valid_names and len(ds) >= 5:
+        perm = np.random.default_rng(0).permutation(len(ds))
+        valid_names = {ds.demos[i].name for i in perm[: max(1, len(ds) // 10)]}
+    train = [d for d in ds.demos if d.name not in valid_names]
+    valid = [d for d in ds.demos if d.name in valid_names] or train[:1]
+    if max_demos:
+        train = train[:max_demos]
+    if len(train) < MIN_DEMOS - 1:
+        raise TrainError(f"{path} leaves {len(train)} training demos after holding out {len(valid)}")
+    return ds, train, valid
+
+
+class Trainer:
+    """Owns the network, its EMA copy, the optimiser and the RNG of one training run."""
+
+    def __init__(self, data_path: str | Path, cfg: TrainConfig, out_dir: str | Path) -> None:
+        self.cfg = cfg
+        self.data_path = str(data_path)
+        self.out = Path(out_dir)
+        self.ds, train, valid = load_demos(data_path, cfg.max_demos)
+        f_max = self.ds.cfg.f_max_n
+        acts, tgts = demo_actions(train, f_max), np.array([d.target for d in train])
+        self.norm = Normalizer.fit(acts, self.ds.cfg.workspace, f_max)
+        self.train_set = build_set(acts, tgts, self.norm, cfg.mirror)
+        self.valid_set = build_set(demo_actions(valid, f_max), np.array([d.target for d in valid]), self.norm, False)
+        self.n_train, self.n_valid = len(train), len(valid)
+        self.memory = (np.concatenate([tgts, tgts * [-1, 1]]) if cfg.mirror else tgts,
+                       np.concatenate([acts, acts[..., [1, 0, 2]]]) if cfg.mirror else acts)
+        torch.manual_seed(cfg.seed)
+        self.gen = torch.Generator().manual_seed(cfg.seed)
+        self.net = build_net(cfg.kind, cfg.model_config())
+        self.ema = copy.deepcopy(self.net) if self.net is not None else None
+        self.opt = torch.optim.Adam(self.net.parameters(), lr=cfg.lr) if self.net is not None else None
+        self.state = TrainState()
+        self.smooth_loss = math.nan
+
+    # -- policy views --------------------------------------------------------------------------
+    def policy(self, ema: bool = True) -> Policy:
+        net = self.ema if ema else self.net
+        meta = {"train_config": asdict(self.cfg), "dataset": self.data_path, "step": self.state.step,
+                "best_val": self.state.best_val, "best_step": self.state.best_step,
+                "n_train_demos": self.n_train, "n_valid_demos": self.n_valid}
+        memory = self.memory if self.cfg.kind == "nearest" else None
+        return Policy(self.cfg.kind, copy.deepcopy(net) if net is not None else None, self.cfg.model_config(),
+                      self.norm, self.ds.cfg, memory, meta)
+
+    # -- one step ----------------------------------------------------------------------------------
+    def _loss(self, batch_idx: torch.Tensor) -> torch.Tensor:
+        u1 = self.train_set.actions[batch_idx]  # (B, N, 3)
+        cond = self.train_set.targets[batch_idx]  # (B, 2)
+        if self.cfg.kind == "flow":
+            return flow_loss(lambda u, tau: self.net(u, tau, cond), u1, self.cfg.tau, self.gen)
+        return torch.mean((self.net(cond) - u1) ** 2)
+
+    def step(self) -> float:
+        idx = torch.randint(len(self.train_set), (self.cfg.batch,), generator=self.gen)
+        self.net.train()
+        loss = self._loss(idx)
+        self.opt.zero_grad(set_to_none=True)
+        loss.backward()
+        torch.nn.utils.clip_grad_norm_(self.net.parameters(), self.cfg.grad_clip)
+        self.opt.step()
+        with torch.no_grad():
+            for pe, p in zip(self.ema.parameters(), self.net.parameters(), strict=True):
+                pe.lerp_(p, 1.0 - self.cfg.ema)
+        self.state.step += 1
+        v = float(loss.detach())
+        self.smooth_loss = v if math.isnan(self.smooth_loss) else 0.95 * self.smooth_loss + 0.05 * v
+        return v
+
+    def validate(self) -> float:
+        """Held-out action MSE (normalised units) of seeded samples — deterministic, unlike the flow loss."""
+        pol = self.policy()
+        v = self.valid_set
+        k = self.cfg.val_samples if self.cfg.kind == "flow" else 1
+        tg = np.repeat(v.targets.numpy(), k, axis=0)
+        lo, hi = np.asarray(self.norm.target_lo), np.asarray(self.norm.target_hi)
+        targets = (tg + 1.0) * 0.5 * (hi - lo) + lo  # back to metres for Policy.sample
+        s = pol.sample(targets, steps=self.cfg.val_steps, seed=12345)
+        pred = np.concatenate([s.forces, np.repeat(s.durations[:, None, None], s.forces.shape[1], axis=1)], axis=-1)
+        truth = np.repeat(v.actions.numpy(), k, axis=0)
+        return float(np.mean((self.norm.actions(pred) - truth) ** 2))
+
+    # -- checkpoints --------------------------------------------------------------------------------
+    def _train_state(self) -> dict[str, Any]:
+        if self.net is None:
+            return {}
+        return {
+            "model": {k: v.clone() for k, v in self.net.state_dict().items()},
+            "optimizer": self.opt.state_dict(),
+            "rng": self.gen.get_state(),
+            "torch_rng": torch.get_rng_state(),
+            "state": {**asdict(self.state), "smooth_loss": self.smooth_loss},
+        }
+
+    def save(self, name: str, with_state: bool) -> Path:
+        return self.policy().save(self.out / name, {"train_state": self._train_state()} if with_state else None)
+
+    def resume(self, path: str | Path) -> None:
+        """Continue from a ``last.pt``: weights, EMA, optimiser, RNG and step counters."""
+        try:
+            ck = torch.load(path, map_location="cpu", weights_only=True)
+        except Exception as e:  # noqa: BLE001
+            raise TrainError(f"{path}: not a readable checkpoint ({type(e).__name__})") from None
+        if not isinstance(ck, dict) or ck.get("kind") not in KINDS:
+            raise TrainError(f"{path}: not a spiroflow policy checkpoint")
+        mine = {"kind": self.cfg.kind, "model_config": self.cfg.model_config()}
+        if ck["kind"] != mine["kind"] or ck["model_config"] != mine["model_config"]:
+            raise TrainError(f"{path} is a checkpoint of another model ({ck['kind']}); this run trains {self.cfg.model}")
+        ts = ck.get("train_state") or {}
+        if self.net is None or not ts:
+            raise TrainError(f"{path} holds no training state to resume (use a last.pt)")
+        self.net.load_state_dict(ts["model"])
+        self.ema.load_state_dict(ck["state_dict"])
+        self.opt.load_state_dict(ts["optimizer"])
+        self.gen.set_state(ts["rng"])
+        torch.set_rng_state(ts["torch_rng"])
+        st = dict(ts["state"])
+        self.smooth_loss = float(st.pop("smooth_loss"))
+        self.state = TrainState(**st)
+
+    # -- the loop ----------------------------------------------------------------------------------
+    def run(self, progress: Callable[[Progress], None] | None = None,
+            cancel: Callable[[], bool] | None = None) -> TrainState:
+        """Train to ``cfg.iters`` steps, validating and checkpointing every ``val_every``."""
+        self.out.mkdir(parents=True, exist_ok=True)
+        t0 = time.perf_counter() - self.state.wall_s
+        if self.net is None:  # nearest-demo replay: nothing to optimise
+            self.state.best_val = self.validate()
+            self.state.best_step = 0
+            self.save("best.pt", False)
+            self.save("last.pt", False)
+            self._log()
+            return self.state
+        while self.state.step < self.cfg.iters:
+            if cancel is not None and cancel():
+                break
+            self.step()
+            s = self.state.step
+            val = None
+            if s % self.cfg.val_every == 0 or s == self.cfg.iters:
+                val = self.validate()
+                self.state.history.append({"step": s, "loss": self.smooth_loss, "val": val})
+                self.state.wall_s = time.perf_counter() - t0
+                if val < self.state.best_val:
+                    self.state.best_val, self.state.best_step = val, s
+                    self.save("best.pt", False)
+                self.save("last.pt", True)
+                self._log()
+            if progress is not None:
+                progress(Progress(s, self.cfg.iters, self.smooth_loss, val, time.perf_counter() - t0))
+        self.state.wall_s = time.perf_counter() - t0
+        return self.state
+
+    def _log(self) -> None:
+        payload = {"config": asdict(self.cfg), "dataset": self.data_path, "params": self.policy().num_params(),
+                   "n_train_demos": self.n_train, "n_valid_demos": self.n_valid, **asdict(self.state)}
+        (self.out / "log.json").write_text(json.dumps(payload, indent=1, default=float))

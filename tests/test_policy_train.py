@@ -1,0 +1,136 @@
+"""Training, checkpoints, resume, sampling determinism and evaluation on the shipped dataset."""
+
+import json
+
+import numpy as np
+import pytest
+import torch
+
+from app import cli
+from data import dataset as D
+from policy.evaluate import evaluate
+from policy.policy import PolicyError, load
+from policy.train import TrainConfig, Trainer, TrainError
+
+DATA = D.DEFAULT_DATASET
+
+
+def _fast(**kw) -> TrainConfig:
+    """The light DiT with 8-step patches (10 tokens): quick enough for unit tests."""
+    base = {"model": "light", "patch": 8, "iters": 20, "batch": 16, "val_every": 10, "lr": 1e-3}
+    return TrainConfig(**{**base, **kw})
+
+
+def test_loss_falls_on_the_demos(tmp_path):
+    t = Trainer(DATA, _fast(), tmp_path)
+    losses = [t.step() for _ in range(150)]
+    assert np.mean(losses[-20:]) < 0.6 * np.mean(losses[:20])
+    assert t.n_train == 27 and t.n_valid == 3 and len(t.train_set) == 54  # mirrored copies added
+
+
+def test_regressor_loss_falls(tmp_path):
+    t = Trainer(DATA, TrainConfig(model="mlp", batch=16, lr=1e-3), tmp_path)
+    losses = [t.step() for _ in range(100)]
+    assert np.mean(losses[-10:]) < 0.8 * np.mean(losses[:10])
+
+
+def test_sampling_is_seeded_and_chunk_independent(tmp_path):
+    t = Trainer(DATA, _fast(), tmp_path)
+    for _ in range(5):
+        t.step()
+    pol = t.policy()
+    targets = np.repeat([[-0.15, 0.25]], 6, axis=0)
+    a, b = pol.sample(targets, steps=4, seed=7), pol.sample(targets, steps=4, seed=7)
+    np.testing.assert_array_equal(a.forces, b.forces)
+    assert not np.array_equal(a.forces, pol.sample(targets, steps=4, seed=8).forces)
+    assert a.forces.shape == (6, 80, 2) and a.durations.shape == (6,)
+    assert a.forces.min() >= 0 and a.forces.max() <= 15.0 and a.durations.min() >= 0.2
+    import policy.policy as P
+
+    old, P.SAMPLE_CHUNK = P.SAMPLE_CHUNK, 4
+    try:
+        np.testing.assert_allclose(pol.sample(targets, steps=4, seed=7).forces, a.forces, atol=1e-5)
+    finally:
+        P.SAMPLE_CHUNK = old
+
+
+def test_checkpoint_round_trip_and_weights_only(tmp_path):
+    t = Trainer(DATA, _fast(), tmp_path)
+    t.run()
+    ck = torch.load(tmp_path / "best.pt", weights_only=True)
+    assert ck["format"] == "spiroflow-policy" and ck["kind"] == "flow" and ck["meta"]["train_config"]["model"] == "light"
+    pol = load(tmp_path / "last.pt")
+    targets = np.array([[-0.2, 0.2], [0.15, 0.3]])
+    np.testing.assert_array_equal(pol.sample(targets, 5, 1).forces, t.policy().sample(targets, 5, 1).forces)
+    log = json.loads((tmp_path / "log.json").read_text())
+    assert [h["step"] for h in log["history"]] == [10, 20]
+
+
+def test_resume_continues_exactly(tmp_path):
+    straight = Trainer(DATA, _fast(iters=20), tmp_path / "a")
+    straight.run()
+    first = Trainer(DATA, _fast(iters=10), tmp_path / "b")
+    first.run()
+    resumed = Trainer(DATA, _fast(iters=20), tmp_path / "b")
+    resumed.resume(tmp_path / "b" / "last.pt")
+    assert resumed.state.step == 10
+    resumed.run()
+    for (k, v), (_, w) in zip(straight.ema.state_dict().items(), resumed.ema.state_dict().items(), strict=True):
+        assert torch.equal(v, w), k
+    assert straight.state.history == resumed.state.history
+
+
+def test_bad_training_inputs(tmp_path):
+    with pytest.raises(TrainError, match="unknown model"):
+        TrainConfig(model="huge")
+    other = Trainer(DATA, TrainConfig(model="mlp", iters=2, val_every=1), tmp_path / "mlp")
+    other.run()
+    t = Trainer(DATA, _fast(), tmp_path / "flow")
+    with pytest.raises(TrainError, match="checkpoint of another model"):
+        t.resume(tmp_path / "mlp" / "last.pt")
+    junk = tmp_path / "junk.pt"
+    junk.write_bytes(b"not a checkpoint")
+    with pytest.raises(PolicyError, match="not a readable policy checkpoint"):
+        load(junk)
+    one = tmp_path / "one.h5"
+    D.create(one, demos=D.read(DATA).demos[:1])
+    with pytest.raises(TrainError, match="at least 2"):
+        Trainer(one, _fast(), tmp_path / "x")
+    with pytest.raises(TrainError, match="not an HDF5 file"):
+        Trainer(junk, _fast(), tmp_path / "x")
+
+
+def test_evaluation_counts_match_the_trial_records(tmp_path):
+    t = Trainer(DATA, TrainConfig(model="nearest"), tmp_path)
+    t.run()
+    pol = load(tmp_path / "best.pt")
+    s = evaluate(pol, n=6, seed=3, out_dir=tmp_path / "ev")
+    assert s["n"] == len(s["trials"]) == 6
+    assert s["successes"] == sum(r["success"] for r in s["trials"])
+    assert s["success_rate"] == pytest.approx(s["successes"] / 6)
+    assert s["training_region"]["n"] == sum(r["in_training_region"] for r in s["trials"])
+    saved = json.loads((tmp_path / "ev" / "eval.json").read_text())
+    assert saved["successes"] == s["successes"] and (tmp_path / "ev" / "eval.png").stat().st_size > 10_000
+    # Nearest-demo replay at a demo's own target replays that demo: it grasps.
+    d = D.read(DATA).demos[0]
+    again = pol.sample(np.array([d.target]))
+    np.testing.assert_allclose(again.durations[0], d.duration_s, rtol=1e-6)
+
+
+def test_cli_train_eval_sample(tmp_path, capsys):
+    out = tmp_path / "run"
+    assert cli.main(["train", "--model", "mlp", "--iters", "20", "--val-every", "10", "-o", str(out), "--json"]) == 0
+    res = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert res["iters"] == 20 and res["kind"] == "mlp" and (out / "best.pt").exists()
+    assert cli.main(["eval", "--policy", str(out / "best.pt"), "--n", "4", "--json"]) == 0
+    ev = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert ev["n"] == 4 and 0 <= ev["success_rate"] <= 1
+    png = tmp_path / "band.png"
+    argv = ["sample", "--policy", str(out / "best.pt"), "--target", "-0.15", "0.25", "--n", "5", "-o", str(png), "--json"]
+    assert cli.main(argv) == 0
+    sm = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert np.asarray(sm["forces"]).shape == (5, 80, 2) and len(sm["durations"]) == 5 and 0 <= sm["grasped"] <= 5
+    assert png.read_bytes()[:4] == b"\x89PNG"
+    assert cli.main(["sample", "--policy", str(out / "best.pt"), "--target", "0.5", "0.5"]) == 2
+    assert "outside the workspace" in capsys.readouterr().err
+    assert cli.main(["eval", "--policy", str(tmp_path / "none.pt"), "--n", "3"]) == 2
