@@ -134,13 +134,18 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+def _policy_errors(command: str) -> tuple[type[Exception], ...]:
+    """Policy error types, only for policy commands (importing them loads torch)."""
+    return cli_policy.errors() if command in {"train", "eval", "sample"} else ()
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point: parse, dispatch, and turn bad input into one stderr line and exit code 2."""
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
         args.func(args)
-    except (SimError, UsageError, *cli_data.ERRORS, *cli_policy.ERRORS) as e:
+    except (SimError, UsageError, *cli_data.ERRORS, *_policy_errors(args.command)) as e:
         sys.stderr.write(f"spiroflow {args.command}: error: {e}\n")
         return EXIT_BAD_INPUT
     except OSError as e:

@@ -12,17 +12,24 @@ from tqdm import tqdm
 
 from data import dataset
 from data.region import REGIONS, region
-from policy.evaluate import evaluate, execute, force_band_plot
-from policy.policy import PolicyError, load
-from policy.train import MODELS, Progress, TrainConfig, Trainer, TrainError
 from sim import ObjectSpec
+
+# torch and the policy package load only when a policy command runs, so every other subcommand
+# (and --help) starts fast. MODELS mirrors policy.train.MODELS (a test checks they agree).
+MODELS = ("light", "paper", "mlp", "cnn", "transformer", "nearest")
+TRAIN_DEFAULTS = {"iters": 3000, "batch": 64, "lr": 1e-4, "val_every": 250}
 
 
 class PolicyUsageError(Exception):
     """Bad input to a policy command: one stderr line, exit code 2."""
 
 
-ERRORS = (PolicyError, TrainError, PolicyUsageError)
+def errors() -> tuple[type[Exception], ...]:
+    """The error types a policy command reports as one line (imports the policy package)."""
+    from policy.policy import PolicyError
+    from policy.train import TrainError
+
+    return (PolicyError, TrainError, PolicyUsageError)
 
 
 def _emit(payload: dict[str, Any], as_json: bool, lines: list[str]) -> None:
@@ -35,9 +42,11 @@ def _check_range(value: int, lo: int, hi: int, flag: str) -> None:
 
 
 # -- library functions -------------------------------------------------------------------------
-def run_train(data: str | Path | None, cfg: TrainConfig, out: str | Path, resume: str | Path | None = None,
+def run_train(data: str | Path | None, cfg: Any, out: str | Path, resume: str | Path | None = None,
               show_progress: bool = True) -> dict[str, Any]:
-    """Train (or resume) and return a summary with the checkpoint paths."""
+    """Train (or resume) with a ``policy.train.TrainConfig``; returns a summary with the checkpoint paths."""
+    from policy.train import Progress, Trainer
+
     trainer = Trainer(data or dataset.DEFAULT_DATASET, cfg, out)
     if resume is not None:
         trainer.resume(resume)
@@ -64,6 +73,9 @@ def run_train(data: str | Path | None, cfg: TrainConfig, out: str | Path, resume
 def run_sample(ckpt: str | Path, target: tuple[float, float], n: int = 100, steps: int = 30, seed: int = 0,
                out: str | Path | None = None, execute_them: bool = True) -> dict[str, Any]:
     """Sample n sequences at one target; optionally execute them all and plot the distribution."""
+    from policy.evaluate import execute, force_band_plot
+    from policy.policy import load
+
     pol = load(ckpt)
     target = pol.sim_config.workspace.validate(target)
     targets = np.repeat(np.array([target]), n, axis=0)
@@ -87,6 +99,8 @@ def run_sample(ckpt: str | Path, target: tuple[float, float], n: int = 100, step
 
 # -- handlers ----------------------------------------------------------------------------------
 def _cmd_train(a: argparse.Namespace) -> None:
+    from policy.train import TrainConfig
+
     try:
         cfg = TrainConfig(model=a.model, iters=a.iters, batch=a.batch, lr=a.lr, seed=a.seed, tau=a.tau, patch=a.patch,
                           val_every=a.val_every, mirror=not a.no_mirror, max_demos=a.max_demos)
@@ -103,6 +117,9 @@ def _cmd_train(a: argparse.Namespace) -> None:
 def _cmd_eval(a: argparse.Namespace) -> None:
     _check_range(a.n, 1, 100_000, "--n")
     _check_range(a.steps, 1, 1000, "--steps")
+    from policy.evaluate import evaluate
+    from policy.policy import load
+
     pol = load(a.policy)
     bar = tqdm(total=a.n, desc="rollouts", unit="trial", dynamic_ncols=True, disable=a.json)
     with bar:
@@ -144,13 +161,13 @@ def register(sub: argparse._SubParsersAction) -> None:
     t = sub.add_parser("train", help="train a flow policy or a baseline on a demo dataset")
     t.add_argument("--data", help="dataset .h5 (default: the shipped 30-demo dataset)")
     t.add_argument("--model", default="light", choices=MODELS, help="flow sizes light|paper, or a baseline (default light)")
-    t.add_argument("--iters", type=int, default=TrainConfig.iters, help=f"optimiser steps (default {TrainConfig.iters})")
-    t.add_argument("--batch", type=int, default=TrainConfig.batch)
-    t.add_argument("--lr", type=float, default=TrainConfig.lr, help="Adam learning rate (paper 1e-4)")
+    t.add_argument("--iters", type=int, default=TRAIN_DEFAULTS["iters"], help=f"optimiser steps (default {TRAIN_DEFAULTS['iters']})")
+    t.add_argument("--batch", type=int, default=TRAIN_DEFAULTS["batch"])
+    t.add_argument("--lr", type=float, default=TRAIN_DEFAULTS["lr"], help="Adam learning rate (paper 1e-4)")
     t.add_argument("--seed", type=int, default=0)
     t.add_argument("--tau", default="uniform", help="flow-time sampler: uniform|beta|logit_normal")
     t.add_argument("--patch", type=int, default=1, help="timesteps per DiT token (1 = the paper)")
-    t.add_argument("--val-every", type=int, default=TrainConfig.val_every)
+    t.add_argument("--val-every", type=int, default=TRAIN_DEFAULTS["val_every"])
     t.add_argument("--max-demos", type=int, default=0, help="use only the first K training demos (0 = all)")
     t.add_argument("--no-mirror", action="store_true", help="do not add mirrored demos")
     t.add_argument("--resume", metavar="LAST.pt", help="continue a run exactly from its last.pt")

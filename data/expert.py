@@ -115,6 +115,9 @@ class ExpertConfig:
         keep: Weight of the old mean/std in the update (0.2 → mostly the elites).
         verify_top: Enclosing candidates re-checked per iteration with the caging test.
         restarts: Fresh CEM runs (new seed, no starting vectors) when a run found no enclosing grasp.
+        anchor_std: Search std around a neighbour's solution (``solve(anchor=...)``).
+        anchor_weight: Score penalty per unit of u-space distance from that solution (a link of
+            contact is worth 1, so staying within ~0.2 of the neighbour costs < half a link).
         stop_when_caged: Stop at the first iteration that yields a caged grasp (coverage runs);
             otherwise spend the whole budget and keep the best-scoring caged one (demos).
         seed: Seeds the sampling; the search is deterministic given it.
@@ -128,6 +131,8 @@ class ExpertConfig:
     keep: float = 0.2
     verify_top: int = 3
     restarts: int = 1
+    anchor_std: float = 0.08
+    anchor_weight: float = 2.0
     stop_when_caged: bool = True
     seed: int = 0
 
@@ -215,6 +220,7 @@ class Expert:
         warm: np.ndarray | None = None,
         seed: int | None = None,
         progress: Callable[[int], None] | None = None,
+        anchor: np.ndarray | None = None,
     ) -> ExpertResult:
         """Search a grasping schedule for ``target``.
 
@@ -222,6 +228,10 @@ class Expert:
             target: (x, z) [m] inside R_val.
             obj: The object to grasp.
             warm: Extra starting vectors (k, 8), e.g. solutions of nearby targets; tried first.
+            anchor: A neighbour's solution (8,) to stay close to: the search first runs locally
+                around it (std ``anchor_std``, score − ``anchor_weight``·|u − anchor|), so
+                neighbouring demos use the same strategy and the target → schedule map stays
+                smooth enough to learn; it falls back to the global search if that finds nothing.
             seed: Overrides ``ExpertConfig.seed``.
             progress: Called with the number of rollouts just finished.
 
@@ -234,7 +244,13 @@ class Expert:
         seeds = hand_seeds(self.cfg.f_max_n)
         if warm is not None and len(warm):
             seeds = np.vstack([np.asarray(warm, dtype=float).reshape(-1, N_PARAMS), seeds])
-        res = self._search(target, obj, seeds[: ec.population], np.random.default_rng(base_seed), progress)
+        res = None
+        if anchor is not None:
+            a = np.clip(np.asarray(anchor, dtype=float).reshape(N_PARAMS), 0.0, 1.0)
+            res = self._search(target, obj, a[None], np.random.default_rng([base_seed, 0]), progress, anchor=a)
+        if res is None or not res.success:
+            glob = self._search(target, obj, seeds[: ec.population], np.random.default_rng(base_seed), progress)
+            res = glob if res is None else replace(glob, rollouts=glob.rollouts + res.rollouts)
         for r in range(1, ec.restarts + 1):
             if res.success:
                 break
@@ -253,10 +269,14 @@ class Expert:
         seeds: np.ndarray,
         rng: np.random.Generator,
         progress: Callable[[int], None] | None,
+        anchor: np.ndarray | None = None,
     ) -> ExpertResult:
-        """One CEM run (ExpertConfig.iterations), starting with ``seeds`` in its first population."""
+        """One CEM run (ExpertConfig.iterations), starting with ``seeds`` in its first population
+        (around ``anchor`` with a proximity penalty when one is given)."""
         ec = self.ecfg
         mean, std = np.full(N_PARAMS, 0.5), np.full(N_PARAMS, ec.init_std)
+        if anchor is not None:
+            mean, std = anchor.copy(), np.full(N_PARAMS, ec.anchor_std)
         elite_u = np.empty((0, N_PARAMS))
         elite_s = np.empty(0)
         best: tuple[int, float, np.ndarray, GraspResult] | None = None  # (rank, score, u, result)
@@ -271,6 +291,8 @@ class Expert:
             results = self.runner.run(self._trials(us, target, obj), check_cage=False, progress=progress)
             rollouts += len(us)
             scores = np.array([score(r) for r in results])
+            if anchor is not None:
+                scores = scores - ec.anchor_weight * np.linalg.norm(us - anchor, axis=1)
             # Elitist memory: elites come from this population and the previous elites.
             pool_u, pool_s = np.vstack([elite_u, us]), np.concatenate([elite_s, scores])
             order = np.argsort(-pool_s, kind="stable")[: ec.elites]

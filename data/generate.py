@@ -55,8 +55,9 @@ def generate_demos(
 ) -> GenerateSummary:
     """Write ``n`` successful expert demos at targets spread over ``region`` to a new dataset.
 
-    Targets come from a seeded low-discrepancy draw over the region; a target where the expert
-    fails is skipped (and reported) and the next one is tried. Each demo is appended as soon as it
+    Targets come from a seeded low-discrepancy draw over the region, visited along the band; each
+    is solved starting from its nearest solved neighbour (``Expert.solve(anchor=...)``). A target
+    where the expert fails is skipped (and reported) and the next one is tried. Each demo is appended as soon as it
     is found, so an interrupted run keeps what it made. The same seed gives the same dataset
     (apart from time stamps).
     """
@@ -69,7 +70,9 @@ def generate_demos(
     expert = Expert(cfg, expert_cfg or ExpertConfig(seed=seed, stop_when_caged=False, restarts=0), BatchRunner(cfg, n_threads=n_threads))
     env = Env(cfg)
     lib = SolutionLibrary()
-    targets = region.sample(MAX_ATTEMPTS_PER_DEMO * n, seed=seed)
+    drawn = region.sample(MAX_ATTEMPTS_PER_DEMO * n, seed=seed)
+    # The first n spread the region; the rest replace targets the expert fails at.
+    targets = np.vstack([_along_band(drawn[:n]), drawn[n:]])
     dataset.create(out, cfg)
     names: list[str] = []
     failed: list[tuple[float, float]] = []
@@ -80,7 +83,11 @@ def generate_demos(
             break
         attempts += 1
         target = (float(tgt[0]), float(tgt[1]))
-        res = expert.solve(target, obj, warm=lib.nearest(target), seed=seed * 100_003 + k)
+        near = lib.nearest(target, k=1)
+        # Continuation: each demo starts from its nearest solved neighbour and stays close to it,
+        # so the demos share one strategy and vary smoothly with the target (learnable), as a
+        # person's demos would; unrelated CEM optima 13 mm apart differed by > 5 N.
+        res = expert.solve(target, obj, seed=seed * 100_003 + k, anchor=near[0] if len(near) else None)
         rollouts += res.rollouts
         if res.success:
             lib.add(target, res.params)
@@ -97,6 +104,13 @@ def generate_demos(
         )
     dataset.split(out, VALID_RATIO, seed)
     return GenerateSummary(out, names, attempts, failed, rollouts, time.perf_counter() - t0)
+
+
+def _along_band(targets: np.ndarray) -> np.ndarray:
+    """Order targets by their mirrored angle from the rest axis (|atan2(x, z)|), then radius: a path
+    along the band, so every target after the first has a close solved neighbour."""
+    ang = np.abs(np.arctan2(targets[:, 0], targets[:, 1]))
+    return targets[np.lexsort((np.hypot(targets[:, 0], targets[:, 1]), ang))]
 
 
 def expert_coverage(

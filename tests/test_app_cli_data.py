@@ -89,21 +89,36 @@ def test_validate_names_the_bad_demo(h5, tmp_path):
     assert proc.returncode == 2 and "demo_1 attribute target" in proc.stderr
 
 
-def test_demos_generate_reproduces_the_shipped_dataset(tmp_path, capsys):
-    """The same command and seed make the same first demo as the shipped default dataset."""
-    out = tmp_path / "demos.h5"
-    assert cli.main(["demos", "generate", "--n", "1", "--seed", "0", "-o", str(out), "--json"]) == 0
-    res = _json(capsys)
-    ds = D.read(out)
-    assert res["num_demos"] == 1 and len(ds) == 1
-    d = ds.demos[0]
+def _generate(out, n: int, *extra: str) -> D.Dataset:
+    assert cli.main(["demos", "generate", "--n", str(n), "--seed", "0", "-o", str(out), "--json", *extra]) == 0
+    return D.read(out)
+
+
+def test_demos_generate_is_deterministic_and_in_region(tmp_path, capsys):
+    a = _generate(tmp_path / "a.h5", 1)
+    res = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    b = _generate(tmp_path / "b.h5", 1)
     from data.region import TRAINING_BAND
 
-    assert d.source == "expert" and d.success and TRAINING_BAND.contains(*d.target)
-    shipped = D.read(D.DEFAULT_DATASET).demos[0]
-    assert d.target == shipped.target and d.duration_s == shipped.duration_s
-    np.testing.assert_array_equal(d.forces, shipped.forces)
-    np.testing.assert_array_equal(d.states, shipped.states)
+    assert res["num_demos"] == 1 and len(a) == len(b) == 1
+    for x, y in zip(a.demos, b.demos, strict=True):
+        assert x.source == "expert" and x.success and TRAINING_BAND.contains(*x.target)
+        assert x.target == y.target
+        np.testing.assert_array_equal(x.forces, y.forces)
+        np.testing.assert_array_equal(x.states, y.states)
+    assert a.masks["train"] == ("demo_0",)
+
+
+@pytest.mark.slow
+def test_demos_generate_reproduces_the_shipped_dataset(tmp_path):
+    """The README's command regenerates the shipped default dataset exactly (about 10 min)."""
+    made = _generate(tmp_path / "demos.h5", 30)
+    shipped = D.read(D.DEFAULT_DATASET)
+    assert made.names == shipped.names and made.masks == shipped.masks
+    for x, y in zip(made.demos, shipped.demos, strict=True):
+        assert x.target == y.target and x.duration_s == y.duration_s
+        np.testing.assert_array_equal(x.forces, y.forces)
+        np.testing.assert_array_equal(x.states, y.states)
 
 
 def test_coverage_small(tmp_path, capsys):

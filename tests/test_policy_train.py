@@ -134,3 +134,12 @@ def test_cli_train_eval_sample(tmp_path, capsys):
     assert cli.main(["sample", "--policy", str(out / "best.pt"), "--target", "0.5", "0.5"]) == 2
     assert "outside the workspace" in capsys.readouterr().err
     assert cli.main(["eval", "--policy", str(tmp_path / "none.pt"), "--n", "3"]) == 2
+
+
+def test_cli_lists_the_same_models_and_defaults_as_training():
+    from app import cli_policy
+    from policy.train import MODELS
+
+    assert set(cli_policy.MODELS) == set(MODELS)
+    d = TrainConfig()
+    assert cli_policy.TRAIN_DEFAULTS == {"iters": d.iters, "batch": d.batch, "lr": d.lr, "val_every": d.val_every}
