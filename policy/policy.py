@@ -16,7 +16,7 @@ import torch
 
 from data.curves import ForceCurve, fit
 from policy.baselines import REGRESSORS, RegressorConfig, make_regressor
-from policy.data import Normalizer
+from policy.data import MIN_DURATION_S, Normalizer
 from policy.dit import DiTConfig, VelocityDiT
 from policy.flow import euler_grid, euler_sample
 from sim.config import SimConfig
@@ -112,7 +112,7 @@ class Policy:
             idx = np.argmin(((o[:, None, :] - mt[None]) ** 2).sum(-1), axis=1)
             acts = ma[idx]
             forces = np.clip(acts[..., :2], 0.0, self.f_max_n)
-            return Samples(forces, np.maximum(acts[..., 2].mean(-1), 0.2), seed, 0)
+            return Samples(forces, np.maximum(acts[..., 2].mean(-1), MIN_DURATION_S), seed, 0)
         assert self.net is not None
         cond = torch.as_tensor(self.norm.targets(o), dtype=torch.float32)  # (M, 2)
         if self.kind == "flow":

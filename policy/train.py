@@ -22,7 +22,7 @@ import torch
 from data import dataset
 from data.dataset import DatasetError
 from policy.baselines import REGRESSORS, RegressorConfig
-from policy.data import Normalizer, build_set, demo_actions
+from policy.data import Normalizer, build_set, demo_actions, mirror
 from policy.dit import SIZES
 from policy.flow import TAU_SAMPLERS, flow_loss
 from policy.policy import KINDS, Policy, build_net
@@ -150,8 +150,10 @@ class Trainer:
         self.train_set = build_set(acts, tgts, self.norm, cfg.mirror)
         self.valid_set = build_set(demo_actions(valid, f_max), np.array([d.target for d in valid]), self.norm, False)
         self.n_train, self.n_valid = len(train), len(valid)
-        self.memory = (np.concatenate([tgts, tgts * [-1, 1]]) if cfg.mirror else tgts,
-                       np.concatenate([acts, acts[..., [1, 0, 2]]]) if cfg.mirror else acts)
+        self.memory = (tgts, acts)  # physical, for nearest-demo replay (mirrored like the training set)
+        if cfg.mirror:
+            m_acts, m_tgts = mirror(acts, tgts)
+            self.memory = (np.concatenate([tgts, m_tgts]), np.concatenate([acts, m_acts]))
         torch.manual_seed(cfg.seed)
         self.gen = torch.Generator().manual_seed(cfg.seed)
         self.net = build_net(cfg.kind, cfg.model_config())
