@@ -18,11 +18,10 @@ $(STAMP): pyproject.toml constraints.txt
 
 venv: $(STAMP)
 
-# Until the web app lands (issue 5), `serve` runs the scripted grasp and saves its picture.
+# The web app on http://127.0.0.1:8000/ with the shipped 30-demo dataset (PORT=... to change).
+PORT ?= 8000
 serve: $(STAMP)
-	$(BIN)/spiroflow grasp
-	$(BIN)/spiroflow render --target -0.144 0.317 -o runs/grasp.png
-	@echo "picture: runs/grasp.png"
+	$(BIN)/spiroflow serve --port $(PORT)
 
 lint: $(STAMP)
 	$(BIN)/ruff check .
@@ -34,6 +33,7 @@ test: $(STAMP)
 bench: $(STAMP)
 	$(BIN)/python -m benchmarks.sim
 	$(BIN)/python -m benchmarks.data
+	$(BIN)/python -m benchmarks.app
 
 clean:
 	rm -rf $(VENV) .pytest_cache .ruff_cache

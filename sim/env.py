@@ -155,6 +155,12 @@ class Env:
             forces=self.data.ctrl[:2].copy(),
         )
 
+    def tendon_paths(self) -> tuple[np.ndarray, ...]:
+        """Path points of the left and right tendons through their sites, each (k, 3) [m]."""
+        d = self.data
+        wrap = d.wrap_xpos.reshape(-1, 3)  # (nwrap, 6) in the bindings: two points per row
+        return tuple(wrap[d.ten_wrapadr[i] : d.ten_wrapadr[i] + d.ten_wrapnum[i]].copy() for i in self._tendon_ids)
+
     # -- open-loop execution -----------------------------------------------------------------
     def run_controls(self, ctrl: np.ndarray, record: bool = False) -> Trajectory | None:
         """Step through per-step tensions (n, 2) [N] from the current state (a plain mj_step loop)."""

@@ -1,0 +1,217 @@
+"""The REST API under /api, the landing page, and the viewer (viser's client, its websocket proxied).
+
+One origin serves everything: ``/`` (static landing page), ``/viewer`` (viser's single-file
+client; its websocket at ``/viewer`` is forwarded to the viser server on a loopback port),
+``/api/*`` and ``/docs``. With a token configured, every API call and the viewer's websocket must
+present it (``Authorization: Bearer``, ``X-Token``, a ``token`` query parameter or the cookie that
+the landing page and viewer set after one good query token).
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import hmac
+from pathlib import Path
+from typing import Any
+
+import viser
+from fastapi import Depends, FastAPI, HTTPException, Request, WebSocket
+from fastapi.responses import FileResponse, JSONResponse, Response
+from fastapi.staticfiles import StaticFiles
+from pydantic import BaseModel, Field
+
+from app.jobs import JobError
+from app.state import MAX_UPLOAD_BYTES, AppState, RequestError
+
+STATIC = Path(__file__).resolve().parent.parent / "static"
+VIEWER_HTML = Path(viser.__file__).parent / "client" / "build" / "index.html"
+COOKIE = "spiroflow_token"
+
+
+class SampleRequest(BaseModel):
+    target: list[float] = Field(..., min_length=2, max_length=2, description="(x, z) in m, inside R_val")
+    n: int = Field(100, ge=1, le=1000, description="sequences to draw")
+    steps: int = Field(30, ge=1, le=1000, description="Euler steps")
+    seed: int = Field(0, ge=0, le=2**31 - 1)
+
+
+class GraspRequest(SampleRequest):
+    n: int = Field(1, ge=1, le=1000, description="sequences to draw and execute")
+
+
+class TrainRequest(BaseModel):
+    model: str = Field("light", description="light | paper | mlp | cnn | transformer | nearest")
+    iters: int = Field(300, ge=1, le=1_000_000)
+    seed: int = Field(0, ge=0, le=2**31 - 1)
+    lr: float | None = Field(None, gt=0, le=1.0)
+
+
+def _token_ok(request_token: str | None, token: str | None) -> bool:
+    return token is None or (request_token is not None and hmac.compare_digest(request_token, token))
+
+
+def _presented(headers: Any, query: Any, cookies: Any) -> str | None:
+    auth = headers.get("authorization", "")
+    if auth.lower().startswith("bearer "):
+        return auth[7:].strip()
+    return headers.get("x-token") or query.get("token") or cookies.get(COOKIE)
+
+
+def create_app(state: AppState, viser_port: int, token: str | None = None) -> FastAPI:
+    """The FastAPI application around one AppState and its viser server on ``viser_port`` (loopback)."""
+    app = FastAPI(title="spiroflow", version="0.1.0",
+                  description="SpiRob teleoperation, demonstrations and rectified-flow grasping policies.")
+
+    def auth(request: Request) -> None:
+        if not _token_ok(_presented(request.headers, request.query_params, request.cookies), token):
+            raise HTTPException(401, "missing or wrong token")
+
+    @app.exception_handler(RequestError)
+    async def _request_error(_: Request, e: RequestError) -> JSONResponse:
+        return JSONResponse({"detail": e.detail}, status_code=e.status)
+
+    def _remember(resp: Response, request: Request) -> Response:
+        if token is not None and _token_ok(request.query_params.get("token"), token):
+            resp.set_cookie(COOKIE, token, httponly=True, samesite="strict")
+        return resp
+
+    # -- pages -------------------------------------------------------------------------------------
+    @app.get("/", include_in_schema=False)
+    def index(request: Request, _: None = Depends(auth)) -> Response:
+        return _remember(FileResponse(STATIC / "index.html"), request)
+
+    @app.get("/viewer", include_in_schema=False)
+    @app.get("/viewer/", include_in_schema=False)
+    def viewer(request: Request, _: None = Depends(auth)) -> Response:
+        return _remember(FileResponse(VIEWER_HTML, media_type="text/html"), request)
+
+    app.mount("/static", StaticFiles(directory=STATIC), name="static")
+
+    @app.websocket("/viewer")
+    async def viewer_socket(ws: WebSocket) -> None:
+        if not _token_ok(_presented(ws.headers, ws.query_params, ws.cookies), token):
+            await ws.close(code=4401)
+            return
+        await _proxy(ws, viser_port)
+
+    # -- API ---------------------------------------------------------------------------------------
+    api = Depends(auth)
+
+    @app.get("/api/health", dependencies=[api])
+    def health() -> dict[str, Any]:
+        return {"status": "ok", "demos": state.num_demos(), "policy": state.policy is not None,
+                "sim_time_s": state.sim.frame().time_s, "realtime_factor": state.sim.rtf,
+                "training": state.jobs.running() is not None}
+
+    @app.get("/api/dataset.h5", dependencies=[api])
+    def download() -> Response:
+        return Response(state.dataset_bytes(), media_type="application/x-hdf5",
+                        headers={"Content-Disposition": f'attachment; filename="{state.dataset_path.name}"'})
+
+    @app.post("/api/dataset", dependencies=[api])
+    async def upload(request: Request) -> dict[str, Any]:
+        """Replace the current dataset with an uploaded HDF5 file (raw body), after validating it."""
+        length = request.headers.get("content-length")
+        if length is not None and length.isdigit() and int(length) > MAX_UPLOAD_BYTES:
+            raise RequestError(f"upload is {length} bytes; the limit is {MAX_UPLOAD_BYTES}", 413)
+        body = bytearray()
+        async for chunk in request.stream():
+            body += chunk
+            if len(body) > MAX_UPLOAD_BYTES:
+                raise RequestError(f"upload is over the {MAX_UPLOAD_BYTES}-byte limit", 413)
+        count = await asyncio.to_thread(state.upload, bytes(body))
+        return {"demos": count, "dataset": state.dataset_path.name}
+
+    @app.get("/api/demos", dependencies=[api])
+    def demos() -> dict[str, Any]:
+        rows = state.demo_summaries()
+        return {"num_demos": len(rows), "dataset": state.dataset_path.name, "demos": rows}
+
+    @app.delete("/api/demos/{name}", dependencies=[api])
+    def delete(name: str) -> dict[str, Any]:
+        return {"deleted": name, "num_demos": state.delete_demo(name)}
+
+    @app.post("/api/train", dependencies=[api], status_code=202)
+    def train(req: TrainRequest) -> dict[str, Any]:
+        try:
+            return state.jobs.start_training(state.dataset_path, req.model, req.iters, req.seed, req.lr).to_dict()
+        except JobError as e:
+            code = 409 if "already running" in str(e) else 422
+            raise RequestError(str(e), code) from None
+
+    @app.get("/api/train", dependencies=[api])
+    def jobs() -> dict[str, Any]:
+        return {"jobs": [j.to_dict() for j in state.jobs.list()]}
+
+    @app.get("/api/train/{job_id}", dependencies=[api])
+    def job(job_id: str) -> dict[str, Any]:
+        j = state.jobs.get(job_id)
+        if j is None:
+            raise RequestError(f"no training job {job_id!r}", 404)
+        return j.to_dict()
+
+    @app.post("/api/train/{job_id}/cancel", dependencies=[api])
+    def cancel(job_id: str) -> dict[str, Any]:
+        if state.jobs.get(job_id) is None:
+            raise RequestError(f"no training job {job_id!r}", 404)
+        return state.jobs.cancel(job_id).to_dict()
+
+    @app.get("/api/policy", dependencies=[api])
+    def policy() -> dict[str, Any]:
+        return {"trained": state.policy is not None, **state.policy_info}
+
+    @app.post("/api/sample", dependencies=[api])
+    def sample(req: SampleRequest) -> dict[str, Any]:
+        o, s = state.sample(req.target, req.n, req.steps, req.seed)
+        return {"target": list(o), "n": req.n, "steps": req.steps, "seed": req.seed,
+                "forces": s.forces.tolist(), "durations": s.durations.tolist()}
+
+    @app.post("/api/grasp", dependencies=[api])
+    def grasp(req: GraspRequest) -> dict[str, Any]:
+        o, s = state.sample(req.target, req.n, req.steps, req.seed)
+        results = state.execute(o, s)
+        return {"target": list(o), "n": req.n, "successes": sum(r.enclosed for r in results),
+                "results": [r.to_dict() for r in results], "durations": s.durations.tolist(),
+                **results[0].to_dict()}
+
+    return app
+
+
+async def _proxy(ws: WebSocket, port: int) -> None:
+    """Forward one browser websocket to viser, bytes both ways, keeping its 'viser-v…' subprotocol."""
+    import websockets
+
+    protocols = [p.strip() for p in ws.headers.get("sec-websocket-protocol", "").split(",") if p.strip()]
+    await ws.accept(subprotocol=protocols[0] if protocols else None)
+    try:
+        async with websockets.connect(f"ws://127.0.0.1:{port}", subprotocols=protocols or None,  # type: ignore[arg-type]
+                                      max_size=None, compression=None, open_timeout=10) as upstream:
+
+            async def up() -> None:
+                with contextlib.suppress(Exception):  # either side closing ends the pump
+                    while True:
+                        msg = await ws.receive()
+                        if msg["type"] == "websocket.disconnect":
+                            await upstream.close()
+                            return
+                        data = msg.get("bytes")
+                        await upstream.send(data if data is not None else msg.get("text", ""))
+
+            async def down() -> None:
+                with contextlib.suppress(Exception):
+                    async for data in upstream:
+                        if isinstance(data, bytes):
+                            await ws.send_bytes(data)
+                        else:
+                            await ws.send_text(data)
+
+            tasks = [asyncio.create_task(up()), asyncio.create_task(down())]
+            _, pending = await asyncio.wait(tasks, return_when=asyncio.FIRST_COMPLETED)
+            for t in pending:
+                t.cancel()
+    except Exception:  # viser unreachable or the handshake failed: the browser sees a closed socket
+        pass
+    finally:
+        with contextlib.suppress(Exception):
+            await ws.close()

@@ -1,0 +1,187 @@
+"""Background jobs of the app (policy training), one at a time, with progress and cancel.
+
+A job runs in its own thread and never on the UI or physics thread. Torch is limited to one
+thread inside a job so the live simulation keeps a core of its own on a 2-core machine.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+import traceback
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+STATES = ("running", "done", "cancelled", "failed")
+APP_LR = 1e-3
+"""Adam step size for training from the page: runs there are short (hundreds to a few thousand
+steps on a CPU), and at the paper's 1e-4 a 1500-step light run had not yet learned (docs/policy.md)."""
+
+
+class JobError(RuntimeError):
+    """A job request that cannot run now (another job is running, or bad settings)."""
+
+
+@dataclass
+class JobStatus:
+    """What a client sees of a job.
+
+    Attributes:
+        id: Job id (``train-<n>``).
+        kind: 'train'.
+        state: One of STATES.
+        step / total: Progress in optimiser steps.
+        loss: Latest smoothed training loss; val: latest validation score (lower is better).
+        history: (step, loss) points for the live loss plot, at most ``HISTORY_POINTS``.
+        elapsed_s / eta_s: Wall time so far and the estimated time left [s].
+        settings: The request (model, iterations, seed, ...).
+        checkpoint: Path of the best checkpoint once done.
+        error: The failure message.
+    """
+
+    id: str
+    kind: str
+    state: str = "running"
+    step: int = 0
+    total: int = 0
+    loss: float | None = None
+    val: float | None = None
+    history: list[tuple[int, float]] = field(default_factory=list)
+    elapsed_s: float = 0.0
+    eta_s: float | None = None
+    settings: dict[str, Any] = field(default_factory=dict)
+    checkpoint: str | None = None
+    error: str | None = None
+
+    @property
+    def progress(self) -> float:
+        return self.step / self.total if self.total else (1.0 if self.state == "done" else 0.0)
+
+    def to_dict(self) -> dict[str, Any]:
+        d = asdict(self)
+        d["progress"] = self.progress
+        d["history"] = [list(p) for p in self.history]
+        return d
+
+
+HISTORY_POINTS = 400
+
+
+class JobManager:
+    """Runs at most one training job at a time.
+
+    Args:
+        workdir: Jobs write their checkpoints under ``workdir/train-<n>``.
+        on_update: Called (from the job thread) with the status after every progress report.
+        on_done: Called with the final status and the loaded policy (or None) when a job ends.
+    """
+
+    def __init__(self, workdir: Path, on_update: Callable[[JobStatus], None] | None = None,
+                 on_done: Callable[[JobStatus, Any], None] | None = None) -> None:
+        self.workdir = Path(workdir)
+        self.on_update = on_update
+        self.on_done = on_done
+        self._lock = threading.Lock()
+        self._jobs: dict[str, JobStatus] = {}
+        self._cancel: dict[str, threading.Event] = {}
+        self._threads: dict[str, threading.Thread] = {}
+        self._n = 0
+
+    def running(self) -> JobStatus | None:
+        with self._lock:
+            return next((j for j in self._jobs.values() if j.state == "running"), None)
+
+    def get(self, job_id: str) -> JobStatus | None:
+        return self._jobs.get(job_id)
+
+    def list(self) -> list[JobStatus]:
+        return list(self._jobs.values())
+
+    def start_training(self, data_path: Path, model: str = "light", iters: int = 300, seed: int = 0,
+                       lr: float | None = None) -> JobStatus:
+        """Start training on a copy of the dataset as it is now; raises JobError if a job is running."""
+        from policy.train import TrainConfig, Trainer, TrainError  # torch loads lazily
+
+        with self._lock:
+            if any(j.state == "running" for j in self._jobs.values()):
+                raise JobError("a training job is already running; cancel it or wait for it to finish")
+            try:
+                cfg = TrainConfig(model=model, iters=int(iters), seed=int(seed), lr=lr or APP_LR,
+                                  val_every=max(1, min(250, int(iters) // 4 or 1)))
+            except TrainError as e:
+                raise JobError(str(e)) from None
+            self._n += 1
+            job_id = f"train-{self._n}"
+            out = self.workdir / job_id
+            out.mkdir(parents=True, exist_ok=True)
+            # Train on a snapshot: demos saved meanwhile must not change the data under the trainer.
+            snap = out / "dataset.h5"
+            snap.write_bytes(Path(data_path).read_bytes())
+            try:
+                trainer = Trainer(snap, cfg, out)
+            except (TrainError, ValueError) as e:
+                raise JobError(str(e)) from None
+            status = JobStatus(job_id, "train", total=cfg.iters, settings={
+                "model": model, "iters": cfg.iters, "seed": cfg.seed, "lr": cfg.lr, "dataset": str(data_path)})
+            cancel = threading.Event()
+            self._jobs[job_id], self._cancel[job_id] = status, cancel
+            th = threading.Thread(target=self._run, args=(status, trainer, cancel, out), name=job_id, daemon=True)
+            self._threads[job_id] = th
+        th.start()
+        return status
+
+    def cancel(self, job_id: str) -> JobStatus:
+        job = self._jobs.get(job_id)
+        if job is None:
+            raise KeyError(job_id)
+        self._cancel[job_id].set()
+        return job
+
+    def wait(self, job_id: str, timeout: float | None = None) -> JobStatus:
+        th = self._threads.get(job_id)
+        if th is not None:
+            th.join(timeout)
+        return self._jobs[job_id]
+
+    def _run(self, status: JobStatus, trainer: Any, cancel: threading.Event, out: Path) -> None:
+        import torch
+
+        from policy.policy import load
+
+        torch.set_num_threads(1)  # leave the other core to the live simulation
+        t0 = time.perf_counter()
+        every = max(1, status.total // HISTORY_POINTS)
+
+        def report(p: Any) -> None:
+            status.step, status.loss, status.elapsed_s = p.step, p.loss, p.elapsed_s
+            if p.val is not None:
+                status.val = p.val
+            if p.step % every == 0 or p.step == p.total:
+                status.history.append((p.step, float(p.loss)))
+            rate = p.step / max(p.elapsed_s, 1e-9)
+            status.eta_s = (p.total - p.step) / rate if rate > 0 else None
+            if self.on_update is not None:
+                self.on_update(status)
+
+        policy = None
+        try:
+            trainer.run(progress=report, cancel=cancel.is_set)
+            status.elapsed_s = time.perf_counter() - t0
+            best = out / "best.pt"
+            if cancel.is_set():
+                status.state = "cancelled"
+            else:
+                status.state = "done"
+            if best.exists():
+                status.checkpoint = str(best)
+                policy = load(best)
+        except Exception as e:  # a job must report its failure, not die silently in its thread
+            status.state, status.error = "failed", f"{type(e).__name__}: {e}"
+            traceback.print_exc()
+        status.eta_s = 0.0
+        if self.on_update is not None:
+            self.on_update(status)
+        if self.on_done is not None:
+            self.on_done(status, policy)

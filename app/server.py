@@ -1,0 +1,97 @@
+"""`spiroflow serve`: one process with the live simulation, the viser UI and FastAPI on one URL."""
+
+from __future__ import annotations
+
+import ipaddress
+import threading
+from dataclasses import dataclass
+from pathlib import Path
+
+import uvicorn
+import viser
+
+from app.api import create_app
+from app.state import AppState
+from app.ui import AppUI
+
+DEFAULT_PORT = 8000
+DEFAULT_WORKDIR = Path("runs") / "app"
+
+
+class ServeError(ValueError):
+    """A bad serve option (non-loopback host without a token, ...)."""
+
+
+def is_loopback(host: str) -> bool:
+    if host == "localhost":
+        return True
+    try:
+        return ipaddress.ip_address(host).is_loopback
+    except ValueError:
+        return False
+
+
+@dataclass
+class Running:
+    """A started app: its state, UI, viser server and the uvicorn server thread."""
+
+    state: AppState
+    ui: AppUI
+    viser: viser.ViserServer
+    http: uvicorn.Server
+    thread: threading.Thread
+    host: str
+
+    @property
+    def port(self) -> int:
+        servers = getattr(self.http, "servers", [])
+        for s in servers:
+            for sock in s.sockets:
+                return int(sock.getsockname()[1])
+        return int(self.http.config.port)
+
+    @property
+    def url(self) -> str:
+        host = self.host if ":" not in self.host else f"[{self.host}]"
+        return f"http://{host}:{self.port}/"
+
+    def stop(self) -> None:
+        self.http.should_exit = True
+        self.thread.join(timeout=10)
+        self.state.sim.stop()
+        self.viser.stop()
+
+
+def start(port: int = DEFAULT_PORT, host: str = "127.0.0.1", token: str | None = None,
+          dataset: Path | None = None, workdir: Path = DEFAULT_WORKDIR, policy: Path | None = None) -> Running:
+    """Start the app in background threads and return once it accepts connections.
+
+    Args:
+        port: HTTP port (0 = any free port).
+        host: Interface to bind; anything but loopback requires ``token``.
+        token: Shared secret every API call and the viewer must present.
+        dataset: The dataset to work on (created on the first save if missing); None = a working
+            copy of the shipped default in ``workdir``.
+        workdir: Working files (dataset copy, uploads, training runs).
+        policy: A checkpoint to load at start (optional).
+    """
+    if not is_loopback(host) and not token:
+        raise ServeError(f"--host {host} exposes the app beyond this machine; it needs --token as well")
+    if token is not None and len(token) < 8:
+        raise ServeError("--token must be at least 8 characters")
+    state = AppState(dataset, workdir)
+    if policy is not None:
+        state.load_policy(policy)
+    vs = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)  # reached only through the proxy
+    ui = AppUI(vs, state)
+    app = create_app(state, vs.get_port(), token)
+    server = uvicorn.Server(uvicorn.Config(app, host=host, port=port, log_level="warning"))
+    thread = threading.Thread(target=server.run, name="spiroflow-http", daemon=True)
+    thread.start()
+    while not server.started:
+        if not thread.is_alive():
+            vs.stop()
+            raise ServeError(f"could not listen on {host}:{port} (in use?)")
+        thread.join(0.05)
+    state.sim.start()
+    return Running(state, ui, vs, server, thread, host)

@@ -1,0 +1,253 @@
+"""The app's shared state and its operations: the one place both the REST API and the viser UI call.
+
+It owns the live simulation, the current dataset file, the trained policy (if any), the
+training jobs and who holds the controls. Every request value is validated here (targets against
+R_val, counts, step numbers, uploads), so the two front ends cannot disagree on what is allowed.
+"""
+
+from __future__ import annotations
+
+import math
+import shutil
+import threading
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from app.jobs import JobManager, JobStatus
+from app.live import LiveSim
+from data import dataset
+from data.dataset import DEFAULT_DATASET, DatasetError
+from data.demo import Demo
+from sim.config import ObjectSpec, SimConfig
+from sim.errors import SimError
+from sim.metrics import GraspResult
+
+MAX_UPLOAD_BYTES = 64 * 1024 * 1024
+"""Largest dataset accepted by upload: ~900 demos with full states; bigger files go through the CLI."""
+MAX_SAMPLES = 1000
+MAX_STEPS = 1000
+
+
+class RequestError(ValueError):
+    """Bad input from a client (HTTP 400/422, a UI notification); ``status`` is the HTTP code."""
+
+    def __init__(self, detail: str, status: int = 400) -> None:
+        super().__init__(detail)
+        self.detail = detail
+        self.status = status
+
+
+@dataclass
+class Controls:
+    """Which browser (viser client id) holds the teleoperation controls; None when free."""
+
+    holder: int | None = None
+
+    def claim(self, client_id: int) -> bool:
+        """Take the controls if they are free or already ours; False if another browser holds them."""
+        if self.holder is None:
+            self.holder = client_id
+        return self.holder == client_id
+
+    def release(self, client_id: int) -> None:
+        if self.holder == client_id:
+            self.holder = None
+
+
+def check_int(value: Any, name: str, lo: int, hi: int) -> int:
+    """An integer in [lo, hi] from a request, or RequestError naming it."""
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or value != int(value):
+        raise RequestError(f"{name} must be an integer in {lo}..{hi}, got {value!r}", 422)
+    if not lo <= int(value) <= hi:
+        raise RequestError(f"{name} must be in {lo}..{hi}, got {int(value)}", 422)
+    return int(value)
+
+
+class AppState:
+    """Everything one running app holds.
+
+    Args:
+        dataset_path: The dataset to work on; ``None`` copies the shipped default into ``workdir``
+            first (the package's own file is never written).
+        workdir: Where the working dataset, uploads and training runs go.
+        cfg: Simulator configuration for new datasets.
+    """
+
+    def __init__(self, dataset_path: Path | None, workdir: Path, cfg: SimConfig | None = None) -> None:
+        self.workdir = Path(workdir)
+        self.workdir.mkdir(parents=True, exist_ok=True)
+        if dataset_path is None:
+            dataset_path = self.workdir / "demos.h5"
+            if not dataset_path.exists():
+                shutil.copyfile(DEFAULT_DATASET, dataset_path)
+        self.dataset_path = Path(dataset_path)
+        if self.dataset_path.exists():
+            ds = dataset.validate(self.dataset_path)  # refuse to start on a broken file
+            cfg = cfg or ds.cfg
+        self.cfg = cfg or SimConfig()
+        self.sim = LiveSim(self.cfg)
+        self.controls = Controls()
+        self.policy: Any = None
+        self.policy_info: dict[str, Any] = {}
+        self.pending: tuple[Demo, GraspResult] | None = None
+        self._lock = threading.RLock()
+        self._uploads = 0
+        self._summary: list[dict[str, Any]] | None = None
+        self.listeners: list[Any] = []  # objects with on_job(status), on_policy(), on_dataset()
+        self.jobs = JobManager(self.workdir / "jobs", on_update=self._job_update, on_done=self._job_done)
+
+    # -- notifications to the UI ---------------------------------------------------------------
+    def _emit(self, name: str, *args: Any) -> None:
+        for listener in list(self.listeners):
+            fn = getattr(listener, name, None)
+            if fn is not None:
+                fn(*args)
+
+    def _job_update(self, status: JobStatus) -> None:
+        self._emit("on_job", status)
+
+    def _job_done(self, status: JobStatus, policy: Any) -> None:
+        if policy is not None and status.state == "done":
+            self.set_policy(policy, {"job": status.id, "checkpoint": status.checkpoint, **status.settings})
+        self._emit("on_job", status)
+
+    # -- validation ----------------------------------------------------------------------------
+    def target(self, value: Any) -> tuple[float, float]:
+        """A target (x, z) [m] inside R_val, or RequestError."""
+        try:
+            arr = np.asarray(value, dtype=float)
+        except (TypeError, ValueError):
+            raise RequestError(f"target must be two numbers [x, z] in m, got {value!r}", 422) from None
+        try:
+            return self.cfg.workspace.validate(arr)
+        except SimError as e:
+            raise RequestError(str(e), 422) from None
+
+    def object_spec(self, shape: Any, size_m: Any) -> ObjectSpec:
+        try:
+            return ObjectSpec(shape=str(shape), size_m=float(size_m))  # type: ignore[arg-type]
+        except (SimError, TypeError, ValueError) as e:
+            raise RequestError(str(e), 422) from None
+
+    # -- dataset -------------------------------------------------------------------------------
+    def demo_summaries(self) -> list[dict[str, Any]]:
+        """One row per demo of the current dataset (cached until the file changes through the app)."""
+        with self._lock:
+            if self._summary is None:
+                if not self.dataset_path.exists():
+                    self._summary = []
+                else:
+                    ds = dataset.read(self.dataset_path)
+                    valid = set(ds.masks.get("valid", ()))
+                    self._summary = [
+                        {"name": d.name, "source": d.source, "target": list(d.target), "duration_s": d.duration_s,
+                         "object": d.obj.to_dict(), "success": d.success, "num_samples": d.num_samples,
+                         "mask": "valid" if d.name in valid else "train", "created_at": d.created_at}
+                        for d in ds.demos
+                    ]
+            return list(self._summary)
+
+    def num_demos(self) -> int:
+        return len(self.demo_summaries())
+
+    def demo(self, name: str) -> Demo:
+        with self._lock:
+            names = [d["name"] for d in self.demo_summaries()]
+            if name not in names:
+                raise RequestError(f"no demo {name!r} in the dataset", 404)
+            return next(d for d in dataset.read(self.dataset_path).demos if d.name == name)
+
+    def save_pending(self) -> tuple[str, int]:
+        """Write the stopped recording to the dataset; returns (its name, the new demo count)."""
+        with self._lock:
+            if self.pending is None:
+                raise RequestError("nothing to save: record a demonstration and stop it first", 409)
+            demo, _ = self.pending
+            try:
+                (name,) = dataset.append(self.dataset_path, [demo], cfg=self.cfg)
+            except DatasetError as e:
+                raise RequestError(f"could not save the demo: {e}", 409) from None
+            self.pending = None
+            self._summary = None
+            count = self.num_demos()
+        self._emit("on_dataset")
+        return name, count
+
+    def delete_demo(self, name: str) -> int:
+        """Remove one demo; returns the new count."""
+        with self._lock:
+            if not isinstance(name, str) or name not in {d["name"] for d in self.demo_summaries()}:
+                raise RequestError(f"no demo {name!r} in the dataset", 404)
+            dataset.delete(self.dataset_path, [name])
+            self._summary = None
+            count = self.num_demos()
+        self._emit("on_dataset")
+        return count
+
+    def dataset_bytes(self) -> bytes:
+        with self._lock:
+            if not self.dataset_path.exists():
+                raise RequestError("the dataset is empty: save a demo first", 404)
+            return self.dataset_path.read_bytes()
+
+    def upload(self, content: bytes, filename: str = "upload.h5") -> int:
+        """Validate an uploaded dataset and make it the current one (a new file; nothing is overwritten)."""
+        if len(content) > MAX_UPLOAD_BYTES:
+            raise RequestError(f"upload is {len(content)} bytes; the limit is {MAX_UPLOAD_BYTES}", 413)
+        if not content:
+            raise RequestError("upload is empty", 400)
+        with self._lock:
+            self._uploads += 1
+            up = self.workdir / "uploads"
+            up.mkdir(exist_ok=True)
+            dest = up / f"upload-{self._uploads}.h5"  # our own name: the client's file name is not a path
+            tmp = dest.with_suffix(".partial")
+            tmp.write_bytes(content)
+            try:
+                ds = dataset.validate(tmp)
+            except (DatasetError, OSError) as e:
+                tmp.unlink(missing_ok=True)
+                raise RequestError(f"{Path(str(filename)).name or 'upload'} is not a valid spiroflow dataset: {e}", 422) from None
+            tmp.replace(dest)
+            self.dataset_path = dest
+            self._summary = None
+            count = len(ds)
+        self._emit("on_dataset")
+        return count
+
+    # -- policy --------------------------------------------------------------------------------
+    def set_policy(self, policy: Any, info: dict[str, Any]) -> None:
+        self.policy = policy
+        self.policy_info = {"kind": policy.kind, "params": policy.num_params(), **info}
+        self._emit("on_policy")
+
+    def load_policy(self, path: Path) -> None:
+        from policy.policy import load
+
+        self.set_policy(load(path), {"checkpoint": str(path)})
+
+    def _need_policy(self) -> Any:
+        if self.policy is None:
+            raise RequestError("no trained policy yet: train one (Policy tab or POST /api/train) first", 409)
+        return self.policy
+
+    def sample(self, target: Any, n: Any = 100, steps: Any = 30, seed: Any = 0) -> tuple[tuple[float, float], Any]:
+        """Validated sampling: (target, Samples with forces (n, 80, 2) [N] and durations (n,) [s])."""
+        o = self.target(target)
+        n = check_int(n, "n", 1, MAX_SAMPLES)
+        steps = check_int(steps, "steps", 1, MAX_STEPS)
+        seed = check_int(seed, "seed", 0, 2**31 - 1)
+        pol = self._need_policy()
+        return o, pol.sample(np.tile(np.asarray(o), (n, 1)), steps=steps, seed=seed)
+
+    def execute(self, target: tuple[float, float], samples: Any, obj: ObjectSpec | None = None,
+                check_cage: bool = True) -> list[GraspResult]:
+        """Run sampled sequences in batch (not in the live view) and judge each (success = enclosed;
+        ``check_cage`` adds the caging pull test to enclosed ones)."""
+        from policy.evaluate import execute
+
+        targets = np.tile(np.asarray(target), (len(samples.durations), 1))
+        return execute(self.policy, targets, samples, obj=obj or self.sim.obj, check_cage=check_cage)

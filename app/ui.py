@@ -1,0 +1,449 @@
+"""The viser control panel: teleoperation, recording, target placement, demos, policy and download.
+
+The GUI is shared by every connected browser (all see the same sliders, plots and status); one
+browser at a time holds the controls (``AppState.controls``). A change from a watcher is undone
+and answered with a notification, so a second browser cannot move the arm. Callbacks run on
+viser's thread pool; they only call ``AppState``/``LiveSim`` methods, which take the locks.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from typing import Any
+
+import numpy as np
+import viser
+from viser import uplot
+
+from app.live import Frame
+from app.scene import SceneView, table_point
+from app.state import AppState, RequestError
+from sim.config import SHAPES
+
+STATUS_HZ = 5.0
+MODELS = ("light", "paper", "mlp", "cnn", "transformer", "nearest")
+SAMPLE_N = 100
+SAMPLE_RGBA = ("rgba(200,40,40,0.22)", "rgba(40,90,200,0.22)")
+MEAN_RGB = ("rgb(150,0,0)", "rgb(0,40,150)")
+
+
+def _band_series() -> tuple[uplot.Series, ...]:
+    x = uplot.Series(label="t / T")
+    samples = [uplot.Series(label=f"{'L' if i % 2 == 0 else 'R'} {i // 2}", stroke=SAMPLE_RGBA[i % 2], width=1)
+               for i in range(2 * SAMPLE_N)]
+    summary = []
+    for k, side in enumerate(("left", "right")):
+        summary += [
+            uplot.Series(label=f"{side} mean", stroke=MEAN_RGB[k], width=2.5),
+            uplot.Series(label=f"{side} p10", stroke=MEAN_RGB[k], width=1, dash=(4, 4)),
+            uplot.Series(label=f"{side} p90", stroke=MEAN_RGB[k], width=1, dash=(4, 4)),
+        ]
+    return (x, *samples, *summary)
+
+
+def band_data(forces: np.ndarray) -> tuple[np.ndarray, ...]:
+    """uPlot columns for sampled forces (M, N, 2) [N]: x = t/T, then every sample (L, R interleaved),
+    then mean, p10 and p90 of each tendon."""
+    m, n, _ = forces.shape
+    x = np.linspace(0.0, 1.0, n)
+    cols = [x] + [forces[i, :, k] for i in range(m) for k in range(2)]
+    for k in range(2):
+        f = forces[:, :, k]
+        cols += [f.mean(0), np.percentile(f, 10, axis=0), np.percentile(f, 90, axis=0)]
+    return tuple(np.asarray(c, dtype=np.float64) for c in cols)
+
+
+class AppUI:
+    """Builds the panel on a viser server and keeps it in sync with the app state."""
+
+    def __init__(self, server: viser.ViserServer, state: AppState) -> None:
+        self.server = server
+        self.state = state
+        self.sim = state.sim
+        self.gui = server.gui
+        self.scene_view = SceneView(server, self.sim.env, state.cfg.workspace)
+        self._last_status = 0.0
+        self._sampling = threading.Lock()
+        self._names: dict[int, str] = {}
+        self._build()
+        server.on_client_connect(self._connect)
+        server.on_client_disconnect(self._disconnect)
+        server.scene.on_click()(self._click)
+        state.listeners.append(self)
+        self.sim.add_listener(self._frame)
+        self.scene_view.update(self.sim.frame())
+
+    # -- layout ------------------------------------------------------------------------------------
+    def _build(self) -> None:
+        gui, fmax = self.gui, self.state.cfg.f_max_n
+        gui.configure_theme(titlebar_content=None, dark_mode=False)
+        self.status = gui.add_markdown("starting…")
+        self.holder_md = gui.add_markdown("**Controls:** free")
+        with gui.add_folder("Controls holder", expand_by_default=False):
+            self.take_btn = gui.add_button("Take controls", icon=viser.Icon.HAND_GRAB)
+            self.release_btn = gui.add_button("Release controls")
+        tabs = gui.add_tab_group()
+        with tabs.add_tab("Teleop", viser.Icon.HAND_FINGER):
+            self.f_left = gui.add_slider("Left tendon [N]", min=0.0, max=fmax, step=0.05, initial_value=0.0,
+                                         hint="tension of tL, on the -x side: curls the arm toward -x")
+            self.f_right = gui.add_slider("Right tendon [N]", min=0.0, max=fmax, step=0.05, initial_value=0.0,
+                                          hint="tension of tR, on the +x side: curls the arm toward +x")
+            self.reset_btn = gui.add_button("Reset", icon=viser.Icon.REFRESH, hint="arm back to rest, forces to 0")
+            self.record_btn = gui.add_button("Record", icon=viser.Icon.PLAYER_RECORD, color="red",
+                                             hint="reset the arm to rest and record the forces from now")
+            self.stop_btn = gui.add_button("Stop", icon=viser.Icon.PLAYER_STOP, disabled=True)
+            self.save_btn = gui.add_button("Save", icon=viser.Icon.DEVICE_FLOPPY, disabled=True, color="green")
+            self.discard_btn = gui.add_button("Discard", icon=viser.Icon.TRASH, disabled=True)
+            self.record_md = gui.add_markdown("")
+            with gui.add_folder("Target and object"):
+                x, z = self.sim.target
+                self.target_x = gui.add_number("Target x [m]", initial_value=round(x, 4), step=0.001)
+                self.target_z = gui.add_number("Target z [m]", initial_value=round(z, 4), step=0.001)
+                self.place_btn = gui.add_button("Place target", hint="or click on the table")
+                self.shape = gui.add_dropdown("Object shape", SHAPES, initial_value=self.sim.obj.shape)
+                self.size_mm = gui.add_number("Object size [mm]", initial_value=self.sim.obj.size_m * 1000,
+                                              min=10.0, max=80.0, step=1.0)
+        with tabs.add_tab("Demos", viser.Icon.DATABASE):
+            self.demos_md = gui.add_markdown("")
+            self.demo_pick = gui.add_dropdown("Demo", ("-",))
+            self.replay_btn = gui.add_button("Replay", icon=viser.Icon.PLAYER_PLAY)
+            self.delete_btn = gui.add_button("Delete", icon=viser.Icon.TRASH, color="red")
+            self.download_btn = gui.add_button("Download dataset", icon=viser.Icon.DOWNLOAD)
+            self.upload_btn = gui.add_upload_button("Upload dataset", icon=viser.Icon.UPLOAD, mime_type=".h5")
+        with tabs.add_tab("Train", viser.Icon.BRAIN):
+            self.model = gui.add_dropdown("Model", MODELS, initial_value="light")
+            self.iters = gui.add_number("Iterations", initial_value=300, min=1, max=100000, step=1)
+            self.train_btn = gui.add_button("Train", icon=viser.Icon.PLAYER_PLAY)
+            self.cancel_btn = gui.add_button("Cancel training", disabled=True)
+            self.progress = gui.add_progress_bar(0.0, animated=False)
+            self.train_md = gui.add_markdown("")
+            self.loss_plot = gui.add_uplot(
+                (np.zeros(1), np.zeros(1)), (uplot.Series(label="step"), uplot.Series(label="loss", stroke="black")),
+                title="training loss", scales={"x": uplot.Scale(time=False, auto=True), "y": uplot.Scale(distr=3)},
+                aspect=1.6, visible=False,
+            )
+        with tabs.add_tab("Grasp", viser.Icon.HAND_GRAB):
+            self.policy_md = gui.add_markdown("")
+            self.steps = gui.add_number("Euler steps", initial_value=30, min=1, max=1000, step=1)
+            self.grasp_btn = gui.add_button("Grasp", icon=viser.Icon.HAND_GRAB,
+                                            hint="sample one force sequence for the target and run it live")
+            self.sample_btn = gui.add_button(f"Sample {SAMPLE_N}", icon=viser.Icon.CHART_LINE,
+                                             hint="sample 100 sequences, plot them and run them all in batch")
+            self.sample_md = gui.add_markdown("")
+            x0 = np.linspace(0, 1, 80)
+            self.sample_plot = gui.add_uplot(
+                tuple([x0] + [np.zeros(80)] * (2 * SAMPLE_N + 6)), _band_series(),
+                title="sampled tendon forces [N] over t / T (red: left, blue: right)",
+                scales={"x": uplot.Scale(time=False, auto=True)}, legend=uplot.Legend(show=False),
+                aspect=1.4, visible=False,
+            )
+        self._wire()
+        self._refresh_demos()
+        self._refresh_policy()
+
+    def _wire(self) -> None:
+        self.f_left.on_update(self._force_changed)
+        self.f_right.on_update(self._force_changed)
+        self.take_btn.on_click(self._take)
+        self.release_btn.on_click(self._release)
+        for btn, fn in ((self.reset_btn, self._reset), (self.record_btn, self._record), (self.stop_btn, self._stop),
+                        (self.save_btn, self._save), (self.discard_btn, self._discard),
+                        (self.place_btn, self._place), (self.replay_btn, self._replay),
+                        (self.delete_btn, self._delete), (self.download_btn, self._download),
+                        (self.train_btn, self._train), (self.cancel_btn, self._cancel_train),
+                        (self.grasp_btn, self._grasp), (self.sample_btn, self._sample)):
+            btn.on_click(self._guarded(fn))
+        self.shape.on_update(self._guarded(self._object))
+        self.size_mm.on_update(self._guarded(self._object))
+        self.upload_btn.on_upload(self._guarded(self._upload))
+
+    # -- clients and the controls ---------------------------------------------------------------------
+    def _connect(self, client: viser.ClientHandle) -> None:
+        self._names[client.client_id] = f"browser #{client.client_id}"
+        if self.state.controls.claim(client.client_id):
+            client.add_notification("You hold the controls", "Other browsers that open this page can watch.",
+                                    auto_close_seconds=4.0)
+        else:
+            client.add_notification("Watching", f"{self._holder_name()} holds the controls.", auto_close_seconds=6.0)
+        client.gui.add_markdown(f"You are **{self._names[client.client_id]}**.", order=-1)
+        self._refresh_holder()
+
+    def _disconnect(self, client: viser.ClientHandle) -> None:
+        self.state.controls.release(client.client_id)
+        self._names.pop(client.client_id, None)
+        self._refresh_holder()
+
+    def _holder_name(self) -> str:
+        h = self.state.controls.holder
+        return "nobody" if h is None else self._names.get(h, f"browser #{h}")
+
+    def _refresh_holder(self) -> None:
+        h = self.state.controls.holder
+        self.holder_md.content = "**Controls:** free (Take controls)" if h is None else \
+            f"**Controls:** held by {self._holder_name()}"
+
+    def _allowed(self, event: Any) -> bool:
+        """True if the event may act: from the server itself or from the browser holding the controls."""
+        if event.client is None:
+            return True
+        if self.state.controls.claim(event.client_id):
+            self._refresh_holder()
+            return True
+        event.client.add_notification("Controls are taken", f"{self._holder_name()} holds the controls; you can watch.",
+                                      color="yellow", auto_close_seconds=5.0)
+        return False
+
+    def _guarded(self, fn):
+        def run(event: Any) -> None:
+            if not self._allowed(event):
+                return
+            try:
+                fn(event)
+            except RequestError as e:
+                self._notify(event, "Refused", e.detail, color="red")
+        return run
+
+    def _notify(self, event: Any, title: str, body: str, color: str | None = None, seconds: float = 6.0) -> None:
+        clients = [event.client] if event is not None and event.client is not None else list(
+            self.server.get_clients().values())
+        for c in clients:
+            c.add_notification(title, body, color=color, auto_close_seconds=seconds)
+
+    def _take(self, event: Any) -> None:
+        if self._allowed(event):
+            event.client.add_notification("You hold the controls", "", auto_close_seconds=3.0)
+
+    def _release(self, event: Any) -> None:
+        if event.client is not None:
+            self.state.controls.release(event.client_id)
+            self._refresh_holder()
+
+    # -- teleop ----------------------------------------------------------------------------------------
+    def _force_changed(self, event: Any) -> None:
+        if not self._allowed(event):
+            f = self.sim.forces  # undo the watcher's change on every browser
+            self.f_left.value, self.f_right.value = float(f[0]), float(f[1])
+            return
+        self.sim.set_forces(np.array([self.f_left.value, self.f_right.value]))
+
+    def _set_sliders(self, forces: np.ndarray) -> None:
+        self.f_left.value, self.f_right.value = float(forces[0]), float(forces[1])
+
+    def _reset(self, event: Any) -> None:
+        self.sim.reset()
+        self._set_sliders(np.zeros(2))
+        self._recording_buttons()
+
+    def _record(self, event: Any) -> None:
+        self.state.pending = None
+        self.sim.start_recording()
+        self._recording_buttons()
+        self._notify(event, "Recording", "the arm is back at rest; drive the sliders, then press Stop", seconds=3.0)
+
+    def _stop(self, event: Any) -> None:
+        out = self.sim.stop_recording()
+        if out is None:
+            self._notify(event, "Too short", "a demo needs at least two samples (40 ms)", color="yellow")
+        else:
+            self.state.pending = out
+            demo, res = out
+            verdict = "encloses the object" if res.enclosed else "does not enclose the object"
+            self.record_md.content = (f"Recorded **{demo.duration_s:.2f} s** at target ({demo.target[0]:.3f}, "
+                                      f"{demo.target[1]:.3f}) m: {verdict} ({res.links_in_contact} links). "
+                                      "Save or Discard.")
+        self._recording_buttons()
+
+    def _save(self, event: Any) -> None:
+        name, count = self.state.save_pending()
+        self.record_md.content = f"Saved **{name}**; the dataset has **{count}** demos."
+        self._notify(event, "Demo saved", f"{name} saved; the dataset now has {count} demos.", color="green")
+        self._recording_buttons()
+
+    def _discard(self, event: Any) -> None:
+        self.state.pending = None
+        self.record_md.content = "Recording discarded."
+        self._recording_buttons()
+
+    def _recording_buttons(self) -> None:
+        rec, pending = self.sim.recording, self.state.pending is not None
+        self.record_btn.disabled = rec
+        self.stop_btn.disabled = not rec
+        self.save_btn.disabled = self.discard_btn.disabled = not pending
+
+    # -- target ----------------------------------------------------------------------------------------
+    def _click(self, event: viser.SceneClickEvent) -> None:
+        if not self._allowed(event):
+            return
+        p = table_point(np.asarray(event.ray_origin), np.asarray(event.ray_direction))
+        if p is None:
+            return
+        self._move_target(event, p)
+
+    def _place(self, event: Any) -> None:
+        self._move_target(event, (self.target_x.value, self.target_z.value))
+
+    def _move_target(self, event: Any, xz: Any) -> None:
+        if self.sim.recording:
+            raise RequestError("stop the recording before moving the target")
+        try:
+            o = self.state.target(xz)
+        except RequestError as e:
+            self._notify(event, "Target refused", e.detail, color="red")
+            return
+        self.sim.reset(target=o)
+        self._set_sliders(np.zeros(2))
+        self.target_x.value, self.target_z.value = round(o[0], 4), round(o[1], 4)
+        self._notify(event, "Target placed", f"object at ({o[0]:.3f}, {o[1]:.3f}) m", seconds=2.5)
+
+    def _object(self, event: Any) -> None:
+        if event.client is None:
+            return
+        obj = self.state.object_spec(self.shape.value, self.size_mm.value / 1000.0)
+        self.sim.reset(obj=obj)
+
+    # -- demos -----------------------------------------------------------------------------------------
+    def on_dataset(self) -> None:
+        self._refresh_demos()
+
+    def _refresh_demos(self) -> None:
+        rows = self.state.demo_summaries()
+        ok = sum(r["success"] for r in rows)
+        lines = [f"**{len(rows)} demos** in `{self.state.dataset_path.name}` ({ok} enclose the object)", "",
+                 "| demo | source | target (x, z) m | T s | ok |", "|---|---|---|---|---|"]
+        lines += [f"| {r['name']} | {r['source']} | {r['target'][0]:.3f}, {r['target'][1]:.3f} | "
+                  f"{r['duration_s']:.2f} | {'yes' if r['success'] else 'no'} |" for r in rows[-12:]]
+        if len(rows) > 12:
+            lines.append(f"\n(the last 12 of {len(rows)})")
+        self.demos_md.content = "\n".join(lines)
+        names = tuple(r["name"] for r in rows) or ("-",)
+        self.demo_pick.options = names
+        if self.demo_pick.value not in names:
+            self.demo_pick.value = names[-1]
+
+    def _replay(self, event: Any) -> None:
+        demo = self.state.demo(self.demo_pick.value)
+        self.sim.replay(demo, on_done=lambda: self._notify(None, "Replay done", demo.name, seconds=2.0))
+        self.target_x.value, self.target_z.value = round(demo.target[0], 4), round(demo.target[1], 4)
+
+    def _delete(self, event: Any) -> None:
+        name = self.demo_pick.value
+        self.state.demo(name)  # refuse unknown names before asking
+        with event.client.gui.add_modal(f"Delete {name}?") as modal:
+            event.client.gui.add_markdown(f"This removes **{name}** from `{self.state.dataset_path.name}`.")
+            yes = event.client.gui.add_button("Delete", color="red")
+            no = event.client.gui.add_button("Cancel")
+
+            @yes.on_click
+            def _(_: Any) -> None:
+                modal.close()
+                count = self.state.delete_demo(name)
+                self._notify(event, "Demo deleted", f"{name} deleted; {count} demos left.")
+
+            @no.on_click
+            def _(_: Any) -> None:
+                modal.close()
+
+    def _download(self, event: Any) -> None:
+        event.client.send_file_download(self.state.dataset_path.name, self.state.dataset_bytes(), save_immediately=True)
+
+    def _upload(self, event: Any) -> None:
+        f = event.target.value
+        count = self.state.upload(f.content, f.name)
+        self._notify(event, "Dataset loaded", f"{f.name}: {count} demos; it is now the current dataset.", color="green")
+
+    # -- policy ----------------------------------------------------------------------------------------
+    def on_policy(self) -> None:
+        self._refresh_policy()
+
+    def _refresh_policy(self) -> None:
+        info = self.state.policy_info
+        if self.state.policy is None:
+            self.policy_md.content = "**No trained policy yet.** Choose a model and press Train."
+        else:
+            self.policy_md.content = (f"**Policy:** {info.get('model', info['kind'])} ({info['params']:,} parameters)"
+                                      f" from {info.get('job') or info.get('checkpoint')}")
+
+    def _train(self, event: Any) -> None:
+        from app.jobs import JobError
+
+        try:
+            job = self.state.jobs.start_training(self.state.dataset_path, self.model.value, int(self.iters.value))
+        except JobError as e:
+            raise RequestError(str(e), 409) from None
+        self.train_btn.disabled = True
+        self.cancel_btn.disabled = False
+        self.loss_plot.visible = True
+        self.train_md.content = f"training {job.id}: {job.settings['model']}, {job.total} iterations…"
+
+    def _cancel_train(self, event: Any) -> None:
+        job = self.state.jobs.running()
+        if job is not None:
+            self.state.jobs.cancel(job.id)
+
+    def on_job(self, status: Any) -> None:
+        now = time.perf_counter()
+        final = status.state != "running"
+        if not final and now - getattr(self, "_last_job_ui", 0.0) < 0.5:
+            return  # the plot and bar update at 2 Hz, not per optimiser step
+        self._last_job_ui = now
+        self.progress.value = 100.0 * status.progress
+        eta = f", ETA {status.eta_s:.0f} s" if status.eta_s else ""
+        val = f", val {status.val:.4f}" if status.val is not None else ""
+        loss = f"loss {status.loss:.4f}" if status.loss is not None else ""
+        self.train_md.content = f"{status.id} **{status.state}**: step {status.step}/{status.total} {loss}{val}{eta}"
+        if status.history:
+            h = np.asarray(status.history, dtype=float)
+            self.loss_plot.data = (h[:, 0], np.maximum(h[:, 1], 1e-6))
+        if final:
+            self.train_btn.disabled = False
+            self.cancel_btn.disabled = True
+            if status.state == "failed":
+                self._notify(None, "Training failed", status.error or "", color="red")
+            else:
+                self._notify(None, f"Training {status.state}", f"{status.id}: step {status.step}", color="green")
+
+    def _grasp(self, event: Any) -> None:
+        o, s = self.state.sample(self.sim.target, 1, int(self.steps.value), seed=int(time.time()) % 100000)
+        curve, duration = s.curve(0, self.state.cfg.f_max_n), float(s.durations[0])
+
+        def done(res: Any) -> None:
+            verdict = "grasped" if res.enclosed else "did not grasp"
+            self.sample_md.content = f"Grasp at ({o[0]:.3f}, {o[1]:.3f}) m: **{verdict}** ({res.links_in_contact} links)"
+            self._notify(None, "Grasp " + ("succeeded" if res.enclosed else "failed"), self.sample_md.content,
+                         color="green" if res.enclosed else "orange")
+            self._set_sliders(self.sim.forces)
+
+        self.sim.play(curve, duration, on_done=done)
+        self.sample_md.content = f"executing a {duration:.2f} s sample live…"
+
+    def _sample(self, event: Any) -> None:
+        if not self._sampling.acquire(blocking=False):
+            raise RequestError("a batch of samples is already running", 409)
+        try:
+            o, s = self.state.sample(self.sim.target, SAMPLE_N, int(self.steps.value), seed=0)
+            self.sample_plot.data = band_data(s.forces)
+            self.sample_plot.visible = True
+            self.sample_md.content = f"{SAMPLE_N} samples at ({o[0]:.3f}, {o[1]:.3f}) m; executing them in batch…"
+            # Success is `enclosed`; the caging pull test would double the wait for 100 rollouts.
+            results = self.state.execute(o, s, check_cage=False)
+            k = sum(r.enclosed for r in results)
+            t = s.durations
+            self.sample_md.content = (f"**{k}/{SAMPLE_N} grasp** at ({o[0]:.3f}, {o[1]:.3f}) m; durations "
+                                      f"{t.min():.2f}–{t.max():.2f} s")
+            self._notify(event, "Sampled", f"{k} of {SAMPLE_N} sampled sequences grasp", color="green")
+        finally:
+            self._sampling.release()
+
+    # -- per frame -------------------------------------------------------------------------------------
+    def _frame(self, frame: Frame) -> None:
+        self.scene_view.update(frame)
+        now = time.perf_counter()
+        if now - self._last_status >= 1.0 / STATUS_HZ:
+            self._last_status = now
+            rec = f" · **REC {frame.record_s:.1f} s**" if frame.recording else ""
+            self.status.content = (
+                f"t = {frame.time_s:6.2f} s · {frame.rtf:.2f}× real time · {frame.mode} · "
+                f"F = ({frame.forces[0]:.2f}, {frame.forces[1]:.2f}) N · {frame.contact_links} links in contact · "
+                f"enclosed: **{'yes' if frame.enclosed else 'no'}**{rec}"
+            )

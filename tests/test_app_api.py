@@ -1,0 +1,188 @@
+"""The REST API against a running server (uvicorn + viser in this process), bad input included."""
+
+import time
+from pathlib import Path
+
+import httpx
+import numpy as np
+import pytest
+
+from app import state as app_state
+from app.server import ServeError, start
+from data import dataset
+
+
+@pytest.fixture(scope="module")
+def app(tmp_path_factory):
+    running = start(port=0, workdir=tmp_path_factory.mktemp("app"))
+    yield running
+    running.stop()
+
+
+@pytest.fixture()
+def http(app):
+    with httpx.Client(base_url=app.url, timeout=120) as c:
+        yield c
+
+
+def wait_job(http, job_id, timeout=300):
+    t0 = time.time()
+    while time.time() - t0 < timeout:
+        j = http.get(f"/api/train/{job_id}").json()
+        if j["state"] != "running":
+            return j
+        time.sleep(0.3)
+    raise AssertionError(f"job {job_id} did not finish in {timeout} s")
+
+
+def test_health_pages_and_docs(http, app):
+    h = http.get("/api/health").json()
+    assert h["status"] == "ok" and h["demos"] == 30 and h["policy"] is False
+    assert http.get("/").status_code == 200 and "viewer" in http.get("/").text
+    assert http.get("/viewer").status_code == 200
+    assert http.get("/docs").status_code == 200
+    paths = http.get("/openapi.json").json()["paths"]
+    assert {"/api/health", "/api/sample", "/api/grasp", "/api/dataset.h5", "/api/train"} <= set(paths)
+    assert app.host == "127.0.0.1"
+
+
+def test_download_is_a_valid_dataset(http, tmp_path):
+    r = http.get("/api/dataset.h5")
+    assert r.status_code == 200 and r.headers["content-type"] == "application/x-hdf5"
+    assert "attachment" in r.headers["content-disposition"]
+    p = tmp_path / "d.h5"
+    p.write_bytes(r.content)
+    assert len(dataset.validate(p)) == 30
+
+
+def test_bad_uploads_are_refused_and_the_dataset_is_untouched(http, app, monkeypatch):
+    before = app.state.dataset_path.read_bytes()
+    path_before = app.state.dataset_path
+    r = http.post("/api/dataset", content=b"\x89HDF\r\n garbage")
+    assert r.status_code == 422 and "not a valid spiroflow dataset" in r.json()["detail"]
+    r = http.post("/api/dataset", content=b"")
+    assert r.status_code == 400 and "empty" in r.json()["detail"]
+    monkeypatch.setattr(app_state, "MAX_UPLOAD_BYTES", 1000)
+    monkeypatch.setattr("app.api.MAX_UPLOAD_BYTES", 1000)
+    r = http.post("/api/dataset", content=b"x" * 5000)
+    assert r.status_code == 413 and "limit" in r.json()["detail"]
+    assert app.state.dataset_path == path_before and path_before.read_bytes() == before
+
+
+def test_upload_a_valid_dataset_becomes_current(http, app, tmp_path):
+    src = dataset.read(app.state.dataset_path)
+    small = tmp_path / "small.h5"
+    dataset.create(small, src.cfg, src.demos[:5])
+    r = http.post("/api/dataset", content=small.read_bytes())
+    assert r.status_code == 200 and r.json()["demos"] == 5
+    assert http.get("/api/demos").json()["num_demos"] == 5
+    # Put the full dataset back for the other tests.
+    r = http.post("/api/dataset", content=Path(src.path).read_bytes())
+    assert r.json()["demos"] == 30
+
+
+def test_demo_list_and_delete(http, app):
+    d = http.get("/api/demos").json()
+    assert d["num_demos"] == 30 and d["demos"][0]["name"] == "demo_0"
+    assert set(d["demos"][0]) >= {"target", "duration_s", "source", "success"}
+    r = http.delete("/api/demos/demo_999")
+    assert r.status_code == 404 and "demo_999" in r.json()["detail"]
+    r = http.delete("/api/demos/..%2F..%2Fetc")
+    assert r.status_code == 404
+    r = http.delete("/api/demos/demo_29")
+    assert r.status_code == 200 and r.json()["num_demos"] == 29
+    names = dataset.read(app.state.dataset_path).names
+    assert "demo_29" not in names and len(names) == 29
+
+
+def test_sampling_before_training_and_bad_sample_requests(http):
+    r = http.post("/api/sample", json={"target": [0.1, 0.3], "n": 3})
+    assert r.status_code == 409 and "no trained policy" in r.json()["detail"]
+    assert http.post("/api/grasp", json={"target": [0.1, 0.3]}).status_code == 409
+    bad = [
+        {"target": [0.0, 0.2]},                   # inside the excluded band
+        {"target": [0.5, 0.5]},                   # beyond the workspace
+        {"target": [0.1]},                        # one number
+        {"target": ["a", "b"]},                   # not numbers
+        {"target": [0.1, 0.3], "n": 0},
+        {"target": [0.1, 0.3], "n": 10_000},
+        {"target": [0.1, 0.3], "steps": 0},
+        {"target": [0.1, 0.3], "seed": -1},
+        {"target": [0.1, 0.3], "n": "many"},
+        {},
+    ]
+    for body in bad:
+        r = http.post("/api/sample", json=body)
+        assert r.status_code == 422, body
+        assert "detail" in r.json()
+    r = http.post("/api/sample", content=b"{not json", headers={"content-type": "application/json"})
+    assert r.status_code == 422
+
+
+def test_training_job_then_sample_and_grasp(http, app):
+    r = http.post("/api/train", json={"model": "resnet"})
+    assert r.status_code == 422 and "unknown model" in r.json()["detail"]
+    assert http.post("/api/train", json={"iters": 0}).status_code == 422
+    r = http.post("/api/train", json={"model": "light", "iters": 60, "seed": 0})
+    assert r.status_code == 202
+    job = r.json()
+    assert job["state"] == "running" and job["total"] == 60
+    r2 = http.post("/api/train", json={"model": "light", "iters": 10})
+    assert r2.status_code == 409 and "already running" in r2.json()["detail"]
+    assert http.get("/api/train/train-99").status_code == 404
+    done = wait_job(http, job["id"])
+    assert done["state"] == "done" and done["step"] == 60 and done["progress"] == 1.0
+    assert done["history"] and Path(done["checkpoint"]).exists()
+    assert http.get("/api/policy").json()["trained"] is True
+
+    r = http.post("/api/sample", json={"target": [0.12, 0.28], "n": 100, "steps": 4, "seed": 3})
+    assert r.status_code == 200
+    s = r.json()
+    f = np.asarray(s["forces"])
+    assert f.shape == (100, 80, 2) and len(s["durations"]) == 100
+    assert f.min() >= 0 and f.max() <= 15
+    again = http.post("/api/sample", json={"target": [0.12, 0.28], "n": 100, "steps": 4, "seed": 3}).json()
+    assert again["forces"] == s["forces"]  # seeded
+    g = http.post("/api/grasp", json={"target": [0.12, 0.28], "n": 2, "steps": 4}).json()
+    assert g["n"] == 2 and len(g["results"]) == 2
+    assert {"enclosed", "caged", "links_in_contact"} <= set(g)
+    assert g["successes"] == sum(x["enclosed"] for x in g["results"])
+
+
+def test_cancel_a_training_job(http):
+    job = http.post("/api/train", json={"model": "light", "iters": 100000}).json()
+    time.sleep(1.0)
+    r = http.post(f"/api/train/{job['id']}/cancel")
+    assert r.status_code == 200
+    done = wait_job(http, job["id"], timeout=60)
+    assert done["state"] == "cancelled" and done["step"] < 100000
+    assert http.post("/api/train/train-99/cancel").status_code == 404
+
+
+def test_token_is_required_when_set_and_for_other_hosts(tmp_path):
+    with pytest.raises(ServeError, match="--token"):
+        start(port=0, host="0.0.0.0", workdir=tmp_path)
+    with pytest.raises(ServeError, match="8 characters"):
+        start(port=0, host="127.0.0.1", token="short", workdir=tmp_path)
+    running = start(port=0, token="s3cret-token", workdir=tmp_path)
+    try:
+        with httpx.Client(base_url=running.url, timeout=30) as c:
+            assert c.get("/api/health").status_code == 401
+            assert c.get("/api/health", headers={"Authorization": "Bearer wrong-token"}).status_code == 401
+            assert c.get("/api/dataset.h5").status_code == 401
+            assert c.get("/viewer").status_code == 401
+            assert c.get("/api/health", headers={"Authorization": "Bearer s3cret-token"}).status_code == 200
+            assert c.get("/api/health", params={"token": "s3cret-token"}).status_code == 200
+            # One good query token sets a cookie the viewer's websocket then presents.
+            assert c.get("/", params={"token": "s3cret-token"}).status_code == 200
+            assert c.get("/api/health").status_code == 200
+        import websockets.sync.client as wsc
+
+        url = running.url.replace("http", "ws") + "viewer"
+        with pytest.raises(Exception):  # noqa: B017 - closed by the server before any data
+            with wsc.connect(url, subprotocols=["viser-v1.1.1"]) as ws:
+                ws.recv(timeout=5)
+        with wsc.connect(url + "?token=s3cret-token", subprotocols=["viser-v1.1.1"]) as ws:
+            assert isinstance(ws.recv(timeout=10), bytes)  # viser's first frame came through the proxy
+    finally:
+        running.stop()

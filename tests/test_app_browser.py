@@ -1,0 +1,217 @@
+"""The app in real headless Chromium (Playwright, Debian's /usr/bin/chromium), against a running server.
+
+One server and one browser serve the whole module (each start costs seconds); the tests run in
+file order and build on each other's state where noted. Screenshots go to runs/screenshots/.
+"""
+
+import math
+import os
+import re
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from app.scene import CAMERA_FOV_RAD, CAMERA_LOOK_AT, CAMERA_POSITION
+from app.server import start
+from app.ui import SAMPLE_N
+from data import dataset
+
+sync_api = pytest.importorskip("playwright.sync_api")
+CHROMIUM = Path("/usr/bin/chromium")
+# CI installs chromium (.ci/run), so there a missing browser is a failure, not a skip.
+pytestmark = pytest.mark.skipif(not CHROMIUM.exists() and not os.environ.get("CI"),
+                                reason="needs Debian's chromium (apt-get install chromium)")
+ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
+        "--disable-background-networking", "--disable-component-update", "--disable-sync"]
+SHOTS = Path("runs/screenshots")
+VIEWPORT = {"width": 1100, "height": 760}  # software WebGL: fewer pixels, quicker frames
+
+
+def launch(pw):
+    return pw.chromium.launch_persistent_context(
+        tempfile.mkdtemp(prefix="udd_"), executable_path=str(CHROMIUM), headless=True, args=ARGS,
+        viewport=VIEWPORT, accept_downloads=True)
+
+
+def open_viewer(ctx, url):
+    page = ctx.pages[0]
+    page.goto(url + "viewer")
+    page.locator("label", has_text="Left tendon").wait_for(timeout=60_000)  # server-sent GUI has arrived
+    return page
+
+
+def close_webgl_notice(page):
+    for b in page.locator(".mantine-Notification-root button").all():
+        try:
+            b.click(timeout=1000)
+        except Exception:
+            pass
+
+
+def set_number(page, label, value):
+    row = page.locator("label", has_text=label).locator("xpath=ancestor::div[contains(@class,'Flex-root')][1]")
+    box = row.locator("input:not([type='hidden'])").last
+    # force: skip Playwright's "stable" wait, which needs animation frames that software WebGL
+    # renders slowly on 2 cores; the input is there and enabled once the label is.
+    box.fill(str(value), force=True)
+    box.press("Enter")
+
+
+def until(pred, timeout=30.0, what="condition"):
+    t0 = time.time()
+    while time.time() - t0 < timeout:
+        if pred():
+            return
+        time.sleep(0.1)
+    raise AssertionError(f"timed out after {timeout} s waiting for {what}")
+
+
+@pytest.fixture(scope="module")
+def app(tmp_path_factory):
+    running = start(port=0, workdir=tmp_path_factory.mktemp("app"))
+    yield running
+    running.stop()
+
+
+@pytest.fixture(scope="module")
+def pw():
+    with sync_api.sync_playwright() as p:
+        yield p
+
+
+@pytest.fixture(scope="module")
+def page(app, pw):
+    ctx = launch(pw)
+    page = open_viewer(ctx, app.url)
+    until(lambda: app.state.controls.holder is not None, what="the first browser to hold the controls")
+    yield page
+    ctx.close()  # before server.stop(): otherwise viser's stop waits 6 s
+
+
+def test_a_slider_moves_the_arm(app, page):
+    sim = app.state.sim
+    rest = sim.frame().geom_xpos.copy()
+    set_number(page, "Left tendon", 6)
+    until(lambda: sim.forces[0] == 6.0, what="the left force to reach the sim")
+    until(lambda: np.abs(sim.frame().geom_xpos - rest).max() > 0.02, what="the arm to curl")
+    assert sim.forces[1] == 0.0
+    close_webgl_notice(page)
+    SHOTS.mkdir(parents=True, exist_ok=True)
+    page.screenshot(path=str(SHOTS / "teleop.png"))
+
+
+def test_record_save_writes_one_more_demo_with_the_target(app, page):
+    path = app.state.dataset_path
+    n0 = len(dataset.read(path))
+    target = app.state.sim.target
+    page.get_by_role("button", name="Record", exact=True).click()
+    until(lambda: app.state.sim.recording, what="recording to start")
+    set_number(page, "Right tendon", 4)
+    until(lambda: app.state.sim.forces[1] == 4.0, what="the right force")
+    time.sleep(1.0)
+    page.get_by_role("button", name="Stop", exact=True).click()
+    until(lambda: app.state.pending is not None, what="the stopped recording")
+    page.get_by_role("button", name="Save", exact=True).click()
+    page.get_by_text(f"the dataset now has {n0 + 1} demos").first.wait_for(timeout=20_000)
+    ds = dataset.read(path)
+    assert len(ds) == n0 + 1
+    new = ds.demos[-1]
+    assert new.source == "teleop" and new.target == pytest.approx(target)
+    assert new.duration_s > 0.8 and new.forces[-1].tolist() == [6.0, 4.0]
+
+
+def _pixel(page, point_xz):
+    """Where a table point (x, z) appears on the canvas, from the app's initial camera (pinhole model)."""
+    c, look, fov = np.array(CAMERA_POSITION), np.array(CAMERA_LOOK_AT), CAMERA_FOV_RAD  # the view is not moved
+    f = (look - c) / np.linalg.norm(look - c)
+    r = np.cross(f, [0.0, 1.0, 0.0])
+    r /= np.linalg.norm(r)
+    u = np.cross(r, f)
+    v = np.array([point_xz[0], 0.0, point_xz[1]]) - c
+    box = page.locator("canvas").first.bounding_box()
+    aspect = box["width"] / box["height"]
+    t = math.tan(fov / 2)
+    xn, yn = (v @ r) / ((v @ f) * t * aspect), (v @ u) / ((v @ f) * t)
+    return box["x"] + (xn + 1) / 2 * box["width"], box["y"] + (1 - yn) / 2 * box["height"]
+
+
+def test_a_click_on_the_table_places_the_target(app, page):
+    goal = (0.16, 0.22)
+    x, y = _pixel(page, goal)
+    page.mouse.click(x, y)
+    until(lambda: app.state.sim.target != (-0.15, 0.25) and abs(app.state.sim.target[0] - goal[0]) < 0.02,
+          what="the target to move to the click")
+    assert app.state.sim.target == pytest.approx(goal, abs=0.02)
+    page.get_by_text("Target placed").first.wait_for(timeout=10_000)
+    # A click in the band in front of the base (outside R_val) is refused and changes nothing.
+    before = app.state.sim.target
+    x, y = _pixel(page, (0.0, 0.25))
+    page.mouse.click(x, y)
+    page.get_by_text("Target refused").first.wait_for(timeout=10_000)
+    assert app.state.sim.target == before
+
+
+def test_download_gives_a_valid_dataset(app, page, tmp_path):
+    page.get_by_role("tab", name="Demos").click()
+    with page.expect_download(timeout=30_000) as d:
+        page.get_by_role("button", name="Download dataset", exact=True).click()
+    out = tmp_path / "download.h5"
+    d.value.save_as(out)
+    assert out.read_bytes() == app.state.dataset_path.read_bytes()
+    assert len(dataset.validate(out)) == app.state.num_demos()
+
+
+def test_tiny_training_run_then_sample_100_shows_200_force_series(app, page):
+    page.get_by_role("tab", name="Train").click()
+    set_number(page, "Iterations", 30)
+    page.get_by_role("button", name="Train", exact=True).click()
+    until(lambda: app.state.jobs.running() is not None or app.state.policy is not None, what="the job to start")
+    until(lambda: app.state.policy is not None, timeout=240, what="training to finish")
+    page.get_by_text(re.compile(r"train-\d+ done")).first.wait_for(timeout=20_000)
+    loss_uuid = app.ui.loss_plot._impl.uuid
+    until(lambda: page.evaluate(f"() => window.__viserTestpoints?.uplots?.['{loss_uuid}']?.chart?.data?.[0]?.length ?? 0")
+          > 1, what="the loss plot")
+
+    page.get_by_role("tab", name="Grasp").click()
+    set_number(page, "Euler steps", 4)
+    until(lambda: app.ui.steps.value == 4, what="the step count")
+    page.get_by_role("button", name=f"Sample {SAMPLE_N}", exact=True).click()
+    page.get_by_text(re.compile(rf"\d+/{SAMPLE_N} grasp")).first.wait_for(timeout=240_000)
+    uuid = app.ui.sample_plot._impl.uuid
+    js = f"""() => {{
+        const c = window.__viserTestpoints?.uplots?.['{uuid}']?.chart;
+        if (!c) return null;
+        return c.series.map(s => s.label);
+    }}"""
+    until(lambda: (page.evaluate(js) or []).__len__() > 200, timeout=30, what="the sample plot")
+    labels = page.evaluate(js)
+    force_series = [lab for lab in labels if re.fullmatch(r"[LR] \d+", str(lab))]
+    assert len(force_series) == 2 * SAMPLE_N
+    close_webgl_notice(page)
+    page.screenshot(path=str(SHOTS / "policy.png"))
+
+
+def test_a_second_browser_cannot_take_the_controls(app, page, pw):
+    holder = app.state.controls.holder
+    forces = app.state.sim.forces
+    ctx2 = launch(pw)
+    try:
+        page2 = open_viewer(ctx2, app.url)
+        page2.get_by_text("Watching").first.wait_for(timeout=20_000)
+        page2.get_by_text("Controls holder").first.click()
+        page2.get_by_role("button", name="Take controls", exact=True).click()
+        page2.get_by_text("Controls are taken").first.wait_for(timeout=20_000)
+        set_number(page2, "Left tendon", 1)
+        time.sleep(1.5)
+        assert app.state.controls.holder == holder
+        assert app.state.sim.forces.tolist() == forces.tolist()
+        # The watcher's slider snaps back to the holder's value.
+        row = page2.locator("label", has_text="Left tendon").locator("xpath=ancestor::div[contains(@class,'Flex-root')][1]")
+        until(lambda: float(row.locator("input:not([type='hidden'])").last.input_value()) == forces[0],
+              timeout=10, what="the watcher's slider to snap back")
+        assert page2.get_by_text(f"held by browser #{holder}").first.is_visible()
+    finally:
+        ctx2.close()
