@@ -20,7 +20,7 @@ from sim.env import Env
 from sim.workspace import Workspace
 
 TABLE_RGB = (236, 234, 225)
-ARM_RGB = (214, 110, 30)
+ARM_RGB = (160, 62, 8)  # dark: the default lights wash the upward faces out
 OBJECT_RGB = (64, 140, 217)
 OBSTACLE_RGB = (115, 115, 128)
 TENDON_RGB = ((200, 40, 40), (40, 90, 200))
@@ -105,9 +105,9 @@ class SceneView:
         )
         train = outline_segments(lambda x, z: TRAINING_BAND.contains(x, z) & ws.contains(x, z), xr, zr, n=500)
         self.scene.add_line_segments("/regions/training", train, TRAIN_RGB, thickness=2.5, thickness_units="screen")
-        self.scene.add_label("/regions/label_x", "+x", position=(ws.x_max + 0.05, LINE_Y_M, 0.0))
-        self.scene.add_label("/regions/label_z", "+z (R_val: green, training region: orange)",
-                             position=(0.0, LINE_Y_M, ws.r_out + 0.03))
+        self.scene.add_label("/regions/label_x", "+x →", position=(ws.x_max - 0.03, LINE_Y_M, ws.r_out + 0.03))
+        self.scene.add_label("/regions/label_z", "+z ↓  (R_val: green, training region: orange)",
+                             position=(-0.08, LINE_Y_M, ws.r_out + 0.03))
         cam = self.server.initial_camera
         cam.position, cam.look_at, cam.up, cam.fov = CAMERA_POSITION, CAMERA_LOOK_AT, (0.0, 1.0, 0.0), CAMERA_FOV_RAD
 
@@ -121,7 +121,7 @@ class SceneView:
         self.arm = self.scene.add_batched_meshes_simple(
             "/arm/units", cube.vertices, cube.faces,
             batched_wxyzs=_wxyz(frame.geom_xmat[self._unit_geoms]), batched_positions=frame.geom_xpos[self._unit_geoms],
-            batched_scales=scales, batched_colors=ARM_RGB, lod="off", cast_shadow=False,
+            batched_scales=scales, batched_colors=np.tile(np.array(ARM_RGB, dtype=np.uint8), (len(scales), 1)), lod="off", cast_shadow=False,
         )
         self._static_geoms = []
         for g in range(m.ngeom):

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import contextlib
+import io
 import ipaddress
 import threading
 from dataclasses import dataclass
@@ -82,7 +84,10 @@ def start(port: int = DEFAULT_PORT, host: str = "127.0.0.1", token: str | None =
     state = AppState(dataset, workdir)
     if policy is not None:
         state.load_policy(policy)
-    vs = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)  # reached only through the proxy
+    # viser listens on loopback only and is reached through the proxy; its banner (printed even with
+    # verbose=False) would advertise that internal port, so it is swallowed.
+    with contextlib.redirect_stdout(io.StringIO()):
+        vs = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
     ui = AppUI(vs, state)
     app = create_app(state, vs.get_port(), token)
     server = uvicorn.Server(uvicorn.Config(app, host=host, port=port, log_level="warning"))

@@ -60,3 +60,40 @@ def test_help_explains_each_subcommand():
     for cmd in ("grasp", "render"):
         proc = subprocess.run([sys.executable, "-m", "app.cli", cmd, "--help"], check=False, capture_output=True, text=True, timeout=60)
         assert proc.returncode == 0 and "--json" in proc.stdout and "--target" in proc.stdout
+
+
+def test_serve_refuses_a_public_host_without_a_token():
+    proc = subprocess.run([sys.executable, "-m", "app.cli", "serve", "--host", "0.0.0.0", "--port", "0"], check=False,
+                          capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 2
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and "--token" in lines[0]
+
+
+def test_serve_starts_prints_its_url_and_stops_on_sigterm(tmp_path):
+    import signal
+    import time
+    import urllib.request
+
+    proc = subprocess.Popen([sys.executable, "-m", "app.cli", "serve", "--port", "0", "--workdir", str(tmp_path)],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        lines = []
+        t0 = time.time()
+        while time.time() - t0 < 120:
+            line = proc.stdout.readline()
+            lines.append(line)
+            if line.startswith("PORT="):
+                break
+        assert lines[0].startswith("spiroflow is running: http://127.0.0.1:"), lines
+        assert not any("viser" in ln.lower() and "websocket" in ln.lower() for ln in lines)  # no internal banner
+        port = int(lines[-1].strip().split("=")[1])
+        with urllib.request.urlopen(f"http://127.0.0.1:{port}/api/health", timeout=30) as r:
+            health = json.loads(r.read())
+        assert health["demos"] == 30 and health["policy"] is False
+        assert (tmp_path / "demos.h5").exists()  # worked on a copy of the shipped dataset
+        proc.send_signal(signal.SIGTERM)
+        assert proc.wait(timeout=60) == 0
+    finally:
+        if proc.poll() is None:
+            proc.kill()

@@ -1,0 +1,72 @@
+"""Make the README's app screenshots in headless Chromium: `python docs/screenshots.py [--policy CKPT]`.
+
+Teleop: the scripted grasp played live at the default target, caught while wrapped. Grasp: 100
+samples of the given policy at a training-region target. Writes docs/img/app_teleop.png and
+docs/img/app_grasp.png.
+"""
+
+from __future__ import annotations
+
+import argparse
+import re
+import tempfile
+import time
+from pathlib import Path
+
+from playwright.sync_api import sync_playwright
+
+from app.server import start
+from sim import DEFAULT_TARGET, scripted_grasp
+
+OUT = Path(__file__).parent / "img"
+ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run"]
+
+
+def _close_notifications(page) -> None:
+    for b in page.locator(".mantine-Notification-closeButton").all():
+        try:
+            b.click(timeout=3000, force=True)
+        except Exception:  # it closed itself meanwhile
+            pass
+    time.sleep(1.5)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--policy", type=Path, default=None)
+    ap.add_argument("--target", nargs=2, type=float, default=(-0.15, 0.27))
+    a = ap.parse_args()
+    running = start(port=0, workdir=Path(tempfile.mkdtemp(prefix="shots_")), policy=a.policy)
+    ui, sim = running.ui, running.state.sim
+    with sync_playwright() as pw:
+        ctx = pw.chromium.launch_persistent_context(tempfile.mkdtemp(), executable_path="/usr/bin/chromium",
+                                                    headless=True, args=ARGS, viewport={"width": 1400, "height": 1000})
+        page = ctx.pages[0]
+        page.goto(running.url + "viewer")
+        page.locator("label", has_text="Left tendon").wait_for(timeout=60_000)
+        sim.reset(target=DEFAULT_TARGET)
+        sched = scripted_grasp(DEFAULT_TARGET)
+        done = []
+        sim.play(sched, sched.duration, on_done=done.append)
+        while not done:
+            time.sleep(0.1)
+        ui._set_sliders(sim.forces)
+        time.sleep(4.0)
+        _close_notifications(page)
+        OUT.mkdir(exist_ok=True)
+        page.screenshot(path=str(OUT / "app_teleop.png"))
+        if running.state.policy is not None:
+            sim.reset(target=tuple(a.target))
+            page.get_by_role("tab", name="Grasp").click()
+            page.get_by_role("button", name="Sample 100", exact=True).click()
+            page.get_by_text(re.compile(r"\d+/100 grasp")).first.wait_for(timeout=300_000)
+            time.sleep(2.0)
+            _close_notifications(page)
+            page.screenshot(path=str(OUT / "app_grasp.png"))
+        ctx.close()
+    running.stop()
+    print("wrote", *sorted(OUT.glob("app_*.png")))
+
+
+if __name__ == "__main__":
+    main()
