@@ -139,7 +139,7 @@ def _policy_errors(command: str) -> tuple[type[Exception], ...]:
     """Policy error types, only for policy commands (importing them loads torch)."""
     if command == "serve":
         return cli_serve.errors() + cli_policy.errors()
-    return cli_policy.errors() if command in {"train", "eval", "sample"} else ()
+    return cli_policy.errors() if command in {"train", "eval", "sample", "reproduce"} else ()
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -11,7 +11,7 @@ from tqdm import tqdm
 
 from data import dataset
 from data.expert import ExpertConfig, ExpertResult
-from data.generate import GenerateError, expert_coverage, generate_demos
+from data.generate import DEMO_ROBUST_M, GenerateError, expert_coverage, generate_demos
 from data.region import REGIONS, TRAINING_BAND, RegionError, region
 from sim import ObjectSpec
 
@@ -118,9 +118,12 @@ def _cmd_delete(a: argparse.Namespace) -> None:
 
 
 def _expert_cfg(a: argparse.Namespace, stop_when_caged: bool) -> ExpertConfig:
+    robust_mm = getattr(a, "robust_mm", 0.0)
+    if not (0.0 <= robust_mm <= 30.0):
+        raise DataUsageError(f"--robust-mm must be in 0..30 mm, got {robust_mm}")
     try:
         return ExpertConfig(iterations=a.iters, population=a.population, seed=a.seed, stop_when_caged=stop_when_caged,
-                            elites=min(8, a.population), restarts=a.restarts)
+                            elites=min(8, a.population), restarts=a.restarts, robust_m=robust_mm / 1000.0)
     except ValueError as e:
         raise DataUsageError(str(e)) from None
 
@@ -214,6 +217,9 @@ def register(sub: argparse._SubParsersAction, parser_class: type[argparse.Argume
     gen.add_argument("--region", default="train", choices=sorted(REGIONS), help="target region (default train)")
     gen.add_argument("-o", "--output", required=True, metavar="OUT.h5")
     expert_args(gen, ExpertConfig.iterations, ExpertConfig.population, 0)  # a failed target is skipped anyway
+    gen.add_argument("--robust-mm", type=float, default=DEMO_ROBUST_M * 1000,
+                     help="score schedules over the target and four neighbours this far away, so demos grasp "
+                          f"with the object a little off (default {DEMO_ROBUST_M * 1000:g} mm; 0 = target only)")
     gen.set_defaults(func=_cmd_generate)
 
     c = sub.add_parser("coverage", help="share of uniform R_val targets the expert grasps (the policy's upper bound)")

@@ -152,6 +152,23 @@ def _cmd_sample(a: argparse.Namespace) -> None:
     _emit(res, a.json, lines)
 
 
+def _cmd_reproduce(a: argparse.Namespace) -> None:
+    from policy.reproduce import ReproduceConfig, quick, reproduce
+
+    for v, flag in ((a.iters, "--iters"), (a.table_trials, "--table-trials"), (a.n, "--n"), (a.table_demos, "--table-demos")):
+        _check_range(v, 1, 1_000_000, flag)
+    data = Path(a.data) if a.data else dataset.DEFAULT_DATASET
+    cfg = ReproduceConfig(data=data, iters=a.iters, lr=a.lr, table_demos=a.table_demos, table_trials=a.table_trials,
+                          eval_n=a.n, size_iters=a.size_iters, seed=a.seed,
+                          coverage=Path(a.coverage) if a.coverage else None)
+    if a.quick:
+        cfg = quick(cfg)
+    dataset.validate(cfg.data)  # a bad dataset fails here, in one line, before any training
+    report = reproduce(a.output, cfg, log=(lambda _m: None) if a.json else print)
+    if a.json:
+        print(json.dumps(report, default=float))
+
+
 def register(sub: argparse._SubParsersAction) -> None:
     """Add the policy subcommands to the ``spiroflow`` parser."""
 
@@ -197,3 +214,23 @@ def register(sub: argparse._SubParsersAction) -> None:
     s.add_argument("-o", "--output", metavar="FILE.png", help="force-distribution plot")
     jflag(s)
     s.set_defaults(func=_cmd_sample)
+
+    r = sub.add_parser("reproduce", help="the paper's policy results: baseline table, DiT sizes, 1000-target success",
+                       description="Train and evaluate the baseline table (10 demos: MLP, CNN, Transformer, flow, "
+                                   "nearest demo), light vs paper DiT, and the light flow policy over 1000 uniform "
+                                   "R_val targets at 30/4/1 Euler steps; writes reproduce.md and reproduce.json. "
+                                   "About an hour on 2 CPU cores with the defaults; --quick runs a smoke version.")
+    r.add_argument("--data", help="dataset .h5 (default: the shipped 30-demo dataset)")
+    r.add_argument("--iters", type=int, default=1500, help="optimiser steps per model (default 1500)")
+    r.add_argument("--lr", type=float, default=1e-3, help="Adam learning rate (default 1e-3 for short CPU runs)")
+    r.add_argument("--table-demos", type=int, default=10, help="training demos of the baseline table (default 10)")
+    r.add_argument("--table-trials", type=int, default=100, help="targets per model in the table (default 100)")
+    r.add_argument("--n", type=int, default=1000, help="targets of the main result (default 1000)")
+    r.add_argument("--size-iters", type=int, default=150,
+                   help="steps for each DiT size (default 150: a paper-size step takes seconds on a CPU)")
+    r.add_argument("--seed", type=int, default=0)
+    r.add_argument("--coverage", metavar="COVERAGE.json", help="quote the expert from a `spiroflow coverage` run")
+    r.add_argument("--quick", action="store_true", help="tiny budgets: checks the pipeline in a few minutes")
+    r.add_argument("-o", "--output", required=True, metavar="DIR")
+    jflag(r)
+    r.set_defaults(func=_cmd_reproduce)

@@ -120,6 +120,10 @@ class ExpertConfig:
             contact is worth 1, so staying within ~0.2 of the neighbour costs < half a link).
         stop_when_caged: Stop at the first iteration that yields a caged grasp (coverage runs);
             otherwise spend the whole budget and keep the best-scoring caged one (demos).
+        robust_m: Score each candidate as the mean over the target and four targets this far
+            away [m] (±radial, ±tangential; those inside R_val), so the schedule still grasps
+            when the object is a little off: a learned policy's output for a new target is
+            close to, not equal to, a demo's. 0 scores the target alone.
         seed: Seeds the sampling; the search is deterministic given it.
     """
 
@@ -134,6 +138,7 @@ class ExpertConfig:
     anchor_std: float = 0.08
     anchor_weight: float = 2.0
     stop_when_caged: bool = True
+    robust_m: float = 0.0
     seed: int = 0
 
     def __post_init__(self) -> None:
@@ -201,6 +206,18 @@ class Expert:
             c = self.curve(u, target)
             out.append(make_trial(c, c.duration_s, target, self.cfg, obj))
         return out
+
+    def _neighbours(self, target: tuple[float, float]) -> list[tuple[float, float]]:
+        """Targets ``robust_m`` away radially and tangentially that lie in R_val (none when off)."""
+        d = self.ecfg.robust_m
+        if d <= 0:
+            return []
+        x, z = target
+        r = math.hypot(x, z)
+        radial, tangent = np.array([x, z]) / r, np.array([-z, x]) / r
+        pts = [np.array(target) + s * d * v for v in (radial, tangent) for s in (1.0, -1.0)]
+        ws = self.cfg.workspace
+        return [(float(p[0]), float(p[1])) for p in pts if bool(ws.contains(p[0], p[1]))]
 
     def _verify(
         self, us: np.ndarray, scores: np.ndarray, target: tuple[float, float], obj: ObjectSpec
@@ -291,6 +308,12 @@ class Expert:
             results = self.runner.run(self._trials(us, target, obj), check_cage=False, progress=progress)
             rollouts += len(us)
             scores = np.array([score(r) for r in results])
+            for near in self._neighbours(target):
+                # Robust score: the mean over the target and its neighbours (ExpertConfig.robust_m).
+                more = self.runner.run(self._trials(us, near, obj), check_cage=False, progress=progress)
+                rollouts += len(us)
+                scores = scores + np.array([score(r) for r in more])
+            scores = scores / (1 + len(self._neighbours(target)))
             if anchor is not None:
                 scores = scores - ec.anchor_weight * np.linalg.norm(us - anchor, axis=1)
             # Elitist memory: elites come from this population and the previous elites.

@@ -26,6 +26,10 @@ OnTarget = Callable[[ExpertResult], None]
 MAX_ATTEMPTS_PER_DEMO = 3
 """``generate_demos`` draws up to this many targets per requested demo before giving up."""
 VALID_RATIO = 0.1
+DEMO_ROBUST_M = 0.006
+"""Demos are scored over the target and four neighbours 6 mm away (ExpertConfig.robust_m): about
+the spacing of 30 mirrored demos along the band. Measured at one target: a plain CEM solution
+grasped 12 of 24 targets within 8 mm of its own, a robust one 24 of 24 (5× the rollouts)."""
 
 
 class GenerateError(RuntimeError):
@@ -67,7 +71,8 @@ def generate_demos(
         raise GenerateError(f"n must be at least 1, got {n}")
     # Demos get the full search budget: the best-scoring wrap is a cleaner training target than
     # the first one that happens to cage.
-    expert = Expert(cfg, expert_cfg or ExpertConfig(seed=seed, stop_when_caged=False, restarts=0), BatchRunner(cfg, n_threads=n_threads))
+    expert = Expert(cfg, expert_cfg or ExpertConfig(seed=seed, stop_when_caged=False, restarts=0, robust_m=DEMO_ROBUST_M),
+                    BatchRunner(cfg, n_threads=n_threads))
     env = Env(cfg)
     lib = SolutionLibrary()
     drawn = region.sample(MAX_ATTEMPTS_PER_DEMO * n, seed=seed)

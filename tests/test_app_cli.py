@@ -32,6 +32,9 @@ def test_grasp_json_is_last_stdout_line(capsys):
         (["grasp", "--target", "x", "0.3"], "invalid float"),
         (["render", "--target", "-0.144", "0.317"], "required"),
         (["nope"], "invalid choice"),
+        (["reproduce", "--iters", "0", "-o", "/tmp/x"], "--iters must be in"),
+        (["reproduce", "--data", "/nonexistent.h5", "-o", "/tmp/x"], "nonexistent"),
+        (["serve", "--host", "10.1.2.3", "--port", "0"], "--token"),
     ],
 )
 def test_bad_input_is_one_stderr_line_and_exit_2(argv, words):

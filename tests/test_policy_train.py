@@ -1,6 +1,7 @@
 """Training, checkpoints, resume, sampling determinism and evaluation on the shipped dataset."""
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -143,3 +144,27 @@ def test_cli_lists_the_same_models_and_defaults_as_training():
     assert set(cli_policy.MODELS) == set(MODELS)
     d = TrainConfig()
     assert cli_policy.TRAIN_DEFAULTS == {"iters": d.iters, "batch": d.batch, "lr": d.lr, "val_every": d.val_every}
+
+
+def test_reproduce_pipeline_writes_consistent_tables(tmp_path):
+    import json
+
+    from policy.reproduce import ReproduceConfig, markdown, reproduce
+
+    cfg = ReproduceConfig(iters=3, table_demos=4, table_trials=3, eval_n=4, size_iters=2, step_counts=(2, 1),
+                          table_models=("mlp", "nearest"), sizes=("light",),
+                          coverage=Path(__file__).resolve().parent.parent / "docs" / "coverage_seed0.json")
+    logs = []
+    rep = reproduce(tmp_path, cfg, log=logs.append)
+    on_disk = json.loads((tmp_path / "reproduce.json").read_text())
+    assert [r["model"] for r in on_disk["table"]] == ["mlp", "nearest"]
+    assert all(r["n"] == 3 and r["n_train_demos"] == 4 for r in on_disk["table"])
+    assert [e["steps"] for e in on_disk["main"]["by_steps"]] == [2, 1]
+    assert all(e["n"] == 4 for e in on_disk["main"]["by_steps"])
+    # Each evaluation's count matches its per-trial file.
+    trials = json.loads((tmp_path / "main" / "steps_2" / "eval.json").read_text())["trials"]
+    assert sum(t["success"] for t in trials) == on_disk["main"]["by_steps"][0]["successes"]
+    assert on_disk["expert"]["success_rate"] == 0.75
+    md = (tmp_path / "reproduce.md").read_text()
+    assert md == markdown(rep) and "| mlp |" in md and "expert (upper bound" in md
+    assert any("wrote" in m for m in logs)
