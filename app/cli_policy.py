@@ -159,7 +159,7 @@ def _cmd_reproduce(a: argparse.Namespace) -> None:
         _check_range(v, 1, 1_000_000, flag)
     data = Path(a.data) if a.data else dataset.DEFAULT_DATASET
     cfg = ReproduceConfig(data=data, iters=a.iters, lr=a.lr, table_demos=a.table_demos, table_trials=a.table_trials,
-                          eval_n=a.n, size_iters=a.size_iters, seed=a.seed,
+                          eval_n=a.n, size_iters=a.size_iters, seed=a.seed, patch=a.patch,
                           coverage=Path(a.coverage) if a.coverage else None)
     if a.quick:
         cfg = quick(cfg)
@@ -229,6 +229,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     r.add_argument("--size-iters", type=int, default=150,
                    help="steps for each DiT size (default 150: a paper-size step takes seconds on a CPU)")
     r.add_argument("--seed", type=int, default=0)
+    r.add_argument("--patch", type=int, default=4, help="DiT temporal patch (default 4; the paper: 1)")
     r.add_argument("--coverage", metavar="COVERAGE.json", help="quote the expert from a `spiroflow coverage` run")
     r.add_argument("--quick", action="store_true", help="tiny budgets: checks the pipeline in a few minutes")
     r.add_argument("-o", "--output", required=True, metavar="DIR")

@@ -17,7 +17,10 @@ from typing import Any
 STATES = ("running", "done", "cancelled", "failed")
 APP_LR = 1e-3
 """Adam step size for training from the page: runs there are short (hundreds to a few thousand
-steps on a CPU), and at the paper's 1e-4 a 1500-step light run had not yet learned (docs/policy.md)."""
+steps on a CPU), and at the paper's 1e-4 a 1500-step light run had not yet learned (README, policy status)."""
+APP_PATCH = 4
+"""DiT temporal patch for page training: 4 timesteps per token is 3.4x faster per step on a CPU and
+reached a lower validation error in less time than per-timestep tokens (docs/bench_policy.md)."""
 
 
 class JobError(RuntimeError):
@@ -108,7 +111,7 @@ class JobManager:
             if any(j.state == "running" for j in self._jobs.values()):
                 raise JobError("a training job is already running; cancel it or wait for it to finish")
             try:
-                cfg = TrainConfig(model=model, iters=int(iters), seed=int(seed), lr=lr or APP_LR,
+                cfg = TrainConfig(model=model, iters=int(iters), seed=int(seed), lr=lr or APP_LR, patch=APP_PATCH,
                                   val_every=max(1, min(250, int(iters) // 4 or 1)))
             except TrainError as e:
                 raise JobError(str(e)) from None

@@ -57,7 +57,7 @@ def flops_per_step(pol: Policy, batch: int) -> float:
 
 def latency(pol: Policy, batch: int, steps: int, repeats: int) -> float:
     targets = np.repeat([[-0.15, 0.25]], batch, axis=0)
-    pol.sample(targets, steps=steps, seed=0)  # warm-up
+    pol.sample(targets, steps=1, seed=0)  # warm-up (one step: allocations and kernels, not the full cost)
     ts = []
     for r in range(repeats):
         t0 = time.perf_counter()
@@ -82,7 +82,8 @@ def main() -> None:
         for batch in (1, 100):
             f = flops_per_step(pol, batch)
             for steps in (30, 4, 1):
-                lat = latency(pol, batch, steps, a.repeats if batch == 1 or steps < 30 else max(2, a.repeats // 2))
+                # 100 paper-size sequences at 30 steps take minutes on a CPU: time those once.
+                lat = latency(pol, batch, steps, a.repeats if batch == 1 or steps < 30 else 1)
                 gf = f * steps / lat / 1e9
                 print(f"| {size} | {pol.num_params() / 1e6:.2f} M | {patch} | {pol.net.cfg.tokens} | {batch} | {steps} "
                       f"| {lat:.4f} | {gf:.1f} | {gf / peak:.2f} |")

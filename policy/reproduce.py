@@ -53,6 +53,8 @@ class ReproduceConfig:
         coverage: A ``spiroflow coverage`` JSON to quote the expert from (optional).
         table_models: Models of the baseline table.
         sizes: DiT sizes compared.
+        patch: DiT temporal patch (the paper: 1; 4 trains 3.4× faster per step on a CPU and
+            reached a lower validation error in less time, docs/bench_policy.md).
     """
 
     data: Path = DEFAULT_DATASET
@@ -68,10 +70,11 @@ class ReproduceConfig:
     coverage: Path | None = None
     table_models: tuple[str, ...] = ("mlp", "cnn", "transformer", "light", "nearest")
     sizes: tuple[str, ...] = ("light", "paper")
+    patch: int = 4
 
 
 def _train(cfg: ReproduceConfig, model: str, iters: int, out: Path, max_demos: int, log: Log) -> tuple[Policy, dict]:
-    tc = TrainConfig(model=model, iters=iters, lr=cfg.lr, seed=cfg.seed, max_demos=max_demos,
+    tc = TrainConfig(model=model, iters=iters, lr=cfg.lr, seed=cfg.seed, max_demos=max_demos, patch=cfg.patch,
                      val_every=max(1, min(250, iters)))
     tr = Trainer(cfg.data, tc, out)
     t0 = time.perf_counter()

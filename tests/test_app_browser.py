@@ -164,6 +164,25 @@ def test_download_gives_a_valid_dataset(app, page, tmp_path):
     assert len(dataset.validate(out)) == app.state.num_demos()
 
 
+def test_delete_asks_first_and_upload_is_validated(app, page, tmp_path):
+    page.get_by_role("tab", name="Demos").click()
+    n0 = app.state.num_demos()
+    last = app.state.demo_summaries()[-1]["name"]
+    page.get_by_role("button", name="Delete", exact=True).first.click()
+    page.get_by_text(f"Delete {last}?").first.wait_for(timeout=20_000)
+    assert app.state.num_demos() == n0  # nothing happens before the confirmation
+    page.get_by_role("dialog").get_by_role("button", name="Delete", exact=True).click()
+    page.get_by_text(f"{last} deleted").first.wait_for(timeout=20_000)
+    assert app.state.num_demos() == n0 - 1 and last not in dataset.read(app.state.dataset_path).names
+    # A file that is not a dataset is refused with a notification; the current dataset stays.
+    bad = tmp_path / "notes.h5"
+    bad.write_bytes(b"not hdf5")
+    before = app.state.dataset_path
+    page.locator('input[type="file"]').set_input_files(str(bad))
+    page.get_by_text("not a valid spiroflow dataset").first.wait_for(timeout=20_000)
+    assert app.state.dataset_path == before and app.state.num_demos() == n0 - 1
+
+
 def test_tiny_training_run_then_sample_100_shows_200_force_series(app, page):
     page.get_by_role("tab", name="Train").click()
     set_number(page, "Iterations", 30)

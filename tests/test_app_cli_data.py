@@ -95,9 +95,10 @@ def _generate(out, n: int, *extra: str) -> D.Dataset:
 
 
 def test_demos_generate_is_deterministic_and_in_region(tmp_path, capsys):
-    a = _generate(tmp_path / "a.h5", 1)
+    # The default robust scoring with half the CEM budget: the same code path, in half the time.
+    a = _generate(tmp_path / "a.h5", 1, "--iters", "2")
     res = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
-    b = _generate(tmp_path / "b.h5", 1)
+    b = _generate(tmp_path / "b.h5", 1, "--iters", "2")
     from data.region import TRAINING_BAND
 
     assert res["num_demos"] == 1 and len(a) == len(b) == 1
@@ -111,7 +112,7 @@ def test_demos_generate_is_deterministic_and_in_region(tmp_path, capsys):
 
 @pytest.mark.slow
 def test_demos_generate_reproduces_the_shipped_dataset(tmp_path):
-    """The README's command regenerates the shipped default dataset exactly (about 10 min)."""
+    """The README's command regenerates the shipped default dataset exactly (about 40 min)."""
     made = _generate(tmp_path / "demos.h5", 30)
     shipped = D.read(D.DEFAULT_DATASET)
     assert made.names == shipped.names and made.masks == shipped.masks

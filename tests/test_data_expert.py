@@ -122,3 +122,15 @@ def test_a_failed_search_gets_a_fresh_restart():
     twice = Expert(expert_cfg=ExpertConfig(iterations=1, population=4, elites=2, restarts=1)).solve(target)
     assert not once.success and len(once.best_scores) == 1
     assert len(twice.best_scores) == 2 and twice.rollouts >= once.rollouts + 4
+
+
+def test_robust_neighbours_are_in_the_workspace_and_off_by_default():
+    from data.expert import Expert, ExpertConfig
+
+    assert Expert()._neighbours((-0.16, 0.265)) == []
+    ex = Expert(expert_cfg=ExpertConfig(robust_m=0.006))
+    pts = ex._neighbours((-0.16, 0.265))
+    assert len(pts) == 4
+    assert all(abs(np.hypot(x + 0.16, z - 0.265) - 0.006) < 1e-9 for x, z in pts)
+    # Next to the excluded band the neighbour across it is dropped.
+    assert len(ex._neighbours((-0.0535, 0.31))) == 3
