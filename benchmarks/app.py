@@ -22,8 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from app.server import start
-
-ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run"]
+from benchmarks.browser import open_viewer
 
 
 def _drive(sim, stop: threading.Event) -> None:
@@ -58,11 +57,7 @@ def main() -> None:
     stop = threading.Event()
     rows = {}
     with sync_playwright() as pw:
-        ctx = pw.chromium.launch_persistent_context(tempfile.mkdtemp(), executable_path="/usr/bin/chromium",
-                                                    headless=True, args=ARGS, viewport={"width": 1280, "height": 800})
-        page = ctx.pages[0]
-        page.goto(running.url + "viewer")
-        page.locator("label", has_text="Left tendon").wait_for(timeout=60_000)
+        ctx, _page = open_viewer(pw, running.url)
         time.sleep(3.0)  # first render and shader compiles
         driver = threading.Thread(target=_drive, args=(running.state.sim, stop), daemon=True)
         driver.start()

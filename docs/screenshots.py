@@ -1,4 +1,4 @@
-"""Make the README's app screenshots in headless Chromium: `python docs/screenshots.py [--policy CKPT]`.
+"""Make the README's app screenshots in headless Chromium: `python -m docs.screenshots [--policy CKPT]`.
 
 Teleop: the scripted grasp played live at the default target, caught while wrapped. Grasp: 100
 samples of the given policy at a training-region target. Writes docs/img/app_teleop.png and
@@ -16,10 +16,10 @@ from pathlib import Path
 from playwright.sync_api import sync_playwright
 
 from app.server import start
+from benchmarks.browser import open_viewer
 from sim import DEFAULT_TARGET, scripted_grasp
 
 OUT = Path(__file__).parent / "img"
-ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run"]
 
 
 def _close_notifications(page) -> None:
@@ -39,11 +39,7 @@ def main() -> None:
     running = start(port=0, workdir=Path(tempfile.mkdtemp(prefix="shots_")), policy=a.policy)
     ui, sim = running.ui, running.state.sim
     with sync_playwright() as pw:
-        ctx = pw.chromium.launch_persistent_context(tempfile.mkdtemp(), executable_path="/usr/bin/chromium",
-                                                    headless=True, args=ARGS, viewport={"width": 1400, "height": 1000})
-        page = ctx.pages[0]
-        page.goto(running.url + "viewer")
-        page.locator("label", has_text="Left tendon").wait_for(timeout=60_000)
+        ctx, page = open_viewer(pw, running.url, 1400, 1000)
         sim.reset(target=DEFAULT_TARGET)
         sched = scripted_grasp(DEFAULT_TARGET)
         done = []

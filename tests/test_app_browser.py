@@ -167,7 +167,8 @@ def test_download_gives_a_valid_dataset(app, page, tmp_path):
 def test_delete_asks_first_and_upload_is_validated(app, page, tmp_path):
     page.get_by_role("tab", name="Demos").click()
     n0 = app.state.num_demos()
-    last = app.state.demo_summaries()[-1]["name"]
+    last = app.ui.demo_pick.value  # the demo selected in the dropdown
+    assert last in {d["name"] for d in app.state.demo_summaries()}
     page.get_by_role("button", name="Delete", exact=True).first.click()
     page.get_by_text(f"Delete {last}?").first.wait_for(timeout=20_000)
     assert app.state.num_demos() == n0  # nothing happens before the confirmation
