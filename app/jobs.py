@@ -78,11 +78,12 @@ class JobManager:
     Args:
         workdir: Jobs write their checkpoints under ``workdir/train-<n>``.
         on_update: Called (from the job thread) with the status after every progress report.
-        on_done: Called with the final status and the loaded policy (or None) when a job ends.
+        on_done: Called with the status, the loaded policy (or None) and the final state when a job
+            ends, before the status shows that state.
     """
 
     def __init__(self, workdir: Path, on_update: Callable[[JobStatus], None] | None = None,
-                 on_done: Callable[[JobStatus, Any], None] | None = None) -> None:
+                 on_done: Callable[[JobStatus, Any, str], None] | None = None) -> None:
         self.workdir = Path(workdir)
         self.on_update = on_update
         self.on_done = on_done
@@ -168,23 +169,22 @@ class JobManager:
             if self.on_update is not None:
                 self.on_update(status)
 
-        policy = None
+        policy, final = None, "done"
         try:
             trainer.run(progress=report, cancel=cancel.is_set)
             status.elapsed_s = time.perf_counter() - t0
             best = out / "best.pt"
-            if cancel.is_set():
-                status.state = "cancelled"
-            else:
-                status.state = "done"
+            final = "cancelled" if cancel.is_set() else "done"
             if best.exists():
                 status.checkpoint = str(best)
                 policy = load(best)
         except Exception as e:  # a job must report its failure, not die silently in its thread
-            status.state, status.error = "failed", f"{type(e).__name__}: {e}"
+            final, status.error = "failed", f"{type(e).__name__}: {e}"
             traceback.print_exc()
         status.eta_s = 0.0
+        # Hand over the policy before the job reads as finished: a client that sees "done" can sample.
+        if self.on_done is not None:
+            self.on_done(status, policy, final)
+        status.state = final
         if self.on_update is not None:
             self.on_update(status)
-        if self.on_done is not None:
-            self.on_done(status, policy)

@@ -109,10 +109,9 @@ class AppState:
     def _job_update(self, status: JobStatus) -> None:
         self._emit("on_job", status)
 
-    def _job_done(self, status: JobStatus, policy: Any) -> None:
-        if policy is not None and status.state == "done":
+    def _job_done(self, status: JobStatus, policy: Any, final: str) -> None:
+        if policy is not None and final == "done":
             self.set_policy(policy, {"job": status.id, "checkpoint": status.checkpoint, **status.settings})
-        self._emit("on_job", status)
 
     # -- validation ----------------------------------------------------------------------------
     def target(self, value: Any) -> tuple[float, float]:
