@@ -10,7 +10,7 @@ STAMP := $(VENV)/.installed
 $(STAMP): pyproject.toml constraints.txt
 	test -x $(BIN)/python || $(PY) -m venv $(VENV)
 	$(BIN)/python -m pip install -q --upgrade pip
-	$(BIN)/python -m pip install -q -c constraints.txt -e '.[test]'
+	$(BIN)/python -m pip install -q -c constraints.txt -e '.[test,ray,export]'
 	# robomimic only for its get_dataset_info.py script (the compatibility test runs it as it is);
 	# its own dependencies (torchvision, egl_probe, ...) are not needed for that.
 	$(BIN)/python -m pip install -q --no-deps -c constraints.txt robomimic

@@ -16,7 +16,7 @@ from typing import Any, NoReturn
 
 import numpy as np
 
-from app import cli_data, cli_policy, cli_serve
+from app import cli_data, cli_policy, cli_serve, cli_study
 from sim import DEFAULT_TARGET, Env, ObjectSpec, SimConfig, SimError, scripted_grasp
 from sim.controls import force_controls
 from sim.render import render_grasp
@@ -131,6 +131,7 @@ def build_parser() -> argparse.ArgumentParser:
     r.set_defaults(func=_cmd_render)
     cli_data.register(sub, _Parser)
     cli_policy.register(sub)
+    cli_study.register(sub)
     cli_serve.register(sub)
     return p
 
@@ -139,6 +140,8 @@ def _policy_errors(command: str) -> tuple[type[Exception], ...]:
     """Policy error types, only for policy commands (importing them loads torch)."""
     if command == "serve":
         return cli_serve.errors() + cli_policy.errors()
+    if command in {"study", "export", "report"}:
+        return cli_policy.errors() + cli_study.errors()
     return cli_policy.errors() if command in {"train", "eval", "sample", "reproduce"} else ()
 
 

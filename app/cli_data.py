@@ -157,10 +157,12 @@ def _cmd_coverage(a: argparse.Namespace) -> None:
     _positive(a.n, "--n")
     bar, cb = _expert_bar(a.n, "expert coverage", "target")
     with bar:
-        s = expert_coverage(a.output, a.n, a.seed, obj, expert_cfg=ecfg, n_threads=a.threads, on_target=cb)
+        s = expert_coverage(a.output, a.n, a.seed, obj, expert_cfg=ecfg, n_threads=a.threads, on_target=cb,
+                            region=region(a.region))
     lo, hi = s["ci95"]
+    where = "R_val" if a.region == "all" else f"region '{a.region}'"
     _emit(s, a.json, [
-        f"expert grasps {100 * s['success_rate']:.1f} % of R_val (95 % CI {100 * lo:.1f}–{100 * hi:.1f} %, "
+        f"expert grasps {100 * s['success_rate']:.1f} % of {where} (95 % CI {100 * lo:.1f}–{100 * hi:.1f} %, "
         f"n = {s['n']}); caged {100 * s['caged_rate']:.1f} %",
         f"training region '{s['training_region']}': {100 * s['training_region_share']:.2f} % of R_val",
         f"wrote {a.output}/coverage.json, coverage.png, coverage.md ({s['wall_s']:.0f} s)",
@@ -224,6 +226,8 @@ def register(sub: argparse._SubParsersAction, parser_class: type[argparse.Argume
 
     c = sub.add_parser("coverage", help="share of uniform R_val targets the expert grasps (the policy's upper bound)")
     c.add_argument("--n", type=int, default=200, help="uniform targets (default 200)")
+    c.add_argument("--region", default="all", choices=sorted(REGIONS),
+                   help="where the targets are drawn (default all = R_val); the plans serve `study --expert`")
     c.add_argument("-o", "--output", required=True, metavar="DIR")
     expert_args(c, ExpertConfig.iterations, ExpertConfig.population, ExpertConfig.restarts)
     c.set_defaults(func=_cmd_coverage)

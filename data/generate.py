@@ -127,18 +127,22 @@ def expert_coverage(
     expert_cfg: ExpertConfig | None = None,
     n_threads: int = 2,
     on_target: OnTarget | None = None,
+    region: Region = WHOLE,
 ) -> dict[str, Any]:
-    """Share of i.i.d. uniform R_val targets the expert grasps, with a Wilson 95 % interval.
+    """Share of i.i.d. uniform targets of ``region`` (default R_val) the expert grasps, with a Wilson 95 % interval.
 
-    Writes ``coverage.json`` (summary and per-target records), ``coverage.png`` (map with the
-    training region) and ``coverage.md`` into ``out_dir``; returns the summary dict.
+    Writes ``coverage.json`` (summary and per-target records, each with the expert's plan: its
+    parameter vector ``params``, decoded by :meth:`data.expert.Expert.curve`), ``coverage.png``
+    (map with the training region) and ``coverage.md`` into ``out_dir``; returns the summary dict.
+    The targets are ``region.sample(n, seed, spread=False)``, the same draw as policy evaluation
+    and the studies, so their per-target plans can be replayed on the same targets.
     """
     cfg = cfg or SimConfig()
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     expert = Expert(cfg, expert_cfg or ExpertConfig(seed=seed), BatchRunner(cfg, n_threads=n_threads))
     lib = SolutionLibrary()
-    targets = WHOLE.sample(n, seed=seed, spread=False)
+    targets = region.sample(n, seed=seed, spread=False)
     records = []
     t0 = time.perf_counter()
     for k, tgt in enumerate(targets):
@@ -149,6 +153,7 @@ def expert_coverage(
         records.append({
             "target": list(target), "success": res.success, "in_training_region": bool(TRAINING_BAND.contains(*target)),
             "duration_s": res.duration_s, "rollouts": res.rollouts, **res.result.to_dict(),
+            "params": [float(v) for v in res.params],
         })
         if on_target is not None:
             on_target(res)
@@ -158,7 +163,7 @@ def expert_coverage(
     in_train = np.array([r["in_training_region"] for r in records])
     lo, hi = wilson_interval(int(ok.sum()), n)
     summary = {
-        "n": n, "seed": seed, "object": obj.to_dict(),
+        "n": n, "seed": seed, "object": obj.to_dict(), "region": region.name,
         "success_rate": float(ok.mean()), "ci95": [lo, hi],
         "caged_rate": float(caged.mean()), "caged_ci95": list(wilson_interval(int(caged.sum()), n)),
         "training_region": TRAINING_BAND.name, "training_region_share": TRAINING_BAND.share(),
@@ -167,13 +172,14 @@ def expert_coverage(
         "rollouts": int(sum(r["rollouts"] for r in records)), "wall_s": round(wall, 1),
         "expert_config": asdict(expert.ecfg),
     }
-    title = (f"expert coverage of R_val: {100 * ok.mean():.1f} % grasped (95 % CI {100 * lo:.1f}–{100 * hi:.1f} %), "
+    where = "R_val" if region is WHOLE else f"region '{region.name}'"
+    title = (f"expert coverage of {where}: {100 * ok.mean():.1f} % grasped (95 % CI {100 * lo:.1f}–{100 * hi:.1f} %), "
              f"n = {n}, seed {seed}")
     target_map(targets, ok, out / "coverage.png", title, TRAINING_BAND, cfg.workspace)
     (out / "coverage.json").write_text(json.dumps({**summary, "trials": records}, indent=1))
     (out / "coverage.md").write_text(
         "| measure | value |\n| --- | --- |\n"
-        f"| targets (uniform over R_val) | {n} |\n"
+        f"| targets (uniform over {where}) | {n} |\n"
         f"| grasped (enclosed) | {100 * ok.mean():.1f} % (95 % CI {100 * lo:.1f}–{100 * hi:.1f} %) |\n"
         f"| caged | {100 * caged.mean():.1f} % |\n"
         f"| training region share of R_val | {100 * TRAINING_BAND.share():.2f} % |\n"

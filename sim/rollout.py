@@ -1,6 +1,6 @@
 """Batched open-loop rollouts through MuJoCo's multithreaded ``mujoco.rollout``.
 
-Trials may differ in target, object, force sequence and length. Trials with the same object
+Trials may differ in target, object, obstacles, force sequence and length. Trials with the same scene
 share one compiled model (the target is a mocap position carried in the control array, so no
 model is copied); within a group they are run in chunks of similar length, padded with their
 hold value, and each trial's state is read at its own last step. The results are the same
@@ -25,6 +25,8 @@ from sim.model import build_model
 
 CONTROL_SPEC = mujoco.mjtState.mjSTATE_CTRL | mujoco.mjtState.mjSTATE_MOCAP_POS
 """Rollout controls carry the two tensions and the object's mocap position (the target)."""
+MAX_SCENES = 128
+"""Compiled scenes a runner keeps (the oldest is dropped first)."""
 DEFAULT_CHUNK = 32
 """Trials per rollout call: keeps the returned trajectories to ~50 MB without costing speed."""
 
@@ -38,12 +40,14 @@ class Trial:
         controls: Per-step tensions including the hold, shape (n, 2) [N].
         obj: The object.
         seed: Reset seed (initial-noise draw).
+        obstacles: Obstacles of this trial; ``None`` takes the runner's.
     """
 
     target: tuple[float, float]
     controls: np.ndarray = field(repr=False)
     obj: ObjectSpec = ObjectSpec()
     seed: int = 0
+    obstacles: tuple[Obstacle, ...] | None = None
 
 
 def make_trial(
@@ -54,10 +58,15 @@ def make_trial(
     obj: ObjectSpec = ObjectSpec(),
     time_scale: float = 1.0,
     seed: int = 0,
+    obstacles: tuple[Obstacle, ...] | None = None,
 ) -> Trial:
     """A Trial that runs ``force_fn`` over ``time_scale·duration`` and then holds (as Env.execute)."""
     target = cfg.workspace.validate(target)
-    return Trial(target, force_controls(force_fn, duration, time_scale, cfg), obj, seed)
+    return Trial(target, force_controls(force_fn, duration, time_scale, cfg), obj, seed, obstacles)
+
+
+Scene = tuple[ObjectSpec, tuple[Obstacle, ...]]
+"""What one compiled model holds: the object and the obstacles."""
 
 
 class BatchRunner:
@@ -81,14 +90,20 @@ class BatchRunner:
         self.obstacles = tuple(obstacles)
         self.n_threads = max(1, int(n_threads))
         self.chunk = max(1, int(chunk))
-        self._envs: dict[ObjectSpec, Env] = {}
+        self._envs: dict[Scene, Env] = {}
 
-    def _env(self, obj: ObjectSpec) -> Env:
-        if obj not in self._envs:
-            env = Env(self.cfg, self.obstacles)
-            env.reset(obj=obj)
-            self._envs[obj] = env
-        return self._envs[obj]
+    def _scene(self, tr: Trial) -> Scene:
+        return tr.obj, self.obstacles if tr.obstacles is None else tuple(tr.obstacles)
+
+    def _env(self, scene: Scene) -> Env:
+        if scene not in self._envs:
+            # Per-trial obstacles make a model per placement (~1 MB, ~6 ms to build): keep the newest.
+            if len(self._envs) >= MAX_SCENES:
+                del self._envs[next(iter(self._envs))]
+            env = Env(self.cfg, scene[1])
+            env.reset(obj=scene[0])
+            self._envs[scene] = env
+        return self._envs[scene]
 
     def _datas(self, model: mujoco.MjModel) -> list[mujoco.MjData]:
         return [mujoco.MjData(model) for _ in range(self.n_threads)]
@@ -96,11 +111,11 @@ class BatchRunner:
     def final_states(self, trials: Sequence[Trial], progress: Callable[[int], None] | None = None) -> list[np.ndarray]:
         """Roll every trial out and return its state (FULLPHYSICS) after its last step."""
         out: list[np.ndarray | None] = [None] * len(trials)
-        groups: dict[ObjectSpec, list[int]] = {}
+        groups: dict[Scene, list[int]] = {}
         for i, tr in enumerate(trials):
-            groups.setdefault(tr.obj, []).append(i)
-        for obj, members in groups.items():
-            env = self._env(obj)
+            groups.setdefault(self._scene(tr), []).append(i)
+        for scene, members in groups.items():
+            env = self._env(scene)
             model = env.model
             datas = self._datas(model)
             members = sorted(members, key=lambda i: len(trials[i].controls))
@@ -137,7 +152,7 @@ class BatchRunner:
         results: list[GraspResult] = []
         pending: list[tuple[int, int]] = []  # (trial index, reference link) awaiting the cage test
         for i, (tr, st) in enumerate(zip(trials, finals, strict=True)):
-            env = self._env(tr.obj)
+            env = self._env(self._scene(tr))
             env.target = tr.target
             mujoco.mj_setState(env.model, env.data, st, STATE_SPEC)
             env.data.ctrl[:2] = tr.controls[-1]
@@ -161,13 +176,13 @@ class BatchRunner:
         results: list[GraspResult],
         pending: list[tuple[int, int]],
     ) -> None:
-        by_obj: dict[ObjectSpec, list[tuple[int, int]]] = {}
+        by_scene: dict[Scene, list[tuple[int, int]]] = {}
         for i, ref in pending:
-            by_obj.setdefault(trials[i].obj, []).append((i, ref))
-        for obj, items in by_obj.items():
-            env = self._env(obj)
+            by_scene.setdefault(self._scene(trials[i]), []).append((i, ref))
+        for scene, items in by_scene.items():
+            env = self._env(scene)
             n = env.n_units
-            rm = build_model(self.cfg, obj, self.obstacles, release=True)
+            rm = build_model(self.cfg, scene[0], scene[1], release=True)
             rd = mujoco.MjData(rm)
             ridx = ModelIndex.of(rm)
             datas = self._datas(rm)

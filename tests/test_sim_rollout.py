@@ -54,3 +54,19 @@ def test_make_trial_validates_target(cfg):
     trial = make_trial(scripted_grasp(), 3.4, DEFAULT_TARGET, cfg)
     assert trial.controls.shape == (round((3.4 + cfg.hold_s) / cfg.timestep_s), 2)
     assert np.all(trial.controls >= 0)
+
+
+def test_per_trial_obstacles_equal_an_env_with_them(cfg):
+    """Trials may carry their own obstacles; each then runs in its own scene, as an Env with them would."""
+    from sim.config import Obstacle
+
+    grasp = scripted_grasp()
+    near = Obstacle("cylinder", DEFAULT_TARGET[0] - 0.05, DEFAULT_TARGET[1] + 0.02, 0.03)
+    far = Obstacle("box", 0.2, 0.1, 0.04, 0.3)
+    trials = [make_trial(grasp, grasp.duration, DEFAULT_TARGET, cfg, obstacles=obs) for obs in ((near,), (far,), ())]
+    batched = BatchRunner(cfg, n_threads=2).run(trials)
+    for obs, got in zip(((near,), (far,), ()), batched, strict=True):
+        env = Env(cfg, obs)
+        env.reset(target=DEFAULT_TARGET)
+        assert got == env.execute(grasp, grasp.duration)
+    assert batched[0].links_in_contact != batched[2].links_in_contact  # the near post changes the wrap

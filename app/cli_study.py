@@ -1,0 +1,151 @@
+"""CLI subcommands for the paper's studies and for hardware: ``study``, ``export`` and ``report``."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+from typing import Any
+
+from tqdm import tqdm
+
+from app.cli_policy import PolicyUsageError
+from data.region import REGIONS
+from sim import ObjectSpec
+
+STUDY_NAMES = ("size", "shape", "timescale", "friction", "obstacles", "distribution")
+"""Mirrors policy.studies.STUDIES (a test checks they agree) so --help does not load torch."""
+BACKEND_NAMES = ("local", "ray")
+
+
+def errors() -> tuple[type[Exception], ...]:
+    """The error types these commands report as one line (imports the policy package)."""
+    from policy.report import ReportError
+    from policy.studies import StudyError
+
+    return (StudyError, ReportError)
+
+
+def _emit(payload: dict[str, Any], as_json: bool, lines: list[str]) -> None:
+    print(json.dumps(payload, default=str) if as_json else "\n".join(lines))
+
+
+def _cmd_study(a: argparse.Namespace) -> None:
+    from policy.policy import load
+    from policy.studies import StudyConfig, StudyError, nearest_baseline, run_study
+
+    try:
+        cfg = StudyConfig(n=a.n, seed=a.seed, steps=a.steps, region=a.region, n_threads=a.threads,
+                          backend=a.backend, address=a.address, dist_samples=a.samples,
+                          **({"dist_target": tuple(a.target)} if a.target else {}))
+    except StudyError as e:
+        raise PolicyUsageError(str(e)) from None
+    if a.address and a.backend != "ray":
+        raise PolicyUsageError("--address is for the ray backend; add --backend ray")
+    if a.expert and not Path(a.expert).is_file():
+        raise PolicyUsageError(f"--expert {a.expert}: no such file")
+    pol = load(a.policy)
+    nearest, data = nearest_baseline(pol, a.data)
+    bars: list[tqdm] = []  # made at the first rollout, so an early error prints only its line
+
+    def progress(done: int, total: int) -> None:
+        if not bars:
+            bars.append(tqdm(total=total, desc=f"study {a.name}", unit="rollout", dynamic_ncols=True, disable=a.json))
+        bars[0].update(done - bars[0].n)
+
+    log = (lambda _m: None) if a.json else tqdm.write
+    try:
+        r = run_study(a.name, pol, nearest, a.output, cfg, a.expert, log=log, progress=progress)
+    finally:
+        for b in bars:
+            b.close()
+    r.pop("trials")
+    _emit({**r, "nearest_data": data}, a.json, [
+        (Path(a.output) / "study.md").read_text().rstrip(),
+        f"wrote {a.output}/study.json, study.png, study.md",
+    ])
+
+
+def _cmd_export(a: argparse.Namespace) -> None:
+    from policy.export import export_onnx, export_plan, sampler_parity
+    from policy.policy import load
+
+    pol = load(a.policy)
+    s = export_plan(pol, (a.target[0], a.target[1]), a.output, a.steps, a.seed, a.time_scale,
+                    ObjectSpec.parse(a.object), a.rate)
+    lines = [f"target ({s['target'][0]:.3f}, {s['target'][1]:.3f}) m: T = {s['duration_s']:.2f} s × {a.time_scale:g}, "
+             f"simulated {'grasp' if s['grasp']['enclosed'] else 'no grasp'}; peak Δl "
+             f"{1000 * s['peak_dl_m'][0]:.1f} / {1000 * s['peak_dl_m'][1]:.1f} mm (left / right)",
+             f"wrote {a.output}/forces.csv, displacement.csv, export.json, export.png"]
+    if a.onnx:
+        o = export_onnx(pol, a.output, a.seed)
+        par = sampler_parity(pol, a.output, [s["target"]], a.steps, a.seed)
+        s["onnx"] = {**o, **par}
+        lines.append(f"wrote {o['onnx']} ({o['bytes'] / 1e6:.1f} MB, opset {o['opset']}) and {Path(o['sampler']).name}; "
+                     f"parity: velocity {o['velocity_max_abs_err']:.1e}, sampled forces "
+                     f"{par['forces_max_abs_err_n']:.1e} N")
+    _emit(s, a.json, lines)
+
+
+def _cmd_report(a: argparse.Namespace) -> None:
+    from policy.report import build_report
+
+    r = build_report(a.runs, a.output)
+    _emit(r, a.json, [f"{len(r['results'])} results: " + ", ".join(x.get("study", x["kind"]) for x in r["results"]),
+                      f"wrote {r['report_md']} and {r['report_html']}"])
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    """Add ``study``, ``export`` and ``report`` to the ``spiroflow`` parser."""
+
+    def jflag(sp: argparse.ArgumentParser) -> None:
+        sp.add_argument("--json", action="store_true", help="print one JSON object as the last line of stdout")
+
+    s = sub.add_parser("study", help="a robustness study of a policy: size, shape, timescale, friction, obstacles, "
+                                     "distribution",
+                       description="Run the policy, nearest-demo replay and the expert's nominal plans on the same "
+                                   "uniform targets under each condition of the study; writes study.json, study.png "
+                                   "and study.md.")
+    s.add_argument("name", choices=STUDY_NAMES)
+    s.add_argument("--policy", required=True, metavar="CKPT")
+    s.add_argument("--n", type=int, default=200, help="uniform targets per condition (default 200)")
+    s.add_argument("--seed", type=int, default=0, help="seeds the targets and the sampling (default 0)")
+    s.add_argument("--steps", type=int, default=30, help="Euler steps of the flow policy (default 30)")
+    s.add_argument("--region", default="train", choices=sorted(REGIONS),
+                   help="where targets are drawn (default train, where the policy was taught; all = R_val)")
+    s.add_argument("--expert", metavar="COVERAGE.json",
+                   help="the expert's plans for these targets (`spiroflow coverage --region R --n N --seed S`); "
+                        "default: the shipped plans for the default targets, else search them first (5–10 s per target)")
+    s.add_argument("--data", help="dataset for nearest-demo replay (default: the policy's own, else the shipped one)")
+    s.add_argument("--samples", type=int, default=100, help="distribution: samples at the target (default 100)")
+    s.add_argument("--target", nargs=2, type=float, metavar=("X", "Z"), help="distribution: the target in m")
+    s.add_argument("--threads", type=int, default=2, help="local rollout threads (default 2)")
+    s.add_argument("--backend", default="local", choices=BACKEND_NAMES, help="where rollouts run (default local)")
+    s.add_argument("--address", help="Ray cluster address (with --backend ray; default $RAY_ADDRESS or a local Ray)")
+    s.add_argument("-o", "--output", required=True, metavar="DIR")
+    jflag(s)
+    s.set_defaults(func=_cmd_study)
+
+    e = sub.add_parser("export", help="force function and tendon displacements Δl(t) for the robot, optional ONNX",
+                       description="Sample one force sequence at the target, execute it in MuJoCo and write the "
+                                   "force function and the tendon displacement profiles Δl(t) (CSV + JSON + PNG) "
+                                   "for position-controlled motors; --onnx also exports the velocity network.")
+    e.add_argument("--policy", required=True, metavar="CKPT")
+    e.add_argument("--target", nargs=2, type=float, required=True, metavar=("X", "Z"), help="object position in m")
+    e.add_argument("--steps", type=int, default=30, help="Euler steps (default 30)")
+    e.add_argument("--seed", type=int, default=0)
+    e.add_argument("--time-scale", type=float, default=1.0, help="play over s·T (0.05–5; default 1)")
+    e.add_argument("--rate", type=float, help="resample the CSVs to this command rate in Hz (default: physics, 500)")
+    e.add_argument("--object", default="cylinder:0.03", metavar="SHAPE:SIZE")
+    e.add_argument("--onnx", action="store_true", help="also write velocity.onnx + sampler.json, with a parity check")
+    e.add_argument("-o", "--output", required=True, metavar="DIR")
+    jflag(e)
+    e.set_defaults(func=_cmd_export)
+
+    r = sub.add_parser("report", help="one Markdown + HTML report of the reproduce tables and every study",
+                       description="Collect every reproduce.json and study.json under the given folders (with their "
+                                   "figures) into DIR/report.md and DIR/report.html.")
+    r.add_argument("runs", nargs="*", default=["runs"], metavar="FOLDER", help="where to look (default runs)")
+    r.add_argument("-o", "--output", required=True, metavar="DIR")
+    jflag(r)
+    r.set_defaults(func=_cmd_report)
