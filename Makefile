@@ -5,7 +5,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: serve test lint bench venv clean
+.PHONY: serve test lint bench studies venv clean
 
 $(STAMP): pyproject.toml constraints.txt
 	test -x $(BIN)/python || $(PY) -m venv $(VENV)
@@ -34,6 +34,15 @@ bench: $(STAMP)
 	$(BIN)/python -m benchmarks.sim
 	$(BIN)/python -m benchmarks.data
 	$(BIN)/python -m benchmarks.app
+
+# Every robustness study at its default n (200 training-region targets) + the report:
+#   make studies POLICY=runs/light/best.pt [STUDIES_OUT=runs/studies]
+STUDIES_OUT ?= runs/studies
+studies: $(STAMP)
+	test -n "$(POLICY)" || { echo "make studies needs POLICY=CKPT" >&2; exit 2; }
+	for s in size shape timescale friction obstacles distribution; do \
+	  $(BIN)/spiroflow study $$s --policy $(POLICY) -o $(STUDIES_OUT)/$$s || exit 2; done
+	$(BIN)/spiroflow report $(STUDIES_OUT) -o $(STUDIES_OUT)/report
 
 clean:
 	rm -rf $(VENV) .pytest_cache .ruff_cache
