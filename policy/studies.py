@@ -203,13 +203,23 @@ SimConfig), made by ``spiroflow coverage --region train --n 200 --seed 0`` (25 m
 it grasps all 200 (95 % CI 98.1–100 %). Studies with those targets use it instead of searching."""
 
 
+def _key(x: float, z: float) -> tuple[float, float]:
+    """A target as a dict key: the coverage JSON round-trips floats exactly, rounding absorbs the rest."""
+    return round(float(x), 12), round(float(z), 12)
+
+
+def _plan_table(path: Path) -> tuple[dict[str, Any], dict[tuple[float, float], list[float]]]:
+    """(the coverage JSON, its stored plans by target); raises the JSON/OS errors of a bad file."""
+    d = json.loads(path.read_text())
+    return d, {_key(*t["target"]): t["params"] for t in d["trials"] if t.get("params") is not None}
+
+
 def _covers(path: Path, targets: np.ndarray) -> bool:
     try:
-        have = {(round(t["target"][0], 12), round(t["target"][1], 12)) for t in json.loads(path.read_text())["trials"]
-                if t.get("params") is not None}
+        _, table = _plan_table(path)
     except (OSError, ValueError, KeyError, TypeError):
         return False
-    return all((round(float(x), 12), round(float(z), 12)) in have for x, z in targets)
+    return all(_key(x, z) in table for x, z in targets)
 
 
 def nearest_baseline(policy: Policy, data: str | Path | None = None) -> tuple[Policy, str]:
@@ -228,15 +238,13 @@ def load_expert_plans(path: str | Path, targets: np.ndarray, sim_cfg: SimConfig)
     """The expert's plan per study target from a ``spiroflow coverage`` JSON with those targets."""
     path = Path(path)
     try:
-        d = json.loads(path.read_text())
-        trials = d["trials"]
-        table = {(round(t["target"][0], 12), round(t["target"][1], 12)): t.get("params") for t in trials}
+        d, table = _plan_table(path)
     except (OSError, ValueError, KeyError, TypeError) as e:
         raise StudyError(f"{path}: not a coverage JSON ({type(e).__name__})") from None
     expert = Expert(sim_cfg)
     out = []
     for x, z in targets:
-        params = table.get((round(float(x), 12), round(float(z), 12)))
+        params = table.get(_key(x, z))
         if params is None:
             raise StudyError(
                 f"{path} has no expert plan for target ({x:.4f}, {z:.4f}): it was made for other targets "
@@ -379,7 +387,7 @@ def _grid_study(
     conds = conditions(name, cfg)
     total = len(conds) * len(targets) * len(METHODS)
     done = 0
-    rows, records, cond_s = [], [], []
+    rows, records = [], []
     for cond in conds:
         t_c = time.perf_counter()
 
@@ -393,7 +401,6 @@ def _grid_study(
         row["wall_s"] = round(time.perf_counter() - t_c, 1)
         rows.append(row)
         records += recs
-        cond_s.append(row["wall_s"])
         log(f"  {cond.label}: " + ", ".join(f"{METHOD_LABELS[m]} {_pct(row[m])}" for m in METHODS))
     result = {"rows": rows, "n_targets": len(targets), "region": reg.name, "expert_plans": str(expert_file),
               "expert_s": round(t_exp, 1), "trials": records, "rollouts": len([r for r in records if "success" in r])}
