@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 from pathlib import Path
 from typing import Any
 
@@ -41,6 +42,11 @@ def _check_range(value: int, lo: int, hi: int, flag: str) -> None:
         raise PolicyUsageError(f"{flag} must be in {lo}..{hi}, got {value}")
 
 
+def _check_noise(value: float) -> None:
+    if not (math.isfinite(value) and 0.0 <= value <= 2.0):
+        raise PolicyUsageError(f"--noise-scale must be a number in 0..2, got {value}")
+
+
 # -- library functions -------------------------------------------------------------------------
 def run_train(data: str | Path | None, cfg: Any, out: str | Path, resume: str | Path | None = None,
               show_progress: bool = True) -> dict[str, Any]:
@@ -71,7 +77,7 @@ def run_train(data: str | Path | None, cfg: Any, out: str | Path, resume: str | 
 
 
 def run_sample(ckpt: str | Path, target: tuple[float, float], n: int = 100, steps: int = 30, seed: int = 0,
-               out: str | Path | None = None, execute_them: bool = True) -> dict[str, Any]:
+               out: str | Path | None = None, execute_them: bool = True, noise_scale: float = 1.0) -> dict[str, Any]:
     """Sample n sequences at one target; optionally execute them all and plot the distribution."""
     from policy.evaluate import execute, force_band_plot
     from policy.policy import load
@@ -79,9 +85,9 @@ def run_sample(ckpt: str | Path, target: tuple[float, float], n: int = 100, step
     pol = load(ckpt)
     target = pol.sim_config.workspace.validate(target)
     targets = np.repeat(np.array([target]), n, axis=0)
-    s = pol.sample(targets, steps=steps, seed=seed)
+    s = pol.sample(targets, steps=steps, seed=seed, noise_scale=noise_scale)
     payload: dict[str, Any] = {
-        "target": list(target), "n": n, "steps": s.steps, "seed": seed,
+        "target": list(target), "n": n, "steps": s.steps, "seed": seed, "noise_scale": noise_scale,
         "forces": np.round(s.forces, 4).tolist(), "durations": np.round(s.durations, 4).tolist(),
     }
     grasped = None
@@ -117,6 +123,7 @@ def _cmd_train(a: argparse.Namespace) -> None:
 def _cmd_eval(a: argparse.Namespace) -> None:
     _check_range(a.n, 1, 100_000, "--n")
     _check_range(a.steps, 1, 1000, "--steps")
+    _check_noise(a.noise_scale)
     from policy.evaluate import evaluate
     from policy.policy import load
 
@@ -124,7 +131,7 @@ def _cmd_eval(a: argparse.Namespace) -> None:
     bar = tqdm(total=a.n, desc="rollouts", unit="trial", dynamic_ncols=True, disable=a.json)
     with bar:
         s = evaluate(pol, a.n, a.seed, a.steps, region(a.region), ObjectSpec.parse(a.object), a.time_scale,
-                     out_dir=a.output, progress=bar.update)
+                     out_dir=a.output, progress=bar.update, noise_scale=a.noise_scale)
     lo, hi = s["ci95"]
     tr = s["training_region"]
     lines = [
@@ -142,7 +149,9 @@ def _cmd_eval(a: argparse.Namespace) -> None:
 def _cmd_sample(a: argparse.Namespace) -> None:
     _check_range(a.n, 1, 10_000, "--n")
     _check_range(a.steps, 1, 1000, "--steps")
-    res = run_sample(a.policy, (a.target[0], a.target[1]), a.n, a.steps, a.seed, a.output, not a.no_execute)
+    _check_noise(a.noise_scale)
+    res = run_sample(a.policy, (a.target[0], a.target[1]), a.n, a.steps, a.seed, a.output, not a.no_execute,
+                     a.noise_scale)
     lines = [f"{res['n']} sequences at ({res['target'][0]:.3f}, {res['target'][1]:.3f}) m, {res['steps']} steps; "
              f"durations {min(res['durations']):.2f}–{max(res['durations']):.2f} s"]
     if "grasped" in res:
@@ -175,6 +184,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     def jflag(sp: argparse.ArgumentParser) -> None:
         sp.add_argument("--json", action="store_true", help="print one JSON object as the last line of stdout")
 
+    def noise_flag(sp: argparse.ArgumentParser) -> None:
+        sp.add_argument("--noise-scale", type=float, default=1.0, metavar="S",
+                        help="std of the flow's starting noise (default 1; 0 = one deterministic sequence per target)")
+
     t = sub.add_parser("train", help="train a flow policy or a baseline on a demo dataset")
     t.add_argument("--data", help="dataset .h5 (default: the shipped 30-demo dataset)")
     t.add_argument("--model", default="light", choices=MODELS, help="flow sizes light|paper, or a baseline (default light)")
@@ -200,6 +213,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     e.add_argument("--region", default="all", choices=sorted(REGIONS))
     e.add_argument("--object", default="cylinder:0.03", metavar="SHAPE:SIZE")
     e.add_argument("--time-scale", type=float, default=1.0)
+    noise_flag(e)
     e.add_argument("-o", "--output", metavar="DIR", help="write eval.json and eval.png here")
     jflag(e)
     e.set_defaults(func=_cmd_eval)
@@ -211,6 +225,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     s.add_argument("--steps", type=int, default=30)
     s.add_argument("--seed", type=int, default=0)
     s.add_argument("--no-execute", action="store_true", help="only sample, do not simulate")
+    noise_flag(s)
     s.add_argument("-o", "--output", metavar="FILE.png", help="force-distribution plot")
     jflag(s)
     s.set_defaults(func=_cmd_sample)

@@ -62,6 +62,7 @@ def evaluate(
     n_threads: int = 2,
     out_dir: str | Path | None = None,
     progress: Callable[[int], None] | None = None,
+    noise_scale: float = 1.0,
 ) -> dict[str, Any]:
     """Success over ``n`` i.i.d. uniform targets of ``region`` (default R_val), one sample each.
 
@@ -73,7 +74,7 @@ def evaluate(
     """
     targets = region.sample(n, seed=seed, spread=False)
     t0 = time.perf_counter()
-    samples = policy.sample(targets, steps=steps, seed=seed)
+    samples = policy.sample(targets, steps=steps, seed=seed, noise_scale=noise_scale)
     t_sample = time.perf_counter() - t0
     t0 = time.perf_counter()
     results = execute(policy, targets, samples, obj, time_scale, BatchRunner(policy.sim_config, n_threads=n_threads),
@@ -89,7 +90,7 @@ def evaluate(
     ]
     summary = {
         **rate(ok), "caged": rate(caged), "training_region": rate(ok[in_train]),
-        "policy": policy.kind, "params": policy.num_params(), "steps": samples.steps, "seed": seed,
+        "policy": policy.kind, "params": policy.num_params(), "steps": samples.steps, "seed": seed, "noise_scale": noise_scale,
         "region": region.name, "object": obj.to_dict(), "time_scale": time_scale,
         "sample_s": round(t_sample, 2), "simulate_s": round(t_sim, 2),
     }

@@ -94,7 +94,7 @@ class Policy:
         return 0 if self.net is None else sum(p.numel() for p in self.net.parameters())
 
     # -- sampling ----------------------------------------------------------------------------------
-    def sample(self, targets: np.ndarray, steps: int = 30, seed: int = 0) -> Samples:
+    def sample(self, targets: np.ndarray, steps: int = 30, seed: int = 0, noise_scale: float = 1.0) -> Samples:
         """One action sequence per target row.
 
         Args:
@@ -102,6 +102,9 @@ class Policy:
             steps: Euler steps (flow); ignored by deterministic kinds.
             seed: Seeds the starting noise: the same seed and targets give the same samples,
                 however they are chunked.
+            noise_scale: Std of the starting noise U0 (flow; 1 = the trained prior). Below 1 the
+                samples move toward the typical sequence of the target (a lower "temperature");
+                0 gives one deterministic sequence per target.
         """
         o = np.asarray(targets, dtype=float).reshape(-1, 2)
         if not np.all(np.isfinite(o)):
@@ -120,7 +123,9 @@ class Policy:
                 raise PolicyError(f"steps must be an integer in 1..1000, got {steps!r}")
             cfg = self.net.cfg
             gen = torch.Generator().manual_seed(int(seed))
-            noise = torch.randn((len(o), cfg.n_steps, cfg.channels), generator=gen)  # (M, N, C)
+            if not (isinstance(noise_scale, (int, float)) and 0.0 <= noise_scale <= 2.0):
+                raise PolicyError(f"noise_scale must be a number in 0..2, got {noise_scale!r}")
+            noise = noise_scale * torch.randn((len(o), cfg.n_steps, cfg.channels), generator=gen)  # (M, N, C)
             taus = euler_grid(steps)
             out = []
             for c0 in range(0, len(o), SAMPLE_CHUNK):

@@ -55,6 +55,22 @@ def test_sampling_is_seeded_and_chunk_independent(tmp_path):
         P.SAMPLE_CHUNK = old
 
 
+def test_noise_scale_narrows_the_samples_and_zero_is_deterministic(tmp_path):
+    t = Trainer(DATA, _fast(), tmp_path)
+    for _ in range(5):
+        t.step()
+    pol = t.policy()
+    targets = np.repeat([[-0.15, 0.25]], 16, axis=0)
+    zero = [pol.sample(targets, steps=4, seed=s, noise_scale=0.0).forces for s in (1, 2)]
+    np.testing.assert_array_equal(zero[0], zero[1])  # no noise: the seed does not matter
+    np.testing.assert_allclose(zero[0], zero[0][:1].repeat(16, axis=0), atol=1e-5)  # one sequence per target
+    spread = {ns: pol.sample(targets, steps=4, seed=3, noise_scale=ns).forces.std(axis=0).mean() for ns in (0.5, 1.0)}
+    assert spread[0.5] < spread[1.0]
+    for bad in (-0.1, 2.5, float("nan")):
+        with pytest.raises(PolicyError, match="noise_scale"):
+            pol.sample(targets, steps=4, noise_scale=bad)
+
+
 def test_checkpoint_round_trip_and_weights_only(tmp_path):
     t = Trainer(DATA, _fast(), tmp_path)
     t.run()
@@ -135,6 +151,8 @@ def test_cli_train_eval_sample(tmp_path, capsys):
     assert cli.main(["sample", "--policy", str(out / "best.pt"), "--target", "0.5", "0.5"]) == 2
     assert "outside the workspace" in capsys.readouterr().err
     assert cli.main(["eval", "--policy", str(tmp_path / "none.pt"), "--n", "3"]) == 2
+    assert cli.main(["eval", "--policy", str(out / "best.pt"), "--n", "3", "--noise-scale", "-1"]) == 2
+    assert "--noise-scale must be a number in 0..2" in capsys.readouterr().err
 
 
 def test_cli_lists_the_same_models_and_defaults_as_training():
