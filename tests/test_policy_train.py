@@ -35,11 +35,16 @@ def test_regressor_loss_falls(tmp_path):
     assert np.mean(losses[-10:]) < 0.8 * np.mean(losses[:10])
 
 
-def test_sampling_is_seeded_and_chunk_independent(tmp_path):
+def _briefly_trained(tmp_path: Path):
+    """A flow policy after 5 optimiser steps: untrained but with non-trivial weights."""
     t = Trainer(DATA, _fast(), tmp_path)
     for _ in range(5):
         t.step()
-    pol = t.policy()
+    return t.policy()
+
+
+def test_sampling_is_seeded_and_chunk_independent(tmp_path):
+    pol = _briefly_trained(tmp_path)
     targets = np.repeat([[-0.15, 0.25]], 6, axis=0)
     a, b = pol.sample(targets, steps=4, seed=7), pol.sample(targets, steps=4, seed=7)
     np.testing.assert_array_equal(a.forces, b.forces)
@@ -56,10 +61,7 @@ def test_sampling_is_seeded_and_chunk_independent(tmp_path):
 
 
 def test_noise_scale_narrows_the_samples_and_zero_is_deterministic(tmp_path):
-    t = Trainer(DATA, _fast(), tmp_path)
-    for _ in range(5):
-        t.step()
-    pol = t.policy()
+    pol = _briefly_trained(tmp_path)
     targets = np.repeat([[-0.15, 0.25]], 16, axis=0)
     zero = [pol.sample(targets, steps=4, seed=s, noise_scale=0.0).forces for s in (1, 2)]
     np.testing.assert_array_equal(zero[0], zero[1])  # no noise: the seed does not matter
