@@ -34,6 +34,8 @@ class SampleRequest(BaseModel):
     n: int = Field(100, ge=1, le=1000, description="sequences to draw")
     steps: int = Field(30, ge=1, le=1000, description="Euler steps")
     seed: int = Field(0, ge=0, le=2**31 - 1)
+    noise_scale: float = Field(1.0, ge=0.0, le=2.0, allow_inf_nan=False,
+                               description="std of the flow's starting noise (0 = one deterministic sequence)")
 
 
 class GraspRequest(SampleRequest):
@@ -163,13 +165,13 @@ def create_app(state: AppState, viser_port: int, token: str | None = None) -> Fa
 
     @app.post("/api/sample", dependencies=[api])
     def sample(req: SampleRequest) -> dict[str, Any]:
-        o, s = state.sample(req.target, req.n, req.steps, req.seed)
-        return {"target": list(o), "n": req.n, "steps": req.steps, "seed": req.seed,
+        o, s = state.sample(req.target, req.n, req.steps, req.seed, req.noise_scale)
+        return {"target": list(o), "n": req.n, "steps": req.steps, "seed": req.seed, "noise_scale": req.noise_scale,
                 "forces": s.forces.tolist(), "durations": s.durations.tolist()}
 
     @app.post("/api/grasp", dependencies=[api])
     def grasp(req: GraspRequest) -> dict[str, Any]:
-        o, s = state.sample(req.target, req.n, req.steps, req.seed)
+        o, s = state.sample(req.target, req.n, req.steps, req.seed, req.noise_scale)
         results = state.execute(o, s)
         return {"target": list(o), "n": req.n, "successes": sum(r.enclosed for r in results),
                 "results": [r.to_dict() for r in results], "durations": s.durations.tolist(),

@@ -29,6 +29,7 @@ MAX_UPLOAD_BYTES = 64 * 1024 * 1024
 """Largest dataset accepted by upload: ~900 demos with full states; bigger files go through the CLI."""
 MAX_SAMPLES = 1000
 MAX_STEPS = 1000
+MAX_NOISE_SCALE = 2.0
 
 
 class RequestError(ValueError):
@@ -64,6 +65,15 @@ def check_int(value: Any, name: str, lo: int, hi: int) -> int:
     if not lo <= int(value) <= hi:
         raise RequestError(f"{name} must be in {lo}..{hi}, got {int(value)}", 422)
     return int(value)
+
+
+def check_float(value: Any, name: str, lo: float, hi: float) -> float:
+    """A finite number in [lo, hi] from a request, or RequestError naming it."""
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+        raise RequestError(f"{name} must be a number in {lo}..{hi}, got {value!r}", 422)
+    if not lo <= float(value) <= hi:
+        raise RequestError(f"{name} must be in {lo}..{hi}, got {value}", 422)
+    return float(value)
 
 
 class AppState:
@@ -233,14 +243,19 @@ class AppState:
             raise RequestError("no trained policy yet: train one (Policy tab or POST /api/train) first", 409)
         return self.policy
 
-    def sample(self, target: Any, n: Any = 100, steps: Any = 30, seed: Any = 0) -> tuple[tuple[float, float], Any]:
-        """Validated sampling: (target, Samples with forces (n, 80, 2) [N] and durations (n,) [s])."""
+    def sample(self, target: Any, n: Any = 100, steps: Any = 30, seed: Any = 0,
+               noise_scale: Any = 1.0) -> tuple[tuple[float, float], Any]:
+        """Validated sampling: (target, Samples with forces (n, 80, 2) [N] and durations (n,) [s]).
+
+        ``noise_scale`` is the std of the flow's starting noise (0 = one deterministic sequence).
+        """
         o = self.target(target)
         n = check_int(n, "n", 1, MAX_SAMPLES)
         steps = check_int(steps, "steps", 1, MAX_STEPS)
         seed = check_int(seed, "seed", 0, 2**31 - 1)
+        noise_scale = check_float(noise_scale, "noise_scale", 0.0, MAX_NOISE_SCALE)
         pol = self._need_policy()
-        return o, pol.sample(np.tile(np.asarray(o), (n, 1)), steps=steps, seed=seed)
+        return o, pol.sample(np.tile(np.asarray(o), (n, 1)), steps=steps, seed=seed, noise_scale=noise_scale)
 
     def execute(self, target: tuple[float, float], samples: Any, obj: ObjectSpec | None = None,
                 check_cage: bool = True) -> list[GraspResult]:

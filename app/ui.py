@@ -126,6 +126,9 @@ class AppUI:
         with tabs.add_tab("Grasp", viser.Icon.HAND_GRAB):
             self.policy_md = gui.add_markdown("")
             self.steps = gui.add_number("Euler steps", initial_value=30, min=1, max=1000, step=1)
+            self.noise = gui.add_number("Noise scale", initial_value=1.0, min=0.0, max=2.0, step=0.05,
+                                        hint="std of the starting noise: 1 = the trained prior, "
+                                             "0 = one deterministic sequence (grasps more often, docs/policy.md)")
             self.grasp_btn = gui.add_button("Grasp", icon=viser.Icon.HAND_GRAB,
                                             hint="sample one force sequence for the target and run it live")
             self.sample_btn = gui.add_button(f"Sample {SAMPLE_N}", icon=viser.Icon.CHART_LINE,
@@ -404,7 +407,8 @@ class AppUI:
                 self._notify(None, f"Training {status.state}", f"{status.id}: step {status.step}", color="green")
 
     def _grasp(self, event: Any) -> None:
-        o, s = self.state.sample(self.sim.target, 1, int(self.steps.value), seed=int(time.time()) % 100000)
+        o, s = self.state.sample(self.sim.target, 1, int(self.steps.value), seed=int(time.time()) % 100000,
+                                 noise_scale=float(self.noise.value))
         curve, duration = s.curve(0, self.state.cfg.f_max_n), float(s.durations[0])
 
         def done(res: Any) -> None:
@@ -421,7 +425,8 @@ class AppUI:
         if not self._sampling.acquire(blocking=False):
             raise RequestError("a batch of samples is already running", 409)
         try:
-            o, s = self.state.sample(self.sim.target, SAMPLE_N, int(self.steps.value), seed=0)
+            o, s = self.state.sample(self.sim.target, SAMPLE_N, int(self.steps.value), seed=0,
+                                     noise_scale=float(self.noise.value))
             self.sample_plot.data = band_data(s.forces)
             self.sample_plot.visible = True
             self.sample_md.content = f"{SAMPLE_N} samples at ({o[0]:.3f}, {o[1]:.3f}) m; executing them in batch…"

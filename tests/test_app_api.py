@@ -109,6 +109,8 @@ def test_sampling_before_training_and_bad_sample_requests(http):
         {"target": [0.1, 0.3], "steps": 0},
         {"target": [0.1, 0.3], "seed": -1},
         {"target": [0.1, 0.3], "n": "many"},
+        {"target": [0.1, 0.3], "noise_scale": -0.5},
+        {"target": [0.1, 0.3], "noise_scale": 3},
         {},
     ]
     for body in bad:
@@ -143,6 +145,8 @@ def test_training_job_then_sample_and_grasp(http, app):
     assert f.min() >= 0 and f.max() <= 15
     again = http.post("/api/sample", json={"target": [0.12, 0.28], "n": 100, "steps": 4, "seed": 3}).json()
     assert again["forces"] == s["forces"]  # seeded
+    flat = http.post("/api/sample", json={"target": [0.12, 0.28], "n": 3, "steps": 4, "noise_scale": 0}).json()
+    assert flat["noise_scale"] == 0 and flat["forces"][0] == flat["forces"][2]  # no noise: one sequence
     g = http.post("/api/grasp", json={"target": [0.12, 0.28], "n": 2, "steps": 4}).json()
     assert g["n"] == 2 and len(g["results"]) == 2
     assert {"enclosed", "caged", "links_in_contact"} <= set(g)

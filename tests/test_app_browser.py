@@ -213,6 +213,25 @@ def test_tiny_training_run_then_sample_100_shows_200_force_series(app, page):
     close_webgl_notice(page)
     page.screenshot(path=str(SHOTS / "policy.png"))
 
+    # Noise scale 0: the 100 sequences the page then plots are one and the same.
+    spread_js = f"""() => {{
+        const c = window.__viserTestpoints?.uplots?.['{uuid}']?.chart;
+        if (!c) return null;
+        const rows = c.series.map((s, i) => [s.label, c.data[i]]).filter(([l]) => /^L \\d+$/.test(l)).map(([, d]) => d);
+        let m = 0;
+        for (const r of rows) for (let k = 0; k < r.length; k++) m = Math.max(m, Math.abs(r[k] - rows[0][k]));
+        return m;
+    }}"""
+    assert page.evaluate(spread_js) > 1e-3  # noise 1: the samples differ
+    set_number(page, "Noise scale", 0)
+    until(lambda: app.ui.noise.value == 0, what="the noise scale")
+    page.get_by_role("button", name=f"Sample {SAMPLE_N}", exact=True).click()
+    def identical() -> bool:
+        m = page.evaluate(spread_js)
+        return m is not None and m < 1e-4  # N; batched float32 maths may differ in the last bits
+
+    until(identical, timeout=120, what="identical noise-free samples")
+
 
 def test_a_second_browser_cannot_take_the_controls(app, page, pw):
     holder = app.state.controls.holder
