@@ -22,7 +22,7 @@ from fastapi.staticfiles import StaticFiles
 from pydantic import BaseModel, Field
 
 from app.jobs import JobError
-from app.state import MAX_UPLOAD_BYTES, AppState, RequestError
+from app.state import MAX_NOISE_SCALE, MAX_UPLOAD_BYTES, AppState, RequestError
 
 STATIC = Path(__file__).resolve().parent.parent / "static"
 VIEWER_HTML = Path(viser.__file__).parent / "client" / "build" / "index.html"
@@ -34,7 +34,7 @@ class SampleRequest(BaseModel):
     n: int = Field(100, ge=1, le=1000, description="sequences to draw")
     steps: int = Field(30, ge=1, le=1000, description="Euler steps")
     seed: int = Field(0, ge=0, le=2**31 - 1)
-    noise_scale: float = Field(1.0, ge=0.0, le=2.0, allow_inf_nan=False,
+    noise_scale: float = Field(1.0, ge=0.0, le=MAX_NOISE_SCALE, allow_inf_nan=False,
                                description="std of the flow's starting noise (0 = one deterministic sequence)")
 
 

@@ -30,6 +30,7 @@ MAX_UPLOAD_BYTES = 64 * 1024 * 1024
 MAX_SAMPLES = 1000
 MAX_STEPS = 1000
 MAX_NOISE_SCALE = 2.0
+"""Largest std of the flow's starting noise a request may ask for (Policy.sample allows the same)."""
 
 
 class RequestError(ValueError):

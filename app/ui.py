@@ -18,7 +18,7 @@ from viser import uplot
 
 from app.live import Frame
 from app.scene import SceneView, table_point
-from app.state import AppState, RequestError
+from app.state import MAX_NOISE_SCALE, AppState, RequestError
 from sim.config import SHAPES
 
 STATUS_HZ = 5.0
@@ -126,7 +126,7 @@ class AppUI:
         with tabs.add_tab("Grasp", viser.Icon.HAND_GRAB):
             self.policy_md = gui.add_markdown("")
             self.steps = gui.add_number("Euler steps", initial_value=30, min=1, max=1000, step=1)
-            self.noise = gui.add_number("Noise scale", initial_value=1.0, min=0.0, max=2.0, step=0.05,
+            self.noise = gui.add_number("Noise scale", initial_value=1.0, min=0.0, max=MAX_NOISE_SCALE, step=0.05,
                                         hint="std of the starting noise: 1 = the trained prior, "
                                              "0 = one deterministic sequence (grasps more often, docs/policy.md)")
             self.grasp_btn = gui.add_button("Grasp", icon=viser.Icon.HAND_GRAB,
