@@ -12,14 +12,17 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import hmac
+import logging
 from pathlib import Path
-from typing import Any
+from typing import Annotated, Any
 
 import viser
 from fastapi import Depends, FastAPI, HTTPException, Request, WebSocket
+from fastapi.exceptions import RequestValidationError
 from fastapi.responses import FileResponse, JSONResponse, Response
 from fastapi.staticfiles import StaticFiles
 from pydantic import BaseModel, Field
+from starlette.exceptions import HTTPException as StarletteHTTPException
 
 from app.jobs import JobError
 from app.state import MAX_NOISE_SCALE, MAX_UPLOAD_BYTES, AppState, RequestError
@@ -27,10 +30,20 @@ from app.state import MAX_NOISE_SCALE, MAX_UPLOAD_BYTES, AppState, RequestError
 STATIC = Path(__file__).resolve().parent.parent / "static"
 VIEWER_HTML = Path(viser.__file__).parent / "client" / "build" / "index.html"
 COOKIE = "spiroflow_token"
+log = logging.getLogger("spiroflow.api")
+
+Finite = Annotated[float, Field(allow_inf_nan=False)]
+"""A JSON number that is not NaN or ±inf (Python's JSON parser accepts both)."""
+
+
+class ErrorReply(BaseModel):
+    """Every error reply: one sentence that names the field when a field was wrong."""
+
+    detail: str
 
 
 class SampleRequest(BaseModel):
-    target: list[float] = Field(..., min_length=2, max_length=2, description="(x, z) in m, inside R_val")
+    target: list[Finite] = Field(..., min_length=2, max_length=2, description="(x, z) in m, inside R_val")
     n: int = Field(100, ge=1, le=1000, description="sequences to draw")
     steps: int = Field(30, ge=1, le=1000, description="Euler steps")
     seed: int = Field(0, ge=0, le=2**31 - 1)
@@ -46,7 +59,16 @@ class TrainRequest(BaseModel):
     model: str = Field("light", description="light | paper | mlp | cnn | transformer | nearest")
     iters: int = Field(300, ge=1, le=1_000_000)
     seed: int = Field(0, ge=0, le=2**31 - 1)
-    lr: float | None = Field(None, gt=0, le=1.0)
+    lr: float | None = Field(None, gt=0, le=1.0, allow_inf_nan=False)
+
+
+def validation_detail(errors: Any) -> str:
+    """One sentence from pydantic's errors, naming each field; never echoes the input (it may be NaN)."""
+    parts = []
+    for err in list(errors)[:5]:
+        loc = ".".join(str(x) for x in err.get("loc", ()) if x != "body") or "body"
+        parts.append(f"{loc}: {err.get('msg', 'invalid value')}")
+    return "; ".join(parts) or "invalid request"
 
 
 def _token_ok(request_token: str | None, token: str | None) -> bool:
@@ -63,7 +85,8 @@ def _presented(headers: Any, query: Any, cookies: Any) -> str | None:
 def create_app(state: AppState, viser_port: int, token: str | None = None) -> FastAPI:
     """The FastAPI application around one AppState and its viser server on ``viser_port`` (loopback)."""
     app = FastAPI(title="spiroflow", version="0.1.0",
-                  description="SpiRob teleoperation, demonstrations and rectified-flow grasping policies.")
+                  description="SpiRob teleoperation, demonstrations and rectified-flow grasping policies.",
+                  responses={"4XX": {"model": ErrorReply, "description": "bad input: `detail` says what and why"}})
 
     def auth(request: Request) -> None:
         if not _token_ok(_presented(request.headers, request.query_params, request.cookies), token):
@@ -72,6 +95,20 @@ def create_app(state: AppState, viser_port: int, token: str | None = None) -> Fa
     @app.exception_handler(RequestError)
     async def _request_error(_: Request, e: RequestError) -> JSONResponse:
         return JSONResponse({"detail": e.detail}, status_code=e.status)
+
+    @app.exception_handler(RequestValidationError)
+    async def _invalid(_: Request, e: RequestValidationError) -> JSONResponse:
+        return JSONResponse({"detail": validation_detail(e.errors())}, status_code=422)
+
+    @app.exception_handler(StarletteHTTPException)
+    async def _http_error(_: Request, e: StarletteHTTPException) -> JSONResponse:
+        return JSONResponse({"detail": str(e.detail)}, status_code=e.status_code, headers=e.headers)
+
+    @app.exception_handler(Exception)
+    async def _unexpected(request: Request, e: Exception) -> JSONResponse:
+        log.exception("unexpected error in %s %s", request.method, request.url.path)
+        return JSONResponse({"detail": f"internal error ({type(e).__name__}); the server log has the details"},
+                            status_code=500)
 
     def _remember(resp: Response, request: Request) -> Response:
         if token is not None and _token_ok(request.query_params.get("token"), token):

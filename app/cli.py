@@ -17,6 +17,7 @@ from typing import Any, NoReturn
 import numpy as np
 
 from app import cli_data, cli_policy, cli_serve, cli_study
+from app.cli_args import finite
 from sim import DEFAULT_TARGET, Env, ObjectSpec, SimConfig, SimError, scripted_grasp
 from sim.controls import force_controls
 from sim.render import render_grasp
@@ -112,7 +113,7 @@ def build_parser() -> argparse.ArgumentParser:
     sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser, metavar="COMMAND")
 
     def common(sp: argparse.ArgumentParser) -> None:
-        sp.add_argument("--target", nargs=2, type=float, metavar=("X", "Z"),
+        sp.add_argument("--target", nargs=2, type=finite, metavar=("X", "Z"),
                         help=f"object position in m, inside R_val (default {DEFAULT_TARGET[0]} {DEFAULT_TARGET[1]})")
         sp.add_argument("--object", default="cylinder:0.03", metavar="SHAPE:SIZE",
                         help="object shape and size in m: cylinder|triangle|square|hexagon|star, 0.01-0.08 (default cylinder:0.03)")
@@ -148,7 +149,10 @@ def _policy_errors(command: str) -> tuple[type[Exception], ...]:
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point: parse, dispatch, and turn bad input into one stderr line and exit code 2."""
     parser = build_parser()
-    args = parser.parse_args(argv)
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as e:  # --help (0) or a bad argument (2, already reported in one line)
+        return e.code if isinstance(e.code, int) else EXIT_BAD_INPUT
     try:
         args.func(args)
     except (SimError, UsageError, *cli_data.ERRORS, *_policy_errors(args.command)) as e:

@@ -9,6 +9,7 @@ from typing import Any
 
 from tqdm import tqdm
 
+from app.cli_args import float_in, int_in, seed_int
 from data import dataset
 from data.expert import ExpertConfig, ExpertResult
 from data.generate import DEMO_ROBUST_M, GenerateError, expert_coverage, generate_demos
@@ -203,29 +204,29 @@ def register(sub: argparse._SubParsersAction, parser_class: type[argparse.Argume
     r.set_defaults(func=_cmd_delete)
 
     def expert_args(sp: argparse.ArgumentParser, iters: int, pop: int, restarts: int) -> None:
-        sp.add_argument("--seed", type=int, default=0, help="seeds targets and search (default 0)")
+        sp.add_argument("--seed", type=seed_int, default=0, help="seeds targets and search (default 0)")
         sp.add_argument("--object", default="cylinder:0.03", metavar="SHAPE:SIZE", help="default cylinder:0.03")
-        sp.add_argument("--iters", type=int, default=iters, help=f"CEM iterations per target (default {iters})")
-        sp.add_argument("--population", type=int, default=pop, help=f"rollouts per CEM iteration (default {pop})")
-        sp.add_argument("--restarts", type=int, default=restarts,
+        sp.add_argument("--iters", type=int_in(1, 1000), default=iters, help=f"CEM iterations per target (default {iters})")
+        sp.add_argument("--population", type=int_in(2, 100_000), default=pop, help=f"rollouts per CEM iteration (default {pop})")
+        sp.add_argument("--restarts", type=int_in(0, 100), default=restarts,
                         help=f"fresh CEM runs for a target where none enclosed (default {restarts})")
-        sp.add_argument("--threads", type=int, default=2, help="rollout threads (default 2)")
+        sp.add_argument("--threads", type=int_in(1, 256), default=2, help="rollout threads (default 2)")
         jflag(sp)
 
     g = sub.add_parser("demos", help="make demonstrations with the expert demonstrator")
     gsub = g.add_subparsers(dest="action", required=True, parser_class=parser_class, metavar="ACTION")
     gen = gsub.add_parser("generate", help="n successful expert demos at spread targets in a region")
-    gen.add_argument("--n", type=int, default=30, help="demos to make (default 30)")
+    gen.add_argument("--n", type=int_in(1, 100_000), default=30, help="demos to make (default 30)")
     gen.add_argument("--region", default="train", choices=sorted(REGIONS), help="target region (default train)")
     gen.add_argument("-o", "--output", required=True, metavar="OUT.h5")
     expert_args(gen, ExpertConfig.iterations, ExpertConfig.population, 0)  # a failed target is skipped anyway
-    gen.add_argument("--robust-mm", type=float, default=DEMO_ROBUST_M * 1000,
+    gen.add_argument("--robust-mm", type=float_in(0.0, 50.0), default=DEMO_ROBUST_M * 1000,
                      help="score schedules over the target and four neighbours this far away, so demos grasp "
                           f"with the object a little off (default {DEMO_ROBUST_M * 1000:g} mm; 0 = target only)")
     gen.set_defaults(func=_cmd_generate)
 
     c = sub.add_parser("coverage", help="share of uniform R_val targets the expert grasps (the policy's upper bound)")
-    c.add_argument("--n", type=int, default=200, help="uniform targets (default 200)")
+    c.add_argument("--n", type=int_in(1, 100_000), default=200, help="uniform targets (default 200)")
     c.add_argument("--region", default="all", choices=sorted(REGIONS),
                    help="where the targets are drawn (default all = R_val); the plans serve `study --expert`")
     c.add_argument("-o", "--output", required=True, metavar="DIR")

@@ -4,20 +4,23 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 from tqdm import tqdm
 
+from app.cli_args import finite, float_in, int_in, seed_int
 from data import dataset
+from data.curves import N_SAMPLES
 from data.region import REGIONS, region
 from sim import ObjectSpec
 
 # torch and the policy package load only when a policy command runs, so every other subcommand
 # (and --help) starts fast. MODELS mirrors policy.train.MODELS (a test checks they agree).
 MODELS = ("light", "paper", "mlp", "cnn", "transformer", "nearest")
+PATCHES = tuple(p for p in range(1, N_SAMPLES + 1) if N_SAMPLES % p == 0)
+"""DiT temporal patches: timesteps per token, a divisor of the N action steps."""
 TRAIN_DEFAULTS = {"iters": 3000, "batch": 64, "lr": 1e-4, "val_every": 250}
 
 
@@ -35,16 +38,6 @@ def errors() -> tuple[type[Exception], ...]:
 
 def _emit(payload: dict[str, Any], as_json: bool, lines: list[str]) -> None:
     print(json.dumps(payload) if as_json else "\n".join(lines))
-
-
-def _check_range(value: int, lo: int, hi: int, flag: str) -> None:
-    if not lo <= value <= hi:
-        raise PolicyUsageError(f"{flag} must be in {lo}..{hi}, got {value}")
-
-
-def _check_noise(value: float) -> None:
-    if not (math.isfinite(value) and 0.0 <= value <= 2.0):
-        raise PolicyUsageError(f"--noise-scale must be a number in 0..2, got {value}")
 
 
 # -- library functions -------------------------------------------------------------------------
@@ -121,9 +114,6 @@ def _cmd_train(a: argparse.Namespace) -> None:
 
 
 def _cmd_eval(a: argparse.Namespace) -> None:
-    _check_range(a.n, 1, 100_000, "--n")
-    _check_range(a.steps, 1, 1000, "--steps")
-    _check_noise(a.noise_scale)
     from policy.evaluate import evaluate
     from policy.policy import load
 
@@ -147,9 +137,6 @@ def _cmd_eval(a: argparse.Namespace) -> None:
 
 
 def _cmd_sample(a: argparse.Namespace) -> None:
-    _check_range(a.n, 1, 10_000, "--n")
-    _check_range(a.steps, 1, 1000, "--steps")
-    _check_noise(a.noise_scale)
     res = run_sample(a.policy, (a.target[0], a.target[1]), a.n, a.steps, a.seed, a.output, not a.no_execute,
                      a.noise_scale)
     lines = [f"{res['n']} sequences at ({res['target'][0]:.3f}, {res['target'][1]:.3f}) m, {res['steps']} steps; "
@@ -164,8 +151,6 @@ def _cmd_sample(a: argparse.Namespace) -> None:
 def _cmd_reproduce(a: argparse.Namespace) -> None:
     from policy.reproduce import ReproduceConfig, quick, reproduce
 
-    for v, flag in ((a.iters, "--iters"), (a.table_trials, "--table-trials"), (a.n, "--n"), (a.table_demos, "--table-demos")):
-        _check_range(v, 1, 1_000_000, flag)
     data = Path(a.data) if a.data else dataset.DEFAULT_DATASET
     cfg = ReproduceConfig(data=data, iters=a.iters, lr=a.lr, table_demos=a.table_demos, table_trials=a.table_trials,
                           eval_n=a.n, size_iters=a.size_iters, seed=a.seed, patch=a.patch,
@@ -185,20 +170,20 @@ def register(sub: argparse._SubParsersAction) -> None:
         sp.add_argument("--json", action="store_true", help="print one JSON object as the last line of stdout")
 
     def noise_flag(sp: argparse.ArgumentParser) -> None:
-        sp.add_argument("--noise-scale", type=float, default=1.0, metavar="S",
+        sp.add_argument("--noise-scale", type=float_in(0.0, 2.0), default=1.0, metavar="S",
                         help="std of the flow's starting noise (default 1; 0 = one deterministic sequence per target)")
 
     t = sub.add_parser("train", help="train a flow policy or a baseline on a demo dataset")
     t.add_argument("--data", help="dataset .h5 (default: the shipped 30-demo dataset)")
     t.add_argument("--model", default="light", choices=MODELS, help="flow sizes light|paper, or a baseline (default light)")
-    t.add_argument("--iters", type=int, default=TRAIN_DEFAULTS["iters"], help=f"optimiser steps (default {TRAIN_DEFAULTS['iters']})")
-    t.add_argument("--batch", type=int, default=TRAIN_DEFAULTS["batch"])
-    t.add_argument("--lr", type=float, default=TRAIN_DEFAULTS["lr"], help="Adam learning rate (paper 1e-4)")
-    t.add_argument("--seed", type=int, default=0)
+    t.add_argument("--iters", type=int_in(0, 10_000_000), default=TRAIN_DEFAULTS["iters"], help=f"optimiser steps (default {TRAIN_DEFAULTS['iters']})")
+    t.add_argument("--batch", type=int_in(1, 65_536), default=TRAIN_DEFAULTS["batch"])
+    t.add_argument("--lr", type=float_in(0.0, 1.0, lo_open=True), default=TRAIN_DEFAULTS["lr"], help="Adam learning rate (paper 1e-4)")
+    t.add_argument("--seed", type=seed_int, default=0)
     t.add_argument("--tau", default="uniform", help="flow-time sampler: uniform|beta|logit_normal")
-    t.add_argument("--patch", type=int, default=1, help="timesteps per DiT token (1 = the paper)")
-    t.add_argument("--val-every", type=int, default=TRAIN_DEFAULTS["val_every"])
-    t.add_argument("--max-demos", type=int, default=0, help="use only the first K training demos (0 = all)")
+    t.add_argument("--patch", type=int, choices=PATCHES, default=1, help="timesteps per DiT token (1 = the paper)")
+    t.add_argument("--val-every", type=int_in(1, 10_000_000), default=TRAIN_DEFAULTS["val_every"])
+    t.add_argument("--max-demos", type=int_in(0, 1_000_000), default=0, help="use only the first K training demos (0 = all)")
     t.add_argument("--no-mirror", action="store_true", help="do not add mirrored demos")
     t.add_argument("--resume", metavar="LAST.pt", help="continue a run exactly from its last.pt")
     t.add_argument("-o", "--output", required=True, metavar="DIR")
@@ -207,12 +192,13 @@ def register(sub: argparse._SubParsersAction) -> None:
 
     e = sub.add_parser("eval", help="success rate over uniform targets, one open-loop execution each")
     e.add_argument("--policy", required=True, metavar="CKPT")
-    e.add_argument("--n", type=int, default=1000)
-    e.add_argument("--seed", type=int, default=0)
-    e.add_argument("--steps", type=int, default=30, help="Euler steps (default 30)")
+    e.add_argument("--n", type=int_in(1, 100_000), default=1000)
+    e.add_argument("--seed", type=seed_int, default=0)
+    e.add_argument("--steps", type=int_in(1, 1000), default=30, help="Euler steps (default 30)")
     e.add_argument("--region", default="all", choices=sorted(REGIONS))
     e.add_argument("--object", default="cylinder:0.03", metavar="SHAPE:SIZE")
-    e.add_argument("--time-scale", type=float, default=1.0)
+    e.add_argument("--time-scale", type=float_in(0.05, 20.0), default=1.0,
+                   help="play each sequence over s·T (0.05–20; default 1)")
     noise_flag(e)
     e.add_argument("-o", "--output", metavar="DIR", help="write eval.json and eval.png here")
     jflag(e)
@@ -220,10 +206,10 @@ def register(sub: argparse._SubParsersAction) -> None:
 
     s = sub.add_parser("sample", help="sample force sequences at one target, plot them and count grasps")
     s.add_argument("--policy", required=True, metavar="CKPT")
-    s.add_argument("--target", nargs=2, type=float, required=True, metavar=("X", "Z"))
-    s.add_argument("--n", type=int, default=100)
-    s.add_argument("--steps", type=int, default=30)
-    s.add_argument("--seed", type=int, default=0)
+    s.add_argument("--target", nargs=2, type=finite, required=True, metavar=("X", "Z"))
+    s.add_argument("--n", type=int_in(1, 10_000), default=100)
+    s.add_argument("--steps", type=int_in(1, 1000), default=30)
+    s.add_argument("--seed", type=seed_int, default=0)
     s.add_argument("--no-execute", action="store_true", help="only sample, do not simulate")
     noise_flag(s)
     s.add_argument("-o", "--output", metavar="FILE.png", help="force-distribution plot")
@@ -236,15 +222,15 @@ def register(sub: argparse._SubParsersAction) -> None:
                                    "R_val targets at 30/4/1 Euler steps; writes reproduce.md and reproduce.json. "
                                    "About an hour on 2 CPU cores with the defaults; --quick runs a smoke version.")
     r.add_argument("--data", help="dataset .h5 (default: the shipped 30-demo dataset)")
-    r.add_argument("--iters", type=int, default=1500, help="optimiser steps per model (default 1500)")
-    r.add_argument("--lr", type=float, default=1e-3, help="Adam learning rate (default 1e-3 for short CPU runs)")
-    r.add_argument("--table-demos", type=int, default=10, help="training demos of the baseline table (default 10)")
-    r.add_argument("--table-trials", type=int, default=100, help="targets per model in the table (default 100)")
-    r.add_argument("--n", type=int, default=1000, help="targets of the main result (default 1000)")
-    r.add_argument("--size-iters", type=int, default=150,
+    r.add_argument("--iters", type=int_in(1, 1_000_000), default=1500, help="optimiser steps per model (default 1500)")
+    r.add_argument("--lr", type=float_in(0.0, 1.0, lo_open=True), default=1e-3, help="Adam learning rate (default 1e-3 for short CPU runs)")
+    r.add_argument("--table-demos", type=int_in(1, 1_000_000), default=10, help="training demos of the baseline table (default 10)")
+    r.add_argument("--table-trials", type=int_in(1, 1_000_000), default=100, help="targets per model in the table (default 100)")
+    r.add_argument("--n", type=int_in(1, 1_000_000), default=1000, help="targets of the main result (default 1000)")
+    r.add_argument("--size-iters", type=int_in(1, 1_000_000), default=150,
                    help="steps for each DiT size (default 150: a paper-size step takes seconds on a CPU)")
-    r.add_argument("--seed", type=int, default=0)
-    r.add_argument("--patch", type=int, default=4, help="DiT temporal patch (default 4; the paper: 1)")
+    r.add_argument("--seed", type=seed_int, default=0)
+    r.add_argument("--patch", type=int, choices=PATCHES, default=4, help="DiT temporal patch (default 4; the paper: 1)")
     r.add_argument("--coverage", metavar="COVERAGE.json", help="quote the expert from a `spiroflow coverage` run")
     r.add_argument("--quick", action="store_true", help="tiny budgets: checks the pipeline in a few minutes")
     r.add_argument("-o", "--output", required=True, metavar="DIR")

@@ -9,6 +9,7 @@ import threading
 from pathlib import Path
 from typing import Any
 
+from app.cli_args import int_in
 from data.dataset import DatasetError
 
 
@@ -37,7 +38,7 @@ def register(sub: Any) -> None:
     s = sub.add_parser("serve", help="start the web app (teleoperate, record, train, sample, download)",
                        description="Start the live simulation, the viser UI and the REST API on one URL. Binds "
                                    "127.0.0.1 unless --host says otherwise; a non-loopback host needs --token.")
-    s.add_argument("--port", type=int, default=8000, help="HTTP port (default 8000; 0 = any free port)")
+    s.add_argument("--port", type=int_in(0, 65_535), default=8000, help="HTTP port (default 8000; 0 = any free port)")
     s.add_argument("--host", default="127.0.0.1", help="interface to bind (default 127.0.0.1)")
     s.add_argument("--token", default=None, help="shared secret for every API call and the viewer (required "
                                                  "with a non-loopback --host)")

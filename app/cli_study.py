@@ -9,6 +9,7 @@ from typing import Any
 
 from tqdm import tqdm
 
+from app.cli_args import finite, float_in, int_in, seed_int
 from app.cli_policy import PolicyUsageError
 from data.region import REGIONS
 from sim import ObjectSpec
@@ -108,18 +109,18 @@ def register(sub: argparse._SubParsersAction) -> None:
                                    "and study.md.")
     s.add_argument("name", choices=STUDY_NAMES)
     s.add_argument("--policy", required=True, metavar="CKPT")
-    s.add_argument("--n", type=int, default=200, help="uniform targets per condition (default 200)")
-    s.add_argument("--seed", type=int, default=0, help="seeds the targets and the sampling (default 0)")
-    s.add_argument("--steps", type=int, default=30, help="Euler steps of the flow policy (default 30)")
+    s.add_argument("--n", type=int_in(1, 100_000), default=200, help="uniform targets per condition (default 200)")
+    s.add_argument("--seed", type=seed_int, default=0, help="seeds the targets and the sampling (default 0)")
+    s.add_argument("--steps", type=int_in(1, 1000), default=30, help="Euler steps of the flow policy (default 30)")
     s.add_argument("--region", default="train", choices=sorted(REGIONS),
                    help="where targets are drawn (default train, where the policy was taught; all = R_val)")
     s.add_argument("--expert", metavar="COVERAGE.json",
                    help="the expert's plans for these targets (`spiroflow coverage --region R --n N --seed S`); "
                         "default: the shipped plans for the default targets, else search them first (5–10 s per target)")
     s.add_argument("--data", help="dataset for nearest-demo replay (default: the policy's own, else the shipped one)")
-    s.add_argument("--samples", type=int, default=100, help="distribution: samples at the target (default 100)")
-    s.add_argument("--target", nargs=2, type=float, metavar=("X", "Z"), help="distribution: the target in m")
-    s.add_argument("--threads", type=int, default=2, help="local rollout threads (default 2)")
+    s.add_argument("--samples", type=int_in(1, 10_000), default=100, help="distribution: samples at the target (default 100)")
+    s.add_argument("--target", nargs=2, type=finite, metavar=("X", "Z"), help="distribution: the target in m")
+    s.add_argument("--threads", type=int_in(1, 256), default=2, help="local rollout threads (default 2)")
     s.add_argument("--backend", default="local", choices=BACKEND_NAMES, help="where rollouts run (default local)")
     s.add_argument("--address", help="Ray cluster address (with --backend ray; default $RAY_ADDRESS or a local Ray)")
     s.add_argument("-o", "--output", required=True, metavar="DIR")
@@ -131,11 +132,11 @@ def register(sub: argparse._SubParsersAction) -> None:
                                    "force function and the tendon displacement profiles Δl(t) (CSV + JSON + PNG) "
                                    "for position-controlled motors; --onnx also exports the velocity network.")
     e.add_argument("--policy", required=True, metavar="CKPT")
-    e.add_argument("--target", nargs=2, type=float, required=True, metavar=("X", "Z"), help="object position in m")
-    e.add_argument("--steps", type=int, default=30, help="Euler steps (default 30)")
-    e.add_argument("--seed", type=int, default=0)
-    e.add_argument("--time-scale", type=float, default=1.0, help="play over s·T (0.05–5; default 1)")
-    e.add_argument("--rate", type=float, help="resample the CSVs to this command rate in Hz (default: physics, 500)")
+    e.add_argument("--target", nargs=2, type=finite, required=True, metavar=("X", "Z"), help="object position in m")
+    e.add_argument("--steps", type=int_in(1, 1000), default=30, help="Euler steps (default 30)")
+    e.add_argument("--seed", type=seed_int, default=0)
+    e.add_argument("--time-scale", type=float_in(0.05, 5.0), default=1.0, help="play over s·T (0.05–5; default 1)")
+    e.add_argument("--rate", type=float_in(0.0, 100_000.0, lo_open=True), help="resample the CSVs to this command rate in Hz (default: physics, 500)")
     e.add_argument("--object", default="cylinder:0.03", metavar="SHAPE:SIZE")
     e.add_argument("--onnx", action="store_true", help="also write velocity.onnx + sampler.json, with a parity check")
     e.add_argument("-o", "--output", required=True, metavar="DIR")

@@ -59,12 +59,12 @@ class DiTConfig:
     decoder_kernel: int = 5
 
     def __post_init__(self) -> None:
+        if min(self.layers, self.width, self.heads, self.cond_tokens, self.patch) < 1:
+            raise ValueError("DiTConfig sizes must be positive")
         if self.n_steps % self.patch:
             raise ValueError(f"patch {self.patch} must divide the sequence length {self.n_steps}")
         if self.width % self.heads:
             raise ValueError(f"width {self.width} must be divisible by heads {self.heads}")
-        if min(self.layers, self.width, self.heads, self.cond_tokens, self.patch) < 1:
-            raise ValueError("DiTConfig sizes must be positive")
 
     @property
     def tokens(self) -> int:

@@ -117,14 +117,24 @@ class Policy:
             forces = np.clip(acts[..., :2], 0.0, self.f_max_n)
             return Samples(forces, np.maximum(acts[..., 2].mean(-1), MIN_DURATION_S), seed, 0)
         assert self.net is not None
-        cond = torch.as_tensor(self.norm.targets(o), dtype=torch.float32)  # (M, 2)
         if self.kind == "flow":
             if not (isinstance(steps, int) and 1 <= steps <= 1000):
                 raise PolicyError(f"steps must be an integer in 1..1000, got {steps!r}")
-            cfg = self.net.cfg
-            gen = torch.Generator().manual_seed(int(seed))
             if not (isinstance(noise_scale, (int, float)) and 0.0 <= noise_scale <= 2.0):
                 raise PolicyError(f"noise_scale must be a number in 0..2, got {noise_scale!r}")
+        if self.kind != "flow" or noise_scale == 0:
+            # Deterministic: one sequence per distinct target, repeated. The same input at another
+            # batch position can round differently in the last bits, so rows for one target are
+            # identical only by construction (and this is cheaper by the number of repeats).
+            uniq, inverse = np.unique(o, axis=0, return_inverse=True)
+            if len(uniq) < len(o):
+                one = self.sample(uniq, steps, seed, noise_scale)
+                inverse = inverse.reshape(-1)
+                return Samples(one.forces[inverse], one.durations[inverse], one.seed, one.steps)
+        cond = torch.as_tensor(self.norm.targets(o), dtype=torch.float32)  # (M, 2)
+        if self.kind == "flow":
+            cfg = self.net.cfg
+            gen = torch.Generator().manual_seed(int(seed))
             noise = noise_scale * torch.randn((len(o), cfg.n_steps, cfg.channels), generator=gen)  # (M, N, C)
             taus = euler_grid(steps)
             out = []

@@ -20,6 +20,7 @@ import numpy as np
 import torch
 
 from data import dataset
+from data.curves import N_SAMPLES
 from data.dataset import DatasetError
 from policy.baselines import REGRESSORS, RegressorConfig
 from policy.data import Normalizer, build_set, demo_actions, mirror
@@ -78,8 +79,14 @@ class TrainConfig:
             raise TrainError(f"unknown model {self.model!r}; choose one of {', '.join(MODELS)}")
         if self.tau not in TAU_SAMPLERS:
             raise TrainError(f"unknown tau sampler {self.tau!r}; choose one of {', '.join(TAU_SAMPLERS)}")
-        if self.iters < 0 or self.batch < 1 or not (self.lr > 0) or not (0 <= self.ema < 1) or self.val_every < 1:
-            raise TrainError("need iters >= 0, batch >= 1, lr > 0, 0 <= ema < 1 and val_every >= 1")
+        if self.iters < 0 or self.batch < 1 or not (0 < self.lr <= 1) or not (0 <= self.ema < 1) or self.val_every < 1:
+            raise TrainError("need iters >= 0, batch >= 1, 0 < lr <= 1, 0 <= ema < 1 and val_every >= 1")
+        if self.max_demos < 0 or self.val_samples < 1 or self.val_steps < 1 or not (self.grad_clip > 0):
+            raise TrainError("need max_demos >= 0, val_samples >= 1, val_steps >= 1 and grad_clip > 0")
+        patches = [p for p in range(1, N_SAMPLES + 1) if N_SAMPLES % p == 0]
+        if self.patch not in patches:
+            raise TrainError(f"patch must divide the {N_SAMPLES} action steps: one of {', '.join(map(str, patches))}; "
+                             f"got {self.patch}")
 
     @property
     def kind(self) -> str:

@@ -7,13 +7,20 @@ own reset state), so Ray's chunks give the same results as the local runner, bit
 
 Ray is an optional extra (``pip install 'spiroflow[ray]'``) and is imported only when asked for.
 On a cluster every node needs spiroflow installed (as for any Ray job that imports a package).
+Ray (2.61 on) protects every cluster with a token: a client gives it through Ray's own settings,
+``RAY_AUTH_TOKEN`` or a file named by ``RAY_AUTH_TOKEN_PATH`` (default ``~/.ray/auth_token``).
 """
 
 from __future__ import annotations
 
+import contextlib
 import functools
+import io
 import os
-from collections.abc import Callable, Sequence
+import sys
+import tempfile
+from collections.abc import Callable, Iterator, Mapping, Sequence
+from pathlib import Path
 from typing import Any, Protocol
 
 from sim.config import Obstacle, SimConfig
@@ -53,22 +60,84 @@ def _ray() -> Any:
     return ray
 
 
+AUTH_HELP = (
+    "a token-protected Ray cluster needs its token here: set RAY_AUTH_TOKEN=<token>, or "
+    "RAY_AUTH_TOKEN_PATH=<file> (or copy the head's token to ~/.ray/auth_token); the head prints it "
+    "with `ray get-auth-token`"
+)
+"""How the token reaches Ray (its own documented settings; spiroflow never stores it)."""
+
+
+def token_source(env: Mapping[str, str] | None = None) -> str | None:
+    """Where Ray will read its auth token from (RAY_AUTH_TOKEN, RAY_AUTH_TOKEN_PATH, ~/.ray/auth_token).
+
+    Ray's own precedence; ``None`` when token authentication is on and no usable token exists, or
+    the string ``"disabled"`` when RAY_AUTH_MODE=disabled.
+    """
+    env = os.environ if env is None else env
+    if env.get("RAY_AUTH_MODE", "").strip().lower() == "disabled":
+        return "disabled"
+    if env.get("RAY_AUTH_TOKEN", "").strip():
+        return "RAY_AUTH_TOKEN"
+    path = env.get("RAY_AUTH_TOKEN_PATH")
+    if path is not None:  # Ray treats an unreadable or empty file as fatal: so do we, in words
+        return "RAY_AUTH_TOKEN_PATH" if _has_text(Path(path).expanduser()) else None
+    return "~/.ray/auth_token" if _has_text(Path.home() / ".ray" / "auth_token") else None
+
+
+def _has_text(path: Path) -> bool:
+    try:
+        return bool(path.read_text().strip())
+    except OSError:
+        return False
+
+
+@contextlib.contextmanager
+def _stderr_held() -> Iterator[io.StringIO]:
+    """Hold what native code writes to fd 2 (Ray's C++ client logs a warning per refused call)."""
+    held = io.StringIO()
+    sys.stderr.flush()
+    saved = os.dup(2)
+    with tempfile.TemporaryFile("w+") as tmp:
+        os.dup2(tmp.fileno(), 2)
+        try:
+            yield held
+        finally:
+            sys.stderr.flush()
+            os.dup2(saved, 2)
+            os.close(saved)
+            tmp.seek(0)
+            held.write(tmp.read())
+
+
 def connect(address: str | None = None, num_cpus: int | None = None) -> Any:
     """Join the Ray cluster at ``address`` (``None``: $RAY_ADDRESS, else start a local instance).
 
-    Returns the ``ray`` module. Reuses an existing connection in this process.
+    Returns the ``ray`` module. Reuses an existing connection in this process. A cluster that
+    asks for a token it is not given, or refuses the one given, is a SimError in one line.
     """
     ray = _ray()
-    if not ray.is_initialized():
-        local = address is None and not os.environ.get("RAY_ADDRESS")
-        # A Ray instance started here listens on loopback only, like every spiroflow server.
-        extra = {"_node_ip_address": "127.0.0.1"} if local else {}
+    if ray.is_initialized():
+        return ray
+    address = address or os.environ.get("RAY_ADDRESS") or None
+    where = address or "a new local instance"
+    if address is not None and token_source() is None:
+        raise SimError(f"cannot join the Ray cluster at {address}: no auth token; {AUTH_HELP}")
+    # A Ray instance started here listens on loopback only, like every spiroflow server.
+    extra = {"_node_ip_address": "127.0.0.1"} if address is None else {}
+    with _stderr_held() as held:
         try:
             ray.init(address=address, num_cpus=num_cpus, include_dashboard=False, log_to_driver=False,
                      configure_logging=False, **extra)
+            failure = None
+        except ray.exceptions.AuthenticationError:
+            failure = f"cannot join the Ray cluster at {where}: it refused the auth token; {AUTH_HELP}"
         except (ConnectionError, ValueError, RuntimeError) as e:
-            raise SimError(f"cannot reach a Ray cluster at {address or '$RAY_ADDRESS / a new local instance'}: "
-                           f"{str(e).splitlines()[0] if str(e) else type(e).__name__}") from None
+            failure = (f"cannot reach a Ray cluster at {where}: "
+                       f"{str(e).splitlines()[0] if str(e) else type(e).__name__}")
+    if failure is not None:
+        raise SimError(failure)
+    sys.stderr.write(held.getvalue())  # a good connection's messages are the user's to see
     return ray
 
 

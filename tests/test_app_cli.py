@@ -29,10 +29,10 @@ def test_grasp_json_is_last_stdout_line(capsys):
         (["grasp", "--target", "0.5", "0.5"], "outside the workspace"),
         (["grasp", "--object", "blob:0.03"], "unknown object shape"),
         (["grasp", "--object", "cylinder:0"], "> 0"),
-        (["grasp", "--target", "x", "0.3"], "invalid float"),
+        (["grasp", "--target", "x", "0.3"], "expected a number"),
         (["render", "--target", "-0.144", "0.317"], "required"),
         (["nope"], "invalid choice"),
-        (["reproduce", "--iters", "0", "-o", "/tmp/x"], "--iters must be in"),
+        (["reproduce", "--iters", "0", "-o", "/tmp/x"], "--iters: must be in"),
         (["reproduce", "--data", "/nonexistent.h5", "-o", "/tmp/x"], "nonexistent"),
         (["serve", "--host", "10.1.2.3", "--port", "0"], "--token"),
     ],
@@ -43,6 +43,32 @@ def test_bad_input_is_one_stderr_line_and_exit_2(argv, words):
     lines = proc.stderr.strip().splitlines()
     assert len(lines) == 1 and words in lines[0]
     assert "Traceback" not in proc.stderr
+
+
+@pytest.mark.parametrize(
+    "argv, words",
+    [
+        (["train", "--patch", "3", "-o", "/tmp/x"], "--patch: invalid choice: 3"),
+        (["train", "--patch", "0", "-o", "/tmp/x"], "--patch: invalid choice: 0"),
+        (["train", "--lr", "nan", "-o", "/tmp/x"], "--lr: must be a number in (0, 1]"),
+        (["train", "--batch", "0", "-o", "/tmp/x"], "--batch: must be in 1.."),
+        (["train", "--max-demos", "-1", "-o", "/tmp/x"], "--max-demos: must be in 0.."),
+        (["eval", "--policy", "p.pt", "--seed", "-1"], "--seed: must be in 0.."),
+        (["eval", "--policy", "p.pt", "--time-scale", "inf"], "--time-scale: must be a number"),
+        (["sample", "--policy", "p.pt", "--target", "nan", "0.3"], "--target: must be a finite number"),
+        (["study", "size", "--policy", "p.pt", "--n", "0", "-o", "/tmp/x"], "--n: must be in 1.."),
+        (["study", "size", "--policy", "p.pt", "--threads", "0", "-o", "/tmp/x"], "--threads: must be in 1.."),
+        (["export", "--policy", "p.pt", "--target", "0.1", "0.3", "--rate", "0", "-o", "/tmp/x"], "--rate: must be"),
+        (["demos", "generate", "--population", "1", "-o", "/tmp/x.h5"], "--population: must be in 2.."),
+        (["coverage", "--robust-mm", "1", "-o", "/tmp/x"], "unrecognized arguments"),
+        (["serve", "--port", "70000"], "--port: must be in 0..65535"),
+    ],
+)
+def test_numeric_options_are_checked_while_parsing(argv, words, capsys):
+    """A number that would reach a config unchecked is one argparse line and exit 2, before any work."""
+    assert cli.main(argv) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and words in err[0], err
 
 
 def test_render_writes_png(tmp_path):

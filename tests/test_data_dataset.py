@@ -256,33 +256,35 @@ _WRITER = textwrap.dedent(
     from data import dataset as D
     src, dst = sys.argv[1], sys.argv[2]
     demo = D.read(src).demos[0]
-    print("ready", flush=True)
     while True:
-        D.append(dst, [demo])
+        (name,) = D.append(dst, [demo])
+        print(name, flush=True)  # reported only once the append is durable (renamed into place)
     """
 )
 
 
 def test_kill_during_saves_never_loses_earlier_demos(h5, tmp_path):
-    """SIGKILL a process that appends back to back, 30 times at random moments; after every kill
-    the dataset reads cleanly and still holds every demo that was there before."""
+    """SIGKILL a process that appends back to back, 30 times at random moments while it saves; after
+    every kill the dataset reads cleanly and holds every demo whose append the writer reported done."""
     dst = tmp_path / "crash.h5"
     rng = np.random.default_rng(0)
     reference = D.read(h5).demos[0]
-    count = 0
+    committed: set[str] = set()
     env = {**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[1])}
     for _ in range(30):
-        proc = subprocess.Popen([sys.executable, "-c", _WRITER, str(h5), str(dst)], stdout=subprocess.PIPE, env=env)
-        assert proc.stdout is not None and proc.stdout.readline().strip() == b"ready"
+        proc = subprocess.Popen([sys.executable, "-c", _WRITER, str(h5), str(dst)], stdout=subprocess.PIPE,
+                                text=True, env=env)
+        assert proc.stdout is not None
+        # Wait for one finished append, so the kill lands in a stream of saves, whatever the disk's speed.
+        first = proc.stdout.readline().strip()
+        assert first, "the writer exited before its first append"
         time.sleep(rng.uniform(0.0, 0.4))
         proc.send_signal(signal.SIGKILL)
         proc.wait(timeout=30)
-        if not dst.exists():  # killed before the very first save finished
-            assert count == 0
-            continue
+        committed |= {first, *proc.stdout.read().split()}
         ds = D.read(dst)  # raises if the kill left a damaged file
-        assert len(ds) >= count
+        # Every append the writer reported survived; at most the one in flight at the kill also landed.
+        assert committed <= set(ds.names) and len(ds) <= len(committed) + 1
         for d in ds.demos:
             np.testing.assert_array_equal(d.states, reference.states)
-        count = len(ds)
-    assert count >= 15  # the writer really was saving while it was killed
+        committed = set(ds.names)

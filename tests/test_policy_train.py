@@ -65,7 +65,9 @@ def test_noise_scale_narrows_the_samples_and_zero_is_deterministic(tmp_path):
     targets = np.repeat([[-0.15, 0.25]], 16, axis=0)
     zero = [pol.sample(targets, steps=4, seed=s, noise_scale=0.0).forces for s in (1, 2)]
     np.testing.assert_array_equal(zero[0], zero[1])  # no noise: the seed does not matter
-    np.testing.assert_allclose(zero[0], zero[0][:1].repeat(16, axis=0), atol=1e-5)  # one sequence per target
+    np.testing.assert_array_equal(zero[0], zero[0][:1].repeat(16, axis=0))  # one sequence per target, exactly
+    mixed = pol.sample(np.array([[-0.15, 0.25], [0.12, 0.28], [-0.15, 0.25]]), steps=4, noise_scale=0.0)
+    np.testing.assert_array_equal(mixed.forces[0], mixed.forces[2])
     spread = {ns: pol.sample(targets, steps=4, seed=3, noise_scale=ns).forces.std(axis=0).mean() for ns in (0.5, 1.0)}
     assert spread[0.5] < spread[1.0]
     for bad in (-0.1, 2.5, float("nan")):
@@ -154,7 +156,7 @@ def test_cli_train_eval_sample(tmp_path, capsys):
     assert "outside the workspace" in capsys.readouterr().err
     assert cli.main(["eval", "--policy", str(tmp_path / "none.pt"), "--n", "3"]) == 2
     assert cli.main(["eval", "--policy", str(out / "best.pt"), "--n", "3", "--noise-scale", "-1"]) == 2
-    assert "--noise-scale must be a number in 0..2" in capsys.readouterr().err
+    assert "--noise-scale: must be a number in [0, 2]" in capsys.readouterr().err
 
 
 def test_cli_lists_the_same_models_and_defaults_as_training():

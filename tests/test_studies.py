@@ -3,6 +3,7 @@
 import csv
 import json
 import os
+import secrets
 import shutil
 import socket
 import subprocess
@@ -266,22 +267,35 @@ def test_ray_backend_gives_the_local_results(nearest_ckpt, expert_file, work, tm
     ray_cli = str(Path(sys.executable).parent / "ray")
     port = _free_port()
     # Ray's session sockets live under --temp-dir: keep the path short (AF_UNIX paths end at 107 bytes).
-    tmp = tempfile.mkdtemp(prefix="ray", dir="/tmp")
+    tmp = Path(tempfile.mkdtemp(prefix="ray", dir="/tmp"))
+    # The cluster's own token and an empty home: nothing left in the user's ~/.ray is used or written.
+    (tmp / "home").mkdir()
+    (tmp / "token").write_text(secrets.token_hex(32))
+    base = {k: v for k, v in os.environ.items() if not k.startswith("RAY_")}
+    env = {**base, "HOME": str(tmp / "home"), "RAY_AUTH_MODE": "token", "RAY_AUTH_TOKEN_PATH": str(tmp / "token"),
+           "RAY_worker_niceness": "0"}  # Ray runs workers at niceness 15 by default; that starves a 2-core box
     start = [ray_cli, "start", "--head", f"--port={port}", "--num-cpus=2", "--include-dashboard=false",
-             "--disable-usage-stats", "--node-ip-address=127.0.0.1", f"--temp-dir={tmp}"]
-    # Ray runs workers at niceness 15 by default; on a shared 2-core box that starves them.
-    env = {**os.environ, "RAY_worker_niceness": "0"}
+             "--disable-usage-stats", "--node-ip-address=127.0.0.1", f"--temp-dir={tmp / 't'}"]
     p = subprocess.run(start, check=False, capture_output=True, text=True, timeout=180, env=env)
     assert p.returncode == 0, p.stderr[-2000:]
     try:
         # The child process connects to the head at its address, as on a cluster.
         argv = [sys.executable, "-m", "app.cli", "study", "friction", "--policy", str(nearest_ckpt), "--n", str(N),
-                "--expert", str(expert_file), "--backend", "ray", "--address", f"127.0.0.1:{port}",
-                "-o", str(tmp_path / "ray_friction"), "--json"]
-        p = subprocess.run(argv, check=False, capture_output=True, text=True, timeout=600)
+                "--expert", str(expert_file), "--backend", "ray", "--address", f"127.0.0.1:{port}", "--json"]
+        p = subprocess.run([*argv, "-o", str(tmp_path / "ray_friction")], check=False, capture_output=True,
+                           text=True, timeout=600, env=env)
         assert p.returncode == 0, p.stderr[-2000:]
+        # Without the token, or with a wrong one: one line and exit 2, not Ray's own failure.
+        no_token = {k: v for k, v in env.items() if k != "RAY_AUTH_TOKEN_PATH"}
+        for bad_env, words in ((no_token, "no auth token"), ({**env, "RAY_AUTH_TOKEN": "0" * 64}, "refused")):
+            p = subprocess.run([*argv, "-o", str(tmp_path / "refused")], check=False, capture_output=True,
+                               text=True, timeout=300, env=bad_env)
+            assert p.returncode == 2, p.stderr[-2000:]
+            lines = p.stderr.strip().splitlines()
+            assert len(lines) == 1 and words in lines[0] and "RAY_AUTH_TOKEN" in lines[0], p.stderr[-2000:]
+        assert not (tmp / "home" / ".ray" / "auth_token").exists()
     finally:
-        subprocess.run([ray_cli, "stop", "--force"], check=False, capture_output=True, timeout=120)
+        subprocess.run([ray_cli, "stop", "--force"], check=False, capture_output=True, timeout=120, env=env)
         shutil.rmtree(tmp, ignore_errors=True)
     remote = json.loads((tmp_path / "ray_friction" / "study.json").read_text())
     local_path = work / "friction" / "study.json"
