@@ -143,12 +143,16 @@ def create_app(state: AppState, viser_port: int, token: str | None = None) -> Fa
                 "sim_time_s": state.sim.frame().time_s, "realtime_factor": state.sim.rtf,
                 "training": state.jobs.running() is not None}
 
-    @app.get("/api/dataset.h5", dependencies=[api])
+    @app.get("/api/dataset.h5", dependencies=[api], response_class=Response,
+             responses={200: {"content": {"application/x-hdf5": {"schema": {"type": "string", "format": "binary"}}},
+                              "description": "the current dataset (HDF5)"}})
     def download() -> Response:
         return Response(state.dataset_bytes(), media_type="application/x-hdf5",
                         headers={"Content-Disposition": f'attachment; filename="{state.dataset_path.name}"'})
 
-    @app.post("/api/dataset", dependencies=[api])
+    @app.post("/api/dataset", dependencies=[api], openapi_extra={"requestBody": {
+        "required": True, "description": "a spiroflow HDF5 dataset, as the raw request body",
+        "content": {"application/octet-stream": {"schema": {"type": "string", "format": "binary"}}}}})
     async def upload(request: Request) -> dict[str, Any]:
         """Replace the current dataset with an uploaded HDF5 file (raw body), after validating it."""
         length = request.headers.get("content-length")

@@ -37,7 +37,8 @@ class Workspace:
         """Boolean mask of points inside R_val; x, z broadcast together [m]."""
         x = np.asarray(x, dtype=float)
         z = np.asarray(z, dtype=float)
-        r = np.hypot(x, z)
+        with np.errstate(over="ignore"):  # |(x, z)| of a huge number is inf: outside, not a warning
+            r = np.hypot(x, z)
         inside = (r >= self.r_in) & (r <= self.r_out)
         inside &= (x >= self.x_min) & (x <= self.x_max) & (z >= self.z_min)
         inside &= ~((x >= self.x_exc_min) & (x <= self.x_exc_max))

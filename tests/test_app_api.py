@@ -121,6 +121,25 @@ def test_sampling_before_training_and_bad_sample_requests(http):
     assert r.status_code == 422
 
 
+@pytest.mark.parametrize("path, body", [
+    ("/api/sample", b'{"target": [0.1, 0.3], "noise_scale": NaN}'),
+    ("/api/sample", b'{"target": [0.1, 0.3], "noise_scale": 1e999}'),
+    ("/api/sample", b'{"target": [NaN, 0.3]}'),
+    ("/api/grasp", b'{"target": [0.1, Infinity]}'),
+    ("/api/train", b'{"model": "light", "lr": NaN}'),
+    ("/api/train", b'{"model": "light", "iters": -Infinity}'),
+])
+def test_non_finite_numbers_get_a_422_with_a_plain_detail(http, path, body):
+    """Python's JSON parser accepts NaN and ±inf: the reply names the field, never echoes the number,
+    and the connection stays usable."""
+    r = http.post(path, content=body, headers={"content-type": "application/json"})
+    assert r.status_code == 422, r.text
+    detail = r.json()["detail"]
+    assert isinstance(detail, str) and ("noise_scale" in detail or "target" in detail or "lr" in detail
+                                        or "iters" in detail), detail
+    assert http.get("/api/health").status_code == 200  # same client, same connection
+
+
 def test_training_job_then_sample_and_grasp(http, app):
     r = http.post("/api/train", json={"model": "resnet"})
     assert r.status_code == 422 and "unknown model" in r.json()["detail"]
