@@ -63,6 +63,7 @@ def evaluate(
     out_dir: str | Path | None = None,
     progress: Callable[[int], None] | None = None,
     noise_scale: float = 1.0,
+    check_cage: bool = True,
 ) -> dict[str, Any]:
     """Success over ``n`` i.i.d. uniform targets of ``region`` (default R_val), one sample each.
 
@@ -78,7 +79,7 @@ def evaluate(
     t_sample = time.perf_counter() - t0
     t0 = time.perf_counter()
     results = execute(policy, targets, samples, obj, time_scale, BatchRunner(policy.sim_config, n_threads=n_threads),
-                      progress=progress)
+                      check_cage=check_cage, progress=progress)
     t_sim = time.perf_counter() - t0
     ok = np.array([r.enclosed for r in results])
     caged = np.array([r.caged for r in results])
