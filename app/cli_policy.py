@@ -121,13 +121,14 @@ def _cmd_eval(a: argparse.Namespace) -> None:
     bar = tqdm(total=a.n, desc="rollouts", unit="trial", dynamic_ncols=True, disable=a.json)
     with bar:
         s = evaluate(pol, a.n, a.seed, a.steps, region(a.region), ObjectSpec.parse(a.object), a.time_scale,
-                     out_dir=a.output, progress=bar.update, noise_scale=a.noise_scale)
+                     out_dir=a.output, progress=bar.update, noise_scale=a.noise_scale, check_cage=a.cage)
     lo, hi = s["ci95"]
     tr = s["training_region"]
+    caged = "caged not tested (--cage)" if s["caged"] is None else f"caged {100 * s['caged']['success_rate']:.1f} %"
     lines = [
         f"{s['policy']} policy, {s['steps']} Euler steps: {100 * s['success_rate']:.1f} % grasped "
         f"(95 % CI {100 * lo:.1f}–{100 * hi:.1f} %) over {s['n']} uniform targets in '{s['region']}'",
-        f"  caged {100 * s['caged']['success_rate']:.1f} %; inside the training region "
+        f"  {caged}; inside the training region "
         + (f"{100 * tr['success_rate']:.1f} % of {tr['n']}" if tr["n"] else "no targets"),
         f"  sampling {s['sample_s']:.1f} s, simulation {s['simulate_s']:.1f} s",
     ]
@@ -200,6 +201,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     e.add_argument("--time-scale", type=float_in(0.05, 20.0), default=1.0,
                    help="play each sequence over s·T (0.05–20; default 1)")
     noise_flag(e)
+    e.add_argument("--cage", action="store_true",
+                   help="also run the caging pull test on every enclosed grasp (reports 'caged'; several times "
+                        "the physics of the grasp itself)")
     e.add_argument("-o", "--output", metavar="DIR", help="write eval.json and eval.png here")
     jflag(e)
     e.set_defaults(func=_cmd_eval)

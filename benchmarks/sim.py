@@ -74,7 +74,7 @@ def main() -> None:
         runner = BatchRunner(cfg, n_threads=threads)
         bar = tqdm(total=len(trials), desc=f"mujoco.rollout, {threads} thread(s)", leave=False)
         t0 = time.perf_counter()
-        runner.final_states(trials, progress=bar.update)
+        runner.run(trials, check_cage=False, progress=bar.update)
         timings[threads] = time.perf_counter() - t0
         bar.close()
 

@@ -20,7 +20,7 @@ from data.stats import wilson_interval  # noqa: E402
 from policy.policy import Policy, Samples  # noqa: E402
 from sim.config import ObjectSpec  # noqa: E402
 from sim.metrics import GraspResult  # noqa: E402
-from sim.rollout import BatchRunner, make_trial  # noqa: E402
+from sim.rollout import BatchRunner, Trial, make_trial  # noqa: E402
 
 
 def execute(
@@ -34,14 +34,19 @@ def execute(
     progress: Callable[[int], None] | None = None,
 ) -> list[GraspResult]:
     """Run each sampled sequence open loop at its target: Û1* = I(Û1) over s·T, then hold and judge."""
+    runner = runner or BatchRunner(policy.sim_config)
+    return runner.run(trials_of(policy, targets, samples, obj, time_scale), check_cage=check_cage, progress=progress)
+
+
+def trials_of(policy: Policy, targets: np.ndarray, samples: Samples, obj: ObjectSpec = ObjectSpec(),
+              time_scale: float = 1.0) -> list[Trial]:
+    """One Trial per sampled sequence at its target: I(Û1) sampled at every physics step, then the hold."""
     cfg = policy.sim_config
-    runner = runner or BatchRunner(cfg)
-    trials = [
+    return [
         make_trial(samples.curve(i, cfg.f_max_n), float(samples.durations[i]), tuple(map(float, targets[i])), cfg, obj,
                    time_scale)
         for i in range(len(targets))
     ]
-    return runner.run(trials, check_cage=check_cage, progress=progress)
 
 
 def rate(flags: np.ndarray) -> dict[str, Any]:
@@ -63,23 +68,28 @@ def evaluate(
     out_dir: str | Path | None = None,
     progress: Callable[[int], None] | None = None,
     noise_scale: float = 1.0,
-    check_cage: bool = True,
+    check_cage: bool = False,
 ) -> dict[str, Any]:
     """Success over ``n`` i.i.d. uniform targets of ``region`` (default R_val), one sample each.
 
     Targets and sampling noise come from ``seed``. With ``out_dir``, writes ``eval.json`` (summary
-    and per-trial records) and ``eval.png`` (the map with the training region).
+    and per-trial records) and ``eval.png`` (the map with the training region). ``check_cage``
+    adds the caging pull test to the enclosed trials (it costs several times their own physics);
+    without it the summary's ``caged`` is None.
 
     Returns:
-        The summary: ``success_rate``, ``ci95``, ``n``, caged rate, the training-region subset, timings.
+        The summary: ``success_rate``, ``ci95``, ``n``, caged rate, the training-region subset, and
+        ``timing``: wall seconds per phase and the rollout threads' busy seconds.
     """
     targets = region.sample(n, seed=seed, spread=False)
     t0 = time.perf_counter()
     samples = policy.sample(targets, steps=steps, seed=seed, noise_scale=noise_scale)
     t_sample = time.perf_counter() - t0
     t0 = time.perf_counter()
-    results = execute(policy, targets, samples, obj, time_scale, BatchRunner(policy.sim_config, n_threads=n_threads),
-                      check_cage=check_cage, progress=progress)
+    to_run = trials_of(policy, targets, samples, obj, time_scale)
+    t_controls = time.perf_counter() - t0
+    runner = BatchRunner(policy.sim_config, n_threads=n_threads)
+    results = runner.run(to_run, check_cage=check_cage, progress=progress)
     t_sim = time.perf_counter() - t0
     ok = np.array([r.enclosed for r in results])
     caged = np.array([r.caged for r in results])
@@ -90,10 +100,13 @@ def evaluate(
         for i in range(n)
     ]
     summary = {
-        **rate(ok), "caged": rate(caged), "training_region": rate(ok[in_train]),
+        **rate(ok), "caged": rate(caged) if check_cage else None, "training_region": rate(ok[in_train]),
         "policy": policy.kind, "params": policy.num_params(), "steps": samples.steps, "seed": seed, "noise_scale": noise_scale,
         "region": region.name, "object": obj.to_dict(), "time_scale": time_scale,
         "sample_s": round(t_sample, 2), "simulate_s": round(t_sim, 2),
+        "timing": {"sample_s": round(t_sample, 3), "controls_s": round(t_controls, 3),
+                   "rollouts_s": round(t_sim - t_controls, 3), "threads": n_threads,
+                   **{f"thread_{k}": round(v, 3) for k, v in runner.busy().items()}},
     }
     if out_dir is not None:
         out = Path(out_dir)

@@ -26,9 +26,11 @@ from typing import Any, Protocol
 from sim.config import Obstacle, SimConfig
 from sim.errors import SimError
 from sim.metrics import GraspResult
-from sim.rollout import DEFAULT_CHUNK, BatchRunner, Trial
+from sim.rollout import BatchRunner, Trial
 
 BACKENDS = ("local", "ray")
+RAY_CHUNK = 32
+"""Trials per Ray task: enough that a task outweighs Ray's per-task overhead (~ms)."""
 
 
 class Runner(Protocol):
@@ -157,7 +159,7 @@ class RayRunner:
         cfg: SimConfig | None = None,
         obstacles: tuple[Obstacle, ...] = (),
         address: str | None = None,
-        chunk: int = DEFAULT_CHUNK,
+        chunk: int = RAY_CHUNK,
         n_threads: int = 1,
     ) -> None:
         self.cfg = cfg or SimConfig()

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import mujoco
 import numpy as np
+from mujoco import rollout as mj_rollout
 
 from sim.metrics import (
     CAGE_MAX_SLIP_M,
@@ -88,3 +89,25 @@ def cage_outcome(
         slips.append(float(np.linalg.norm(rel[1] - rel[0])))
     worst = max(slips)
     return worst <= CAGE_MAX_SLIP_M, worst
+
+
+def cage_test(
+    release_model: mujoco.MjModel,
+    data: mujoco.MjData,
+    scratch: mujoco.MjData,
+    idx: ModelIndex,
+    n_units: int,
+    robot_qpos: np.ndarray,
+    robot_qvel: np.ndarray,
+    target: tuple[float, float],
+    forces: np.ndarray,
+    ref_link: int,
+) -> tuple[bool, float]:
+    """The 8 pulls of one grasp on the calling thread (one ``mujoco.rollout`` call, which releases
+    the GIL), judged: (caged, largest slip [m]). ``data`` and ``scratch`` are two MjData of
+    ``release_model`` owned by the caller; ``idx`` is its ModelIndex."""
+    starts, ctrl = cage_inputs(release_model, scratch, n_units, robot_qpos, robot_qvel, target, forces)
+    steps = pull_steps(release_model)
+    states, _ = mj_rollout.rollout(release_model, data, starts, np.repeat(ctrl[:, None, :], steps, axis=1),
+                                   control_spec=mujoco.mjtState.mjSTATE_CTRL, nstep=steps)
+    return cage_outcome(release_model, scratch, idx, ref_link, starts, states[:, -1])

@@ -2,18 +2,17 @@
 
 from __future__ import annotations
 
-import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import mujoco
 import numpy as np
 import numpy.typing as npt
 
-from sim.cage import cage_inputs, cage_outcome, pull_steps, state_of
+from sim.cage import cage_test, state_of
 from sim.config import ObjectSpec, Obstacle, SimConfig
 from sim.controls import ForceFn, force_controls, validate_forces
 from sim.errors import SimError
-from sim.metrics import GraspResult, ModelIndex, enclosure, is_enclosed, object_contacts
+from sim.metrics import GraspResult, ModelIndex, judge, object_contacts
 from sim.model import TENDONS, build_model
 
 INTEGRATION_STATE = mujoco.mjtState.mjSTATE_INTEGRATION
@@ -83,7 +82,7 @@ class Env:
         self.seed = 0
         self._bind(self.obj)
         self._release_model: mujoco.MjModel | None = None
-        self._release_data: mujoco.MjData | None = None
+        self._release_data: tuple[mujoco.MjData, mujoco.MjData] | None = None
         self._release_obj: ObjectSpec | None = None
 
     def _bind(self, obj: ObjectSpec) -> None:
@@ -198,44 +197,22 @@ class Env:
 
     def judge(self, check_cage: bool = True) -> GraspResult:
         """Grasp metrics of the current state (the end of a hold), with the optional caging test."""
-        d = self.data
-        # MuJoCo resets the data itself when it diverges, so finiteness alone can hide a blow-up.
-        diverged = d.warning[mujoco.mjtWarning.mjWARN_BADQACC].number > 0
-        stable = bool(np.all(np.isfinite(d.qpos)) and np.all(np.isfinite(d.qvel))) and not diverged
-        if not stable:
-            return GraspResult(False, False, 0, 0.0, 0.0, math.inf, stable=False)
-        # The mocap position is not part of the rollout state: restore it from the target.
-        d.mocap_pos[0] = (self.target[0], 0.0, self.target[1])
-        mujoco.mj_forward(self.model, d)
-        center = np.array(self.target)
-        links, cov, wind, dist, ref = enclosure(self.model, d, self.index, center)
-        enclosed = is_enclosed(links, cov, wind)
-        caged, slip = False, math.nan
-        if enclosed and check_cage:
+        result, ref = judge(self.model, self.data, self.index, self.target)
+        if result.enclosed and check_cage:
             caged, slip = self._cage(ref)
-        return GraspResult(enclosed, caged, links, cov, wind, dist, slip, stable)
+            result = replace(result, caged=caged, max_slip_m=slip)
+        return result
 
-    def _release(self) -> tuple[mujoco.MjModel, mujoco.MjData]:
+    def _release(self) -> tuple[mujoco.MjModel, mujoco.MjData, mujoco.MjData]:
         if self._release_model is None or self._release_obj != self.obj:
             self._release_model = build_model(self.cfg, self.obj, self.obstacles, release=True)
-            self._release_data = mujoco.MjData(self._release_model)
+            self._release_data = (mujoco.MjData(self._release_model), mujoco.MjData(self._release_model))
             self._release_obj = self.obj
         assert self._release_data is not None
-        return self._release_model, self._release_data
+        return self._release_model, *self._release_data
 
     def _cage(self, ref_link: int) -> tuple[bool, float]:
-        rm, rd = self._release()
+        rm, rd, scratch = self._release()
         n = self.n_units
-        starts, ctrls = cage_inputs(
-            rm, rd, n, self.data.qpos[:n].copy(), self.data.qvel[:n].copy(), self.target, self.data.ctrl[:2].copy()
-        )
-        ends = np.empty_like(starts)
-        steps = pull_steps(rm)
-        spec = mujoco.mjtState.mjSTATE_FULLPHYSICS
-        for j in range(len(starts)):
-            mujoco.mj_resetData(rm, rd)
-            mujoco.mj_setState(rm, rd, starts[j], spec)
-            rd.ctrl[:] = ctrls[j]
-            mujoco.mj_step(rm, rd, nstep=steps)
-            ends[j] = state_of(rm, rd)
-        return cage_outcome(rm, rd, ModelIndex.of(rm), ref_link, starts, ends)
+        return cage_test(rm, rd, scratch, ModelIndex.of(rm), n, self.data.qpos[:n].copy(), self.data.qvel[:n].copy(),
+                         self.target, self.data.ctrl[:2].copy(), ref_link)

@@ -190,3 +190,22 @@ def object_in_link_frame(data: mujoco.MjData, link_body: int, object_body: int) 
     """Object origin expressed in the frame of ``link_body`` [m], shape (3,)."""
     rot = data.xmat[link_body].reshape(3, 3)
     return rot.T @ (data.xpos[object_body] - data.xpos[link_body])
+
+
+def judge(
+    model: mujoco.MjModel, data: mujoco.MjData, idx: ModelIndex, target: tuple[float, float]
+) -> tuple[GraspResult, int]:
+    """Enclosure verdict of the state in ``data`` (the end of a hold), without the caging test.
+
+    Restores the object's mocap position from ``target`` (rollout states do not carry it) and runs
+    ``mj_forward``. Returns (the result with ``caged`` False, the most distal link in contact or -1).
+    """
+    # MuJoCo resets the data itself when it diverges, so finiteness alone can hide a blow-up.
+    diverged = data.warning[mujoco.mjtWarning.mjWARN_BADQACC].number > 0
+    stable = bool(np.all(np.isfinite(data.qpos)) and np.all(np.isfinite(data.qvel))) and not diverged
+    if not stable:
+        return GraspResult(False, False, 0, 0.0, 0.0, math.inf, stable=False), -1
+    data.mocap_pos[0] = (target[0], 0.0, target[1])
+    mujoco.mj_forward(model, data)
+    links, cov, wind, dist, ref = enclosure(model, data, idx, np.array(target))
+    return GraspResult(is_enclosed(links, cov, wind), False, links, cov, wind, dist, math.nan, True), ref

@@ -1,34 +1,37 @@
-"""Batched open-loop rollouts through MuJoCo's multithreaded ``mujoco.rollout``.
+"""Batched open-loop rollouts: every trial on its own, on a pool of threads, judged where it ran.
 
-Trials may differ in target, object, obstacles, force sequence and length. Trials with the same scene
-share one compiled model (the target is a mocap position carried in the control array, so no
-model is copied); within a group they are run in chunks of similar length, padded with their
-hold value, and each trial's state is read at its own last step. The results are the same
-GraspResults that :meth:`sim.env.Env.execute` returns for the same inputs.
+Each trial is one ``mujoco.rollout`` call of exactly its own length on a worker thread's MjData
+(the call releases the GIL, so ``n_threads`` workers use as many cores); the worker then judges the
+final state and, when asked and the grasp is enclosed, runs the 8 caging pulls too. No trial is
+padded to the length of another and no thread waits for a batch to finish, so the threads stay busy
+until the last trial. Trials with the same scene share one compiled model (the target is a mocap
+position carried in the control array). The results are the GraspResults that
+:meth:`sim.env.Env.execute` returns for the same inputs, whatever the order or the thread count.
 """
 
 from __future__ import annotations
 
+import threading
+import time
 from collections.abc import Callable, Sequence
+from concurrent.futures import ThreadPoolExecutor, as_completed
 from dataclasses import dataclass, field, replace
 
 import mujoco
 import numpy as np
 from mujoco import rollout as mj_rollout
 
-from sim.cage import STATE_SPEC, cage_inputs, cage_outcome, pull_steps
+from sim.cage import STATE_SPEC, cage_test
 from sim.config import ObjectSpec, Obstacle, SimConfig
 from sim.controls import ForceFn, force_controls
 from sim.env import Env
-from sim.metrics import PULL_DIRECTIONS, GraspResult, ModelIndex, object_contacts
+from sim.metrics import GraspResult, ModelIndex, judge
 from sim.model import build_model
 
 CONTROL_SPEC = mujoco.mjtState.mjSTATE_CTRL | mujoco.mjtState.mjSTATE_MOCAP_POS
 """Rollout controls carry the two tensions and the object's mocap position (the target)."""
 MAX_SCENES = 128
 """Compiled scenes a runner keeps (the oldest is dropped first)."""
-DEFAULT_CHUNK = 32
-"""Trials per rollout call: keeps the returned trajectories to ~50 MB without costing speed."""
 
 
 @dataclass(frozen=True)
@@ -69,77 +72,102 @@ Scene = tuple[ObjectSpec, tuple[Obstacle, ...]]
 """What one compiled model holds: the object and the obstacles."""
 
 
+@dataclass
+class _Scene:
+    """One compiled scene: the task model (and its Env, which makes reset states on the caller's
+    thread) and, once a caging test is asked for, the model with the object released."""
+
+    env: Env
+    release: mujoco.MjModel | None = None
+    release_index: ModelIndex | None = None
+
+
+class _Worker(threading.local):
+    """A worker thread's own MjData per model: rollouts and judging never share one."""
+
+    def __init__(self, registry: list[dict[str, float]]) -> None:
+        # Keyed by id, holding the model too: a model alive here can never share an id with another.
+        self.datas: dict[int, tuple[mujoco.MjModel, mujoco.MjData, mujoco.MjData]] = {}
+        self.busy = {"rollout_s": 0.0, "judge_s": 0.0, "cage_s": 0.0}  # this thread's seconds per phase
+        registry.append(self.busy)  # list.append is atomic: the runner sums them after the run
+
+    def get(self, model: mujoco.MjModel) -> tuple[mujoco.MjData, mujoco.MjData]:
+        """Two MjData of ``model``: (the rollout's, a scratch one for judging)."""
+        key = id(model)
+        if key not in self.datas:
+            self.datas[key] = (model, mujoco.MjData(model), mujoco.MjData(model))
+        return self.datas[key][1:]
+
+
 class BatchRunner:
-    """Runs many Trials in parallel threads and judges each like ``Env.execute``.
+    """Runs many Trials on worker threads and judges each like ``Env.execute``.
 
     Args:
         cfg: Simulator configuration.
         obstacles: Fixed obstacles, shared by all trials.
-        n_threads: Worker threads for ``mujoco.rollout``.
-        chunk: Trials per rollout call.
+        n_threads: Worker threads (each runs one trial at a time).
     """
 
-    def __init__(
-        self,
-        cfg: SimConfig | None = None,
-        obstacles: tuple[Obstacle, ...] = (),
-        n_threads: int = 2,
-        chunk: int = DEFAULT_CHUNK,
-    ) -> None:
+    def __init__(self, cfg: SimConfig | None = None, obstacles: tuple[Obstacle, ...] = (), n_threads: int = 2) -> None:
         self.cfg = cfg or SimConfig()
         self.obstacles = tuple(obstacles)
         self.n_threads = max(1, int(n_threads))
-        self.chunk = max(1, int(chunk))
-        self._envs: dict[Scene, Env] = {}
+        self._scenes: dict[Scene, _Scene] = {}
+        self._busy: list[dict[str, float]] = []
 
-    def _scene(self, tr: Trial) -> Scene:
+    def _key(self, tr: Trial) -> Scene:
         return tr.obj, self.obstacles if tr.obstacles is None else tuple(tr.obstacles)
 
-    def _env(self, scene: Scene) -> Env:
-        if scene not in self._envs:
+    def _scene(self, key: Scene, check_cage: bool) -> _Scene:
+        """The compiled scene for ``key`` (built on the caller's thread, shared read-only by workers)."""
+        if key not in self._scenes:
             # Per-trial obstacles make a model per placement (~1 MB, ~6 ms to build): keep the newest.
-            if len(self._envs) >= MAX_SCENES:
-                del self._envs[next(iter(self._envs))]
-            env = Env(self.cfg, scene[1])
-            env.reset(obj=scene[0])
-            self._envs[scene] = env
-        return self._envs[scene]
+            if len(self._scenes) >= MAX_SCENES:
+                del self._scenes[next(iter(self._scenes))]
+            env = Env(self.cfg, key[1])
+            env.reset(obj=key[0])
+            self._scenes[key] = _Scene(env)
+        sc = self._scenes[key]
+        if check_cage and sc.release is None:
+            sc.release = build_model(self.cfg, key[0], key[1], release=True)
+            sc.release_index = ModelIndex.of(sc.release)
+        return sc
 
-    def _datas(self, model: mujoco.MjModel) -> list[mujoco.MjData]:
-        return [mujoco.MjData(model) for _ in range(self.n_threads)]
+    def _inputs(self, sc: _Scene, tr: Trial) -> tuple[np.ndarray, np.ndarray]:
+        """(initial state (nstate,), controls (n, 5): tensions and the object's mocap position)."""
+        env = sc.env
+        env.reset(target=tr.target, seed=tr.seed)
+        init = np.empty(mujoco.mj_stateSize(env.model, STATE_SPEC))
+        mujoco.mj_getState(env.model, env.data, init, STATE_SPEC)
+        ctrl = np.empty((len(tr.controls), 5))
+        ctrl[:, :2] = tr.controls
+        ctrl[:, 2:] = (tr.target[0], 0.0, tr.target[1])
+        return init, ctrl
 
-    def final_states(self, trials: Sequence[Trial], progress: Callable[[int], None] | None = None) -> list[np.ndarray]:
-        """Roll every trial out and return its state (FULLPHYSICS) after its last step."""
-        out: list[np.ndarray | None] = [None] * len(trials)
-        groups: dict[Scene, list[int]] = {}
-        for i, tr in enumerate(trials):
-            groups.setdefault(self._scene(tr), []).append(i)
-        for scene, members in groups.items():
-            env = self._env(scene)
-            model = env.model
-            datas = self._datas(model)
-            members = sorted(members, key=lambda i: len(trials[i].controls))
-            for c0 in range(0, len(members), self.chunk):
-                ids = members[c0 : c0 + self.chunk]
-                lengths = [len(trials[i].controls) for i in ids]
-                nstep = max(lengths)
-                init = np.empty((len(ids), mujoco.mj_stateSize(model, STATE_SPEC)))
-                ctrl = np.empty((len(ids), nstep, 5))
-                for r, i in enumerate(ids):
-                    tr = trials[i]
-                    env.reset(target=tr.target, seed=tr.seed)
-                    mujoco.mj_getState(model, env.data, init[r], STATE_SPEC)
-                    ctrl[r, : lengths[r], :2] = tr.controls
-                    ctrl[r, lengths[r] :, :2] = tr.controls[-1]
-                    ctrl[r, :, 2:] = (tr.target[0], 0.0, tr.target[1])
-                states, _ = mj_rollout.rollout(
-                    model, datas, init, ctrl, control_spec=CONTROL_SPEC, nstep=nstep
-                )
-                for r, i in enumerate(ids):
-                    out[i] = states[r, lengths[r] - 1].copy()
-                if progress is not None:
-                    progress(len(ids))
-        return out  # type: ignore[return-value]
+    def _execute(self, worker: _Worker, sc: _Scene, tr: Trial, init: np.ndarray, ctrl: np.ndarray,
+                 check_cage: bool) -> GraspResult:
+        """One trial on the calling (worker) thread: roll out, judge, cage if enclosed and asked."""
+        model, index = sc.env.model, sc.env.index
+        data, scratch = worker.get(model)
+        t0 = time.perf_counter()
+        states, _ = mj_rollout.rollout(model, data, init[None], ctrl[None], control_spec=CONTROL_SPEC,
+                                       nstep=len(ctrl))
+        t1 = time.perf_counter()
+        # Judge on a freshly reset MjData: only the final state (and no warning of the rollout's) counts.
+        mujoco.mj_resetData(model, scratch)
+        mujoco.mj_setState(model, scratch, states[0, -1], STATE_SPEC)
+        result, ref = judge(model, scratch, index, tr.target)
+        t2 = time.perf_counter()
+        worker.busy["rollout_s"] += t1 - t0
+        worker.busy["judge_s"] += t2 - t1
+        if check_cage and result.enclosed:
+            assert sc.release is not None and sc.release_index is not None
+            n = index.n_units
+            caged, slip = cage_test(sc.release, *worker.get(sc.release), sc.release_index, n,
+                                    scratch.qpos[:n].copy(), scratch.qvel[:n].copy(), tr.target, tr.controls[-1], ref)
+            result = replace(result, caged=caged, max_slip_m=slip)
+            worker.busy["cage_s"] += time.perf_counter() - t2
+        return result
 
     def run(
         self,
@@ -147,64 +175,37 @@ class BatchRunner:
         check_cage: bool = True,
         progress: Callable[[int], None] | None = None,
     ) -> list[GraspResult]:
-        """Execute all trials; returns one GraspResult per trial, in order."""
-        finals = self.final_states(trials, progress)
-        results: list[GraspResult] = []
-        pending: list[tuple[int, int]] = []  # (trial index, reference link) awaiting the cage test
-        for i, (tr, st) in enumerate(zip(trials, finals, strict=True)):
-            env = self._env(self._scene(tr))
-            env.target = tr.target
-            mujoco.mj_setState(env.model, env.data, st, STATE_SPEC)
-            env.data.ctrl[:2] = tr.controls[-1]
-            res = env.judge(check_cage=False)
-            results.append(res)
-            if check_cage and res.enclosed:
-                pending.append((i, self._ref_link(env)))
-        if pending:
-            self._cage_batch(trials, finals, results, pending)
-        return results
+        """Execute all trials; returns one GraspResult per trial, in order.
 
-    @staticmethod
-    def _ref_link(env: Env) -> int:
-        links, _ = object_contacts(env.model, env.data, env.index)
-        return int(links.max())
+        Args:
+            trials: The trials (any mix of scenes, lengths and seeds).
+            check_cage: Run the caging pull test for the enclosed ones (8 pulls of 1 s each: about
+                three times a trial's own physics, so ask only where ``caged`` is reported).
+            progress: Called with 1 as each trial finishes (on the caller's thread).
+        """
+        self._busy = []
+        worker = _Worker(self._busy)
+        with ThreadPoolExecutor(self.n_threads, thread_name_prefix="spiroflow-rollout") as pool:
+            futures = []
+            for tr in trials:  # workers start on the first trials while the rest are prepared
+                sc = self._scene(self._key(tr), check_cage)
+                init, ctrl = self._inputs(sc, tr)
+                futures.append(pool.submit(self._execute, worker, sc, tr, init, ctrl, check_cage))
+            if progress is not None:
+                for _ in as_completed(futures):
+                    progress(1)
+            return [f.result() for f in futures]
 
-    def _cage_batch(
-        self,
-        trials: Sequence[Trial],
-        finals: list[np.ndarray],
-        results: list[GraspResult],
-        pending: list[tuple[int, int]],
-    ) -> None:
-        by_scene: dict[Scene, list[tuple[int, int]]] = {}
-        for i, ref in pending:
-            by_scene.setdefault(self._scene(trials[i]), []).append((i, ref))
-        for scene, items in by_scene.items():
-            env = self._env(scene)
-            n = env.n_units
-            rm = build_model(self.cfg, scene[0], scene[1], release=True)
-            rd = mujoco.MjData(rm)
-            ridx = ModelIndex.of(rm)
-            datas = self._datas(rm)
-            steps = pull_steps(rm)
-            per_chunk = max(1, self.chunk // PULL_DIRECTIONS)  # each grasp makes PULL_DIRECTIONS rollouts
-            for c0 in range(0, len(items), per_chunk):
-                part = items[c0 : c0 + per_chunk]
-                starts, ctrls = [], []
-                for i, _ in part:
-                    mujoco.mj_setState(env.model, env.data, finals[i], STATE_SPEC)
-                    s, c = cage_inputs(
-                        rm, rd, n, env.data.qpos[:n].copy(), env.data.qvel[:n].copy(),
-                        trials[i].target, trials[i].controls[-1],
-                    )
-                    starts.append(s)
-                    ctrls.append(c)
-                init = np.concatenate(starts)
-                ctrl = np.repeat(np.concatenate(ctrls)[:, None, :], steps, axis=1)
-                states, _ = mj_rollout.rollout(
-                    rm, datas, init, ctrl, control_spec=mujoco.mjtState.mjSTATE_CTRL, nstep=steps
-                )
-                for r, (i, ref) in enumerate(part):
-                    sl = slice(r * PULL_DIRECTIONS, (r + 1) * PULL_DIRECTIONS)
-                    caged, slip = cage_outcome(rm, rd, ridx, ref, init[sl], states[sl, -1])
-                    results[i] = replace(results[i], caged=caged, max_slip_m=slip)
+    def rollout_inputs(self, trials: Sequence[Trial]) -> list[tuple[mujoco.MjModel, np.ndarray, np.ndarray]]:
+        """(model, initial state, controls) of each trial: exactly what ``run`` hands to
+        ``mujoco.rollout`` (benchmarks time the bare physics of the same trials with it)."""
+        out = []
+        for tr in trials:
+            sc = self._scene(self._key(tr), False)
+            out.append((sc.env.model, *self._inputs(sc, tr)))
+        return out
+
+    def busy(self) -> dict[str, float]:
+        """Seconds the worker threads spent in each phase of the last run, summed over threads."""
+        keys = ("rollout_s", "judge_s", "cage_s")
+        return {k: sum(b[k] for b in self._busy) for k in keys}

@@ -30,10 +30,10 @@ def _single(cases):
     return out
 
 
-@pytest.mark.parametrize("threads, chunk", [(2, 32), (1, 2)])
-def test_batched_equals_single_env(cases, threads, chunk, cfg):
+@pytest.mark.parametrize("threads", [2, 1, 5])
+def test_batched_equals_single_env(cases, threads, cfg):
     trials = [make_trial(fn, fn.duration, t, cfg, obj=o, time_scale=s) for fn, t, o, s in cases]
-    batched = BatchRunner(cfg, n_threads=threads, chunk=chunk).run(trials)
+    batched = BatchRunner(cfg, n_threads=threads).run(trials)
     single = _single(cases)
     assert batched == single
     assert batched[0].enclosed and batched[0].caged  # the comparison covers a real grasp
@@ -44,7 +44,7 @@ def test_progress_counts_every_trial(cfg):
     fn = RampSchedule.of([(0.2, 1.0, 0.0)])
     trials = [make_trial(fn, fn.duration, (-0.2, 0.2 + 0.01 * i), cfg) for i in range(5)]
     seen = []
-    BatchRunner(cfg, chunk=2).final_states(trials, progress=seen.append)
+    BatchRunner(cfg).run(trials, progress=seen.append)
     assert sum(seen) == 5
 
 
