@@ -37,7 +37,7 @@ def _cmd_study(a: argparse.Namespace) -> None:
 
     try:
         cfg = StudyConfig(n=a.n, seed=a.seed, steps=a.steps, region=a.region, n_threads=a.threads,
-                          backend=a.backend, address=a.address, dist_samples=a.samples,
+                          backend=a.backend, address=a.address, dist_samples=a.samples, cage=a.cage,
                           **({"dist_target": tuple(a.target)} if a.target else {}))
     except StudyError as e:
         raise PolicyUsageError(str(e)) from None
@@ -121,6 +121,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     s.add_argument("--samples", type=int_in(1, 10_000), default=100, help="distribution: samples at the target (default 100)")
     s.add_argument("--target", nargs=2, type=finite, metavar=("X", "Z"), help="distribution: the target in m")
     s.add_argument("--threads", type=int_in(1, 256), default=2, help="local rollout threads (default 2)")
+    s.add_argument("--cage", action="store_true",
+                   help="also run the caging pull test on every enclosed grasp and report caged rates (slower)")
     s.add_argument("--backend", default="local", choices=BACKEND_NAMES, help="where rollouts run (default local)")
     s.add_argument("--address", help="Ray cluster address (with --backend ray; default $RAY_ADDRESS or a local Ray)")
     s.add_argument("-o", "--output", required=True, metavar="DIR")

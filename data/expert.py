@@ -220,13 +220,16 @@ class Expert:
         return [(float(p[0]), float(p[1])) for p in pts if bool(ws.contains(p[0], p[1]))]
 
     def _verify(
-        self, us: np.ndarray, scores: np.ndarray, target: tuple[float, float], obj: ObjectSpec
+        self, us: np.ndarray, scores: np.ndarray, rolled: dict[bytes, tuple[Trial, np.ndarray]]
     ) -> list[tuple[int, float, np.ndarray, GraspResult]]:
-        """Re-run candidates with the caging test → (rank, score, u, result) each.
+        """Candidates with the caging test → (rank, score, u, result) each.
 
+        ``rolled`` maps a parameter vector (its bytes) to its trial at the target and the final state
+        that trial reached: the caging test starts from there, the rollout is not repeated.
         Rank 2: caged; 1: enclosed; 0: otherwise.
         """
-        checked = self.runner.run(self._trials(us, target, obj), check_cage=True)
+        trials, finals = zip(*(rolled[u.tobytes()] for u in us), strict=True)
+        checked = self.runner.cage(trials, finals)
         return [(2 if r.caged else 1 if r.enclosed else 0, float(s), u.copy(), r)
                 for u, s, r in zip(us, scores, checked, strict=True)]
 
@@ -299,21 +302,25 @@ class Expert:
         best: tuple[int, float, np.ndarray, GraspResult] | None = None  # (rank, score, u, result)
         best_scores: list[float] = []
         verified: set[bytes] = set()
+        rolled: dict[bytes, tuple[Trial, np.ndarray]] = {}  # u → (its trial at the target, final state)
+        neighbours = self._neighbours(target)
         rollouts = 0
         for it in range(ec.iterations):
             n_rand = ec.population - (len(seeds) if it == 0 else 0)
             us = np.clip(rng.normal(mean, std, (n_rand, N_PARAMS)), 0.0, 1.0)
             if it == 0:
                 us = np.vstack([seeds, us])
-            results = self.runner.run(self._trials(us, target, obj), check_cage=False, progress=progress)
-            rollouts += len(us)
-            scores = np.array([score(r) for r in results])
-            for near in self._neighbours(target):
-                # Robust score: the mean over the target and its neighbours (ExpertConfig.robust_m).
-                more = self.runner.run(self._trials(us, near, obj), check_cage=False, progress=progress)
-                rollouts += len(us)
-                scores = scores + np.array([score(r) for r in more])
-            scores = scores / (1 + len(self._neighbours(target)))
+            # The target and its neighbours (robust score, ExpertConfig.robust_m) in one batch.
+            trials = [tr for where in (target, *neighbours) for tr in self._trials(us, where, obj)]
+            results, finals = self.runner.run_with_states(trials, check_cage=False, progress=progress)
+            rollouts += len(trials)
+            rolled.update((u.tobytes(), (tr, f)) for u, tr, f in zip(us, trials, finals, strict=False))
+            per_place = np.array([score(r) for r in results]).reshape(1 + len(neighbours), len(us))
+            scores = per_place[0]
+            for more in per_place[1:]:  # summed in this order, as the scores always were
+                scores = scores + more
+            scores = scores / (1 + len(neighbours))
+            results = results[: len(us)]
             if anchor is not None:
                 scores = scores - ec.anchor_weight * np.linalg.norm(us - anchor, axis=1)
             # Elitist memory: elites come from this population and the previous elites.
@@ -328,7 +335,7 @@ class Expert:
             cands = [i for i in cands if us[i].tobytes() not in verified][: ec.verify_top]
             if cands:
                 verified.update(us[i].tobytes() for i in cands)
-                for cand in self._verify(us[cands], scores[cands], target, obj):
+                for cand in self._verify(us[cands], scores[cands], rolled):
                     if best is None or (cand[0], cand[1]) > (best[0], best[1]):
                         best = cand
                 rollouts += len(cands)
@@ -338,7 +345,7 @@ class Expert:
             # Nothing verified: report the best-scoring schedule ever seen (the top elite).
             u0 = elite_u[0]
             if u0.tobytes() not in verified:
-                cand = self._verify(u0[None], elite_s[:1], target, obj)[0]
+                cand = self._verify(u0[None], elite_s[:1], rolled)[0]
                 rollouts += 1
                 if best is None or (cand[0], cand[1]) > (best[0], best[1]):
                     best = cand

@@ -82,6 +82,8 @@ class StudyConfig:
             squeeze past) and roomy.
         dist_target: Target of the distribution study (x, z) [m] (in the training region).
         dist_samples: Samples drawn there (the paper: 100).
+        cage: Also run the caging pull test on every enclosed grasp and report the caged rates
+            (several times the physics of the grasps themselves).
         n_threads: Local rollout threads.
         backend: 'local' or 'ray'.
         address: Ray cluster address (None: $RAY_ADDRESS, else a local instance).
@@ -101,6 +103,7 @@ class StudyConfig:
     obstacle_gaps_m: tuple[float, ...] = (0.020, 0.050)
     dist_target: tuple[float, float] = (-0.16, 0.265)
     dist_samples: int = 100
+    cage: bool = False
     n_threads: int = 2
     backend: str = "local"
     address: str | None = None
@@ -288,29 +291,49 @@ def _trials(cond: Condition, plans: Plans, cfg: StudyConfig, sim_cfg: SimConfig)
     return trials, meta
 
 
-def run_condition(
-    cond: Condition, plans: Plans, cfg: StudyConfig, base: SimConfig, progress: Progress | None = None
-) -> tuple[dict[str, Any], list[dict]]:
-    """Execute every method's plan at every target under ``cond``; returns (row, per-trial records)."""
+def condition_trials(
+    cond: Condition, plans: Plans, cfg: StudyConfig, base: SimConfig
+) -> tuple[list[Trial], list[dict]]:
+    """Every method's plan at every target under ``cond``: (trials to run, one record per target and method)."""
     sim_cfg = replace(base, friction=base.friction * cond.friction_factor)
     trials, meta = _trials(cond, plans, cfg, sim_cfg)
-    runner = make_runner(cfg.backend, sim_cfg, (), cfg.n_threads, cfg.address)
-    results: list[GraspResult] = runner.run(trials, check_cage=True, progress=progress) if trials else []
+    return trials, [{"condition": cond.label, **m} for m in meta]
+
+
+def condition_row(cond: Condition, records: list[dict], results: list[GraspResult], cage: bool) -> dict[str, Any]:
+    """Fill ``records`` (in place) with the results of their trials and return the condition's table row."""
     it = iter(results)
-    records = []
-    for m in meta:
-        rec = {"condition": cond.label, **m}
-        if "skipped" not in m:
+    for rec in records:
+        if "skipped" not in rec:
             r = next(it)
             rec.update(success=bool(r.enclosed), **r.to_dict())
-        records.append(rec)
     row: dict[str, Any] = {"condition": cond.label, "value": cond.value,
                            "skipped_targets": sum(1 for r in records if "skipped" in r) // len(METHODS)}
     for m in METHODS:
-        ok = np.array([r["success"] for r in records if r["method"] == m and "skipped" not in r], dtype=bool)
-        caged = np.array([r["caged"] for r in records if r["method"] == m and "skipped" not in r], dtype=bool)
-        row[m] = {**rate(ok), "caged_rate": float(caged.mean()) if len(caged) else None}
-    return row, records
+        ran = [r for r in records if r["method"] == m and "skipped" not in r]
+        ok = np.array([r["success"] for r in ran], dtype=bool)
+        caged = np.array([r["caged"] for r in ran], dtype=bool)
+        row[m] = {**rate(ok), "caged_rate": float(caged.mean()) if cage and len(caged) else None}
+    return row
+
+
+def run_conditions(
+    conds: list[Condition], plans: Plans, cfg: StudyConfig, base: SimConfig, progress: Progress | None = None
+) -> tuple[list[dict[str, Any]], list[dict]]:
+    """Execute every condition's trials in one batch (the threads stay busy across conditions).
+
+    Returns (one table row per condition, every per-trial record).
+    """
+    per_cond = [condition_trials(c, plans, cfg, base) for c in conds]
+    trials = [tr for trs, _ in per_cond for tr in trs]
+    runner = make_runner(cfg.backend, base, (), cfg.n_threads, cfg.address)
+    results = runner.run(trials, check_cage=cfg.cage, progress=progress) if trials else []
+    rows, records, k = [], [], 0
+    for cond, (trs, recs) in zip(conds, per_cond, strict=True):
+        rows.append(condition_row(cond, recs, results[k : k + len(trs)], cfg.cage))
+        records += recs
+        k += len(trs)
+    return rows, records
 
 
 def hardware() -> dict[str, Any]:
@@ -387,21 +410,16 @@ def _grid_study(
     conds = conditions(name, cfg)
     total = len(conds) * len(targets) * len(METHODS)
     done = 0
-    rows, records = [], []
-    for cond in conds:
-        t_c = time.perf_counter()
 
-        def tick(k: int) -> None:
-            nonlocal done
-            done += k
-            if progress is not None:
-                progress(done, total)
+    def tick(k: int) -> None:
+        nonlocal done
+        done += k
+        if progress is not None:
+            progress(done, total)
 
-        row, recs = run_condition(cond, plans, cfg, base, tick)
-        row["wall_s"] = round(time.perf_counter() - t_c, 1)
-        rows.append(row)
-        records += recs
-        log(f"  {cond.label}: " + ", ".join(f"{METHOD_LABELS[m]} {_pct(row[m])}" for m in METHODS))
+    rows, records = run_conditions(conds, plans, cfg, base, tick)
+    for row in rows:
+        log(f"  {row['condition']}: " + ", ".join(f"{METHOD_LABELS[m]} {_pct(row[m])}" for m in METHODS))
     result = {"rows": rows, "n_targets": len(targets), "region": reg.name, "expert_plans": str(expert_file),
               "expert_s": round(t_exp, 1), "trials": records, "rollouts": len([r for r in records if "success" in r])}
     study_plot(name, rows, out / "study.png", len(targets), reg.name)
@@ -420,7 +438,7 @@ def _distribution(policy: Policy, nearest: Policy, out: Path, cfg: StudyConfig, 
     log(f"searching the expert's plan at {target} ...")
     ex = Expert(base).solve(target, seed=cfg.seed)
     trials.append(make_trial(ex.curve, ex.duration_s, target, base))
-    res = make_runner(cfg.backend, base, (), cfg.n_threads, cfg.address).run(trials, check_cage=True)
+    res = make_runner(cfg.backend, base, (), cfg.n_threads, cfg.address).run(trials, check_cage=cfg.cage)
     ok = np.array([r.enclosed for r in res[:m]])
     f = samples.forces  # (M, N, 2)
     spread_n = float(f.std(axis=0).mean())  # mean over time and tendons of the per-instant std [N]
@@ -432,10 +450,13 @@ def _distribution(policy: Policy, nearest: Policy, out: Path, cfg: StudyConfig, 
     title = (f"{m} samples at ({target[0]:.3f}, {target[1]:.3f}) m, {samples.steps} Euler steps: "
              f"{int(ok.sum())}/{m} grasp (grey: failed)")
     force_band_plot(samples, out / "study.png", title, ok)
+    def caged(rs: list[GraspResult]) -> float | None:
+        return float(np.mean([r.caged for r in rs])) if cfg.cage else None
+
     row = {"condition": "distribution", "value": m,
-           "policy": {**rate(ok), "caged_rate": float(np.mean([r.caged for r in res[:m]]))},
-           "nearest": {**rate(np.array([res[m].enclosed])), "caged_rate": float(res[m].caged)},
-           "expert": {**rate(np.array([res[m + 1].enclosed])), "caged_rate": float(res[m + 1].caged)}}
+           "policy": {**rate(ok), "caged_rate": caged(res[:m])},
+           "nearest": {**rate(np.array([res[m].enclosed])), "caged_rate": caged(res[m : m + 1])},
+           "expert": {**rate(np.array([res[m + 1].enclosed])), "caged_rate": caged(res[m + 1 :])}}
     log(f"  {int(ok.sum())}/{m} samples grasp; force spread (mean std) {spread_n:.2f} N")
     records = [{"sample": i, "duration_s": float(samples.durations[i]), "success": bool(ok[i]), **res[i].to_dict()}
                for i in range(m)]
@@ -476,13 +497,13 @@ def markdown(r: dict[str, Any]) -> str:
         where = "R_val" if r["region"] == "all" else f"the training region '{r['region']}'"
         lines += [f"{r['n_targets']} uniform targets in {where}, one execution per planner and condition; "
                   "success = enclosed, with the 95 % Wilson interval.", "",
-                  "| condition | " + " | ".join(METHOD_LABELS[m] for m in METHODS) + " | caged (policy) | time |",
-                  "| --- | " + " | ".join("---" for _ in METHODS) + " | --- | --- |"]
+                  "| condition | " + " | ".join(METHOD_LABELS[m] for m in METHODS) + " | caged (policy) |",
+                  "| --- | " + " | ".join("---" for _ in METHODS) + " | --- |"]
         for row in r["rows"]:
             skip = f" ({row['skipped_targets']} targets skipped: obstacle on the arm)" if row["skipped_targets"] else ""
             cg = row["policy"]["caged_rate"]
             lines.append(f"| {row['condition']}{skip} | " + " | ".join(_pct(row[m]) for m in METHODS)
-                         + f" | {'–' if cg is None else f'{100 * cg:.1f} %'} | {row['wall_s']:.0f} s |")
+                         + f" | {'not tested (--cage)' if cg is None else f'{100 * cg:.1f} %'} |")
         lines += ["", f"Expert plans: `{r['expert_plans']}` ({r['expert_s']:.0f} s to load or search)."]
     lines += ["", f"{r['rollouts']} rollouts in {r['wall_s']:.0f} s on {hw['cores']} cores ({hw['cpu']}), "
               f"backend {r['config']['backend']}.", ""]

@@ -11,11 +11,13 @@ position carried in the control array). The results are the GraspResults that
 
 from __future__ import annotations
 
+import functools
 import threading
 import time
 from collections.abc import Callable, Sequence
 from concurrent.futures import ThreadPoolExecutor, as_completed
 from dataclasses import dataclass, field, replace
+from typing import Any
 
 import mujoco
 import numpy as np
@@ -44,6 +46,8 @@ class Trial:
         obj: The object.
         seed: Reset seed (initial-noise draw).
         obstacles: Obstacles of this trial; ``None`` takes the runner's.
+        cfg: Simulator configuration of this trial (e.g. another friction); ``None`` takes the
+            runner's. Trials of several configurations share one run and its threads.
     """
 
     target: tuple[float, float]
@@ -51,6 +55,7 @@ class Trial:
     obj: ObjectSpec = ObjectSpec()
     seed: int = 0
     obstacles: tuple[Obstacle, ...] | None = None
+    cfg: SimConfig | None = None
 
 
 def make_trial(
@@ -63,13 +68,13 @@ def make_trial(
     seed: int = 0,
     obstacles: tuple[Obstacle, ...] | None = None,
 ) -> Trial:
-    """A Trial that runs ``force_fn`` over ``time_scale·duration`` and then holds (as Env.execute)."""
+    """A Trial that runs ``force_fn`` over ``time_scale·duration`` and then holds (as Env.execute), in ``cfg``."""
     target = cfg.workspace.validate(target)
-    return Trial(target, force_controls(force_fn, duration, time_scale, cfg), obj, seed, obstacles)
+    return Trial(target, force_controls(force_fn, duration, time_scale, cfg), obj, seed, obstacles, cfg)
 
 
-Scene = tuple[ObjectSpec, tuple[Obstacle, ...]]
-"""What one compiled model holds: the object and the obstacles."""
+Scene = tuple[SimConfig, ObjectSpec, tuple[Obstacle, ...]]
+"""What one compiled model holds: the configuration, the object and the obstacles."""
 
 
 @dataclass
@@ -116,7 +121,8 @@ class BatchRunner:
         self._busy: list[dict[str, float]] = []
 
     def _key(self, tr: Trial) -> Scene:
-        return tr.obj, self.obstacles if tr.obstacles is None else tuple(tr.obstacles)
+        return (self.cfg if tr.cfg is None else tr.cfg, tr.obj,
+                self.obstacles if tr.obstacles is None else tuple(tr.obstacles))
 
     def _scene(self, key: Scene, check_cage: bool) -> _Scene:
         """The compiled scene for ``key`` (built on the caller's thread, shared read-only by workers)."""
@@ -124,12 +130,13 @@ class BatchRunner:
             # Per-trial obstacles make a model per placement (~1 MB, ~6 ms to build): keep the newest.
             if len(self._scenes) >= MAX_SCENES:
                 del self._scenes[next(iter(self._scenes))]
-            env = Env(self.cfg, key[1])
-            env.reset(obj=key[0])
+            cfg, obj, obstacles = key
+            env = Env(cfg, obstacles)
+            env.reset(obj=obj)
             self._scenes[key] = _Scene(env)
         sc = self._scenes[key]
         if check_cage and sc.release is None:
-            sc.release = build_model(self.cfg, key[0], key[1], release=True)
+            sc.release = build_model(*key, release=True)
             sc.release_index = ModelIndex.of(sc.release)
         return sc
 
@@ -144,30 +151,61 @@ class BatchRunner:
         ctrl[:, 2:] = (tr.target[0], 0.0, tr.target[1])
         return init, ctrl
 
-    def _execute(self, worker: _Worker, sc: _Scene, tr: Trial, init: np.ndarray, ctrl: np.ndarray,
-                 check_cage: bool) -> GraspResult:
-        """One trial on the calling (worker) thread: roll out, judge, cage if enclosed and asked."""
+    def _judge(self, worker: _Worker, sc: _Scene, tr: Trial, final: np.ndarray, check_cage: bool) -> GraspResult:
+        """Judge a trial's final state on the calling (worker) thread; cage it if enclosed and asked."""
         model, index = sc.env.model, sc.env.index
-        data, scratch = worker.get(model)
+        scratch = worker.get(model)[1]
         t0 = time.perf_counter()
-        states, _ = mj_rollout.rollout(model, data, init[None], ctrl[None], control_spec=CONTROL_SPEC,
-                                       nstep=len(ctrl))
-        t1 = time.perf_counter()
         # Judge on a freshly reset MjData: only the final state (and no warning of the rollout's) counts.
         mujoco.mj_resetData(model, scratch)
-        mujoco.mj_setState(model, scratch, states[0, -1], STATE_SPEC)
+        mujoco.mj_setState(model, scratch, final, STATE_SPEC)
         result, ref = judge(model, scratch, index, tr.target)
-        t2 = time.perf_counter()
-        worker.busy["rollout_s"] += t1 - t0
-        worker.busy["judge_s"] += t2 - t1
+        t1 = time.perf_counter()
+        worker.busy["judge_s"] += t1 - t0
         if check_cage and result.enclosed:
             assert sc.release is not None and sc.release_index is not None
             n = index.n_units
             caged, slip = cage_test(sc.release, *worker.get(sc.release), sc.release_index, n,
                                     scratch.qpos[:n].copy(), scratch.qvel[:n].copy(), tr.target, tr.controls[-1], ref)
             result = replace(result, caged=caged, max_slip_m=slip)
-            worker.busy["cage_s"] += time.perf_counter() - t2
+            worker.busy["cage_s"] += time.perf_counter() - t1
         return result
+
+    def _execute(self, worker: _Worker, sc: _Scene, tr: Trial, init: np.ndarray, ctrl: np.ndarray,
+                 check_cage: bool) -> tuple[GraspResult, np.ndarray]:
+        """One trial on the calling (worker) thread: roll out, then judge. Returns (result, final state)."""
+        t0 = time.perf_counter()
+        states, _ = mj_rollout.rollout(sc.env.model, worker.get(sc.env.model)[0], init[None], ctrl[None],
+                                       control_spec=CONTROL_SPEC, nstep=len(ctrl))
+        worker.busy["rollout_s"] += time.perf_counter() - t0
+        final = states[0, -1].copy()
+        return self._judge(worker, sc, tr, final, check_cage), final
+
+    def _pool(self, jobs: Sequence[Callable[[_Worker], Any]], progress: Callable[[int], None] | None) -> list[Any]:
+        """Run jobs(worker) on the worker threads; results in order, progress(1) as each finishes."""
+        self._busy = []
+        worker = _Worker(self._busy)
+        with ThreadPoolExecutor(self.n_threads, thread_name_prefix="spiroflow-rollout") as pool:
+            futures = [pool.submit(job, worker) for job in jobs]
+            if progress is not None:
+                for _ in as_completed(futures):
+                    progress(1)
+            return [f.result() for f in futures]
+
+    def run_with_states(
+        self,
+        trials: Sequence[Trial],
+        check_cage: bool = True,
+        progress: Callable[[int], None] | None = None,
+    ) -> tuple[list[GraspResult], list[np.ndarray]]:
+        """:meth:`run`, also returning each trial's final state (for :meth:`cage` later)."""
+        jobs = []
+        for tr in trials:
+            sc = self._scene(self._key(tr), check_cage)
+            init, ctrl = self._inputs(sc, tr)
+            jobs.append(functools.partial(self._execute, sc=sc, tr=tr, init=init, ctrl=ctrl, check_cage=check_cage))
+        out = self._pool(jobs, progress)
+        return [r for r, _ in out], [f for _, f in out]
 
     def run(
         self,
@@ -179,22 +217,18 @@ class BatchRunner:
 
         Args:
             trials: The trials (any mix of scenes, lengths and seeds).
-            check_cage: Run the caging pull test for the enclosed ones (8 pulls of 1 s each: about
-                three times a trial's own physics, so ask only where ``caged`` is reported).
+            check_cage: Run the caging pull test for the enclosed ones (8 pulls of 1 s each: several
+                times a trial's own physics, so ask only where ``caged`` is reported).
             progress: Called with 1 as each trial finishes (on the caller's thread).
         """
-        self._busy = []
-        worker = _Worker(self._busy)
-        with ThreadPoolExecutor(self.n_threads, thread_name_prefix="spiroflow-rollout") as pool:
-            futures = []
-            for tr in trials:  # workers start on the first trials while the rest are prepared
-                sc = self._scene(self._key(tr), check_cage)
-                init, ctrl = self._inputs(sc, tr)
-                futures.append(pool.submit(self._execute, worker, sc, tr, init, ctrl, check_cage))
-            if progress is not None:
-                for _ in as_completed(futures):
-                    progress(1)
-            return [f.result() for f in futures]
+        return self.run_with_states(trials, check_cage, progress)[0]
+
+    def cage(self, trials: Sequence[Trial], finals: Sequence[np.ndarray]) -> list[GraspResult]:
+        """The results ``run(trials, check_cage=True)`` gives, from final states an earlier
+        :meth:`run_with_states` returned: the trials are judged (and caged if enclosed), not rerun."""
+        jobs = [functools.partial(self._judge, sc=self._scene(self._key(tr), True), tr=tr, final=f, check_cage=True)
+                for tr, f in zip(trials, finals, strict=True)]
+        return self._pool(jobs, None)
 
     def rollout_inputs(self, trials: Sequence[Trial]) -> list[tuple[mujoco.MjModel, np.ndarray, np.ndarray]]:
         """(model, initial state, controls) of each trial: exactly what ``run`` hands to

@@ -33,7 +33,8 @@ from sim import SimConfig
 
 GOLDEN = Path(__file__).with_name("golden_results.json")
 EVAL = {"n": 40, "seed": 5}
-STUDY = StudyConfig(n=3, seed=1, friction_factors=(0.5, 1.0), obstacle_gaps_m=(0.02,), placements=("none", "behind"))
+STUDY = StudyConfig(n=3, seed=1, friction_factors=(0.5, 1.0), obstacle_gaps_m=(0.02,), placements=("none", "behind"),
+                    cage=True)
 STUDIES = ("friction", "obstacles")
 EXPERT_TARGETS = {"coverage": ((-0.144, 0.317), (0.21, 0.12)), "robust": ((-0.16, 0.265),)}
 EXPERT_CFGS = {
