@@ -10,7 +10,7 @@ import threading
 import time
 import traceback
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
@@ -57,15 +57,20 @@ class JobStatus:
     settings: dict[str, Any] = field(default_factory=dict)
     checkpoint: str | None = None
     error: str | None = None
+    lock: threading.Lock = field(default_factory=threading.Lock, repr=False, compare=False)
+    """Held by the job thread while it updates the status and by readers while they copy it."""
 
     @property
     def progress(self) -> float:
         return self.step / self.total if self.total else (1.0 if self.state == "done" else 0.0)
 
     def to_dict(self) -> dict[str, Any]:
-        d = asdict(self)
-        d["progress"] = self.progress
-        d["history"] = [list(p) for p in self.history]
+        """A consistent copy (never half of one progress report), JSON-ready."""
+        with self.lock:
+            d = {f.name: getattr(self, f.name) for f in fields(self) if f.name != "lock"}
+            d["history"] = [list(p) for p in self.history]
+            d["settings"] = dict(self.settings)
+            d["progress"] = self.progress
         return d
 
 
@@ -98,10 +103,12 @@ class JobManager:
             return next((j for j in self._jobs.values() if j.state == "running"), None)
 
     def get(self, job_id: str) -> JobStatus | None:
-        return self._jobs.get(job_id)
+        with self._lock:
+            return self._jobs.get(job_id)
 
     def list(self) -> list[JobStatus]:
-        return list(self._jobs.values())
+        with self._lock:
+            return list(self._jobs.values())
 
     def start_training(self, data_path: Path, model: str = "light", iters: int = 300, seed: int = 0,
                        lr: float | None = None) -> JobStatus:
@@ -137,14 +144,16 @@ class JobManager:
         return status
 
     def cancel(self, job_id: str) -> JobStatus:
-        job = self._jobs.get(job_id)
-        if job is None:
-            raise KeyError(job_id)
-        self._cancel[job_id].set()
+        with self._lock:
+            job = self._jobs.get(job_id)
+            if job is None:
+                raise KeyError(job_id)
+            self._cancel[job_id].set()
         return job
 
     def wait(self, job_id: str, timeout: float | None = None) -> JobStatus:
-        th = self._threads.get(job_id)
+        with self._lock:
+            th = self._threads.get(job_id)
         if th is not None:
             th.join(timeout)
         return self._jobs[job_id]
@@ -159,32 +168,35 @@ class JobManager:
         every = max(1, status.total // HISTORY_POINTS)
 
         def report(p: Any) -> None:
-            status.step, status.loss, status.elapsed_s = p.step, p.loss, p.elapsed_s
-            if p.val is not None:
-                status.val = p.val
-            if p.step % every == 0 or p.step == p.total:
-                status.history.append((p.step, float(p.loss)))
-            rate = p.step / max(p.elapsed_s, 1e-9)
-            status.eta_s = (p.total - p.step) / rate if rate > 0 else None
+            with status.lock:
+                status.step, status.loss, status.elapsed_s = p.step, p.loss, p.elapsed_s
+                if p.val is not None:
+                    status.val = p.val
+                if p.step % every == 0 or p.step == p.total:
+                    status.history.append((p.step, float(p.loss)))
+                rate = p.step / max(p.elapsed_s, 1e-9)
+                status.eta_s = (p.total - p.step) / rate if rate > 0 else None
             if self.on_update is not None:
                 self.on_update(status)
 
-        policy, final = None, "done"
+        policy, final, error, checkpoint = None, "done", None, None
         try:
             trainer.run(progress=report, cancel=cancel.is_set)
-            status.elapsed_s = time.perf_counter() - t0
             best = out / "best.pt"
             final = "cancelled" if cancel.is_set() else "done"
             if best.exists():
-                status.checkpoint = str(best)
+                checkpoint = str(best)
                 policy = load(best)
         except Exception as e:  # a job must report its failure, not die silently in its thread
-            final, status.error = "failed", f"{type(e).__name__}: {e}"
+            final, error = "failed", f"{type(e).__name__}: {e}"
             traceback.print_exc()
-        status.eta_s = 0.0
+        with status.lock:
+            status.elapsed_s, status.eta_s = time.perf_counter() - t0, 0.0
+            status.checkpoint, status.error = checkpoint, error
         # Hand over the policy before the job reads as finished: a client that sees "done" can sample.
         if self.on_done is not None:
             self.on_done(status, policy, final)
-        status.state = final
+        with status.lock:
+            status.state = final
         if self.on_update is not None:
             self.on_update(status)

@@ -10,7 +10,6 @@ from __future__ import annotations
 import math
 import shutil
 import threading
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -42,21 +41,33 @@ class RequestError(ValueError):
         self.status = status
 
 
-@dataclass
 class Controls:
-    """Which browser (viser client id) holds the teleoperation controls; None when free."""
+    """Which browser (viser client id) holds the teleoperation controls; None when free.
 
-    holder: int | None = None
+    viser calls the handlers of different browsers on different threads: claim and release are
+    atomic, so two browsers that click at once never both hold the controls.
+    """
+
+    def __init__(self) -> None:
+        self._lock = threading.Lock()
+        self._holder: int | None = None
+
+    @property
+    def holder(self) -> int | None:
+        with self._lock:
+            return self._holder
 
     def claim(self, client_id: int) -> bool:
         """Take the controls if they are free or already ours; False if another browser holds them."""
-        if self.holder is None:
-            self.holder = client_id
-        return self.holder == client_id
+        with self._lock:
+            if self._holder is None:
+                self._holder = client_id
+            return self._holder == client_id
 
     def release(self, client_id: int) -> None:
-        if self.holder == client_id:
-            self.holder = None
+        with self._lock:
+            if self._holder == client_id:
+                self._holder = None
 
 
 def check_int(value: Any, name: str, lo: int, hi: int) -> int:
@@ -103,7 +114,7 @@ class AppState:
         self.controls = Controls()
         self.policy: Any = None
         self.policy_info: dict[str, Any] = {}
-        self.pending: tuple[Demo, GraspResult] | None = None
+        self._pending: tuple[Demo, GraspResult] | None = None  # the stopped recording, under _lock
         self._lock = threading.RLock()
         self._uploads = 0
         self._summary: list[dict[str, Any]] | None = None
@@ -170,17 +181,28 @@ class AppState:
                 raise RequestError(f"no demo {name!r} in the dataset", 404)
             return next(d for d in dataset.read(self.dataset_path).demos if d.name == name)
 
+    @property
+    def pending(self) -> tuple[Demo, GraspResult] | None:
+        """The stopped recording waiting for Save or Discard (None when there is none)."""
+        with self._lock:
+            return self._pending
+
+    def set_pending(self, recording: tuple[Demo, GraspResult] | None) -> None:
+        """Keep a stopped recording for Save (None discards it)."""
+        with self._lock:
+            self._pending = recording
+
     def save_pending(self) -> tuple[str, int]:
         """Write the stopped recording to the dataset; returns (its name, the new demo count)."""
         with self._lock:
-            if self.pending is None:
+            if self._pending is None:
                 raise RequestError("nothing to save: record a demonstration and stop it first", 409)
-            demo, _ = self.pending
+            demo, _ = self._pending
             try:
                 (name,) = dataset.append(self.dataset_path, [demo], cfg=self.cfg)
             except DatasetError as e:
                 raise RequestError(f"could not save the demo: {e}", 409) from None
-            self.pending = None
+            self._pending = None
             self._summary = None
             count = self.num_demos()
         self._emit("on_dataset")

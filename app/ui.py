@@ -239,7 +239,7 @@ class AppUI:
         self._recording_buttons()
 
     def _record(self, event: Any) -> None:
-        self.state.pending = None
+        self.state.set_pending(None)
         self.sim.start_recording()
         self._recording_buttons()
         self._notify(event, "Recording", "the arm is back at rest; drive the sliders, then press Stop", seconds=3.0)
@@ -249,7 +249,7 @@ class AppUI:
         if out is None:
             self._notify(event, "Too short", "a demo needs at least two samples (40 ms)", color="yellow")
         else:
-            self.state.pending = out
+            self.state.set_pending(out)
             demo, res = out
             verdict = "encloses the object" if res.enclosed else "does not enclose the object"
             self.record_md.content = (f"Recorded **{demo.duration_s:.2f} s** at target ({demo.target[0]:.3f}, "
@@ -264,7 +264,7 @@ class AppUI:
         self._recording_buttons()
 
     def _discard(self, event: Any) -> None:
-        self.state.pending = None
+        self.state.set_pending(None)
         self.record_md.content = "Recording discarded."
         self._recording_buttons()
 
