@@ -25,7 +25,8 @@ from pydantic import BaseModel, Field
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
 from app.jobs import JobError
-from app.state import MAX_NOISE_SCALE, MAX_UPLOAD_BYTES, AppState, RequestError
+from app.state import MAX_DEMO_SAMPLES, MAX_NOISE_SCALE, MAX_UPLOAD_BYTES, AppState, RequestError
+from data.demo import RECORD_RATE_HZ
 
 STATIC = Path(__file__).resolve().parent.parent / "static"
 VIEWER_HTML = Path(viser.__file__).parent / "client" / "build" / "index.html"
@@ -53,6 +54,13 @@ class SampleRequest(BaseModel):
 
 class GraspRequest(SampleRequest):
     n: int = Field(1, ge=1, le=1000, description="sequences to draw and execute")
+
+
+class DemoRequest(BaseModel):
+    target: list[Finite] = Field(..., min_length=2, max_length=2, description="(x, z) in m, inside R_val")
+    forces: list[Annotated[list[Finite], Field(min_length=2, max_length=2)]] = Field(
+        ..., min_length=4, max_length=MAX_DEMO_SAMPLES, description="(left, right) tendon tensions in N, one row per sample")
+    rate_hz: float = Field(RECORD_RATE_HZ, ge=1.0, le=1000.0, allow_inf_nan=False, description="sample rate of `forces`")
 
 
 class TrainRequest(BaseModel):
@@ -170,6 +178,12 @@ def create_app(state: AppState, viser_port: int, token: str | None = None) -> Fa
     def demos() -> dict[str, Any]:
         rows = state.demo_summaries()
         return {"num_demos": len(rows), "dataset": state.dataset_path.name, "demos": rows}
+
+    @app.post("/api/demos", dependencies=[api], status_code=201)
+    def add_demo(req: DemoRequest) -> dict[str, Any]:
+        """Execute the forces from rest at the target, record them as a demonstration and save it."""
+        name, count, result = state.record_demo(req.target, req.forces, req.rate_hz)
+        return {"name": name, "num_demos": count, **result.to_dict()}
 
     @app.delete("/api/demos/{name}", dependencies=[api])
     def delete(name: str) -> dict[str, Any]:

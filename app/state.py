@@ -8,6 +8,7 @@ R_val, counts, step numbers, uploads), so the two front ends cannot disagree on 
 from __future__ import annotations
 
 import math
+import os
 import shutil
 import threading
 from pathlib import Path
@@ -19,8 +20,9 @@ from app.jobs import JobManager, JobStatus
 from app.live import LiveSim
 from data import dataset
 from data.dataset import DEFAULT_DATASET, DatasetError
-from data.demo import Demo
+from data.demo import RECORD_RATE_HZ, Demo
 from sim.config import ObjectSpec, SimConfig
+from sim.controls import validate_forces
 from sim.errors import SimError
 from sim.metrics import GraspResult
 
@@ -28,6 +30,8 @@ MAX_UPLOAD_BYTES = 64 * 1024 * 1024
 """Largest dataset accepted by upload: ~900 demos with full states; bigger files go through the CLI."""
 MAX_SAMPLES = 1000
 MAX_STEPS = 1000
+MAX_DEMO_SAMPLES = 3000
+"""Longest demonstration POST /api/demos takes: 60 s at the teleop rate of 50 Hz."""
 MAX_NOISE_SCALE = 2.0
 """Largest std of the flow's starting noise a request may ask for (Policy.sample allows the same)."""
 
@@ -226,7 +230,12 @@ class AppState:
             return self.dataset_path.read_bytes()
 
     def upload(self, content: bytes, filename: str = "upload.h5") -> int:
-        """Validate an uploaded dataset and make it the current one (a new file; nothing is overwritten)."""
+        """Validate an uploaded dataset and make it the working one.
+
+        The validated file is renamed over the working dataset in one step (so a restart opens it
+        too, and a crash leaves the old or the new file, never a mix); the file it replaces is kept
+        as ``uploads/replaced-<n>.h5``.
+        """
         if len(content) > MAX_UPLOAD_BYTES:
             raise RequestError(f"upload is {len(content)} bytes; the limit is {MAX_UPLOAD_BYTES}", 413)
         if not content:
@@ -235,20 +244,60 @@ class AppState:
             self._uploads += 1
             up = self.workdir / "uploads"
             up.mkdir(exist_ok=True)
-            dest = up / f"upload-{self._uploads}.h5"  # our own name: the client's file name is not a path
-            tmp = dest.with_suffix(".partial")
-            tmp.write_bytes(content)
+            # Our own names, in the working dataset's folder so the rename is atomic: the client's
+            # file name is never a path.
+            tmp = self.dataset_path.with_name(f".{self.dataset_path.name}.upload-{self._uploads}.partial")
+            with open(tmp, "wb") as f:
+                f.write(content)
+                f.flush()
+                os.fsync(f.fileno())
             try:
                 ds = dataset.validate(tmp)
             except (DatasetError, OSError) as e:
                 tmp.unlink(missing_ok=True)
-                raise RequestError(f"{Path(str(filename)).name or 'upload'} is not a valid spiroflow dataset: {e}", 422) from None
-            tmp.replace(dest)
-            self.dataset_path = dest
+                why = str(e).replace(str(tmp), "the upload")  # no server path in the reply
+                raise RequestError(f"{Path(str(filename)).name or 'upload'} is not a valid spiroflow dataset: {why}",
+                                   422) from None
+            if self.dataset_path.exists():
+                shutil.copyfile(self.dataset_path, up / f"replaced-{self._uploads}.h5")
+            tmp.replace(self.dataset_path)
             self._summary = None
             count = len(ds)
         self._emit("on_dataset")
         return count
+
+    def record_demo(self, target: Any, forces: Any, rate_hz: Any = RECORD_RATE_HZ) -> tuple[str, int, GraspResult]:
+        """Execute forces sampled at ``rate_hz`` from rest at ``target`` (the live object), record the
+        demonstration as teleoperation does and append it. Returns (its name, the new count, verdict).
+
+        The reply comes only once the demo is on disk (the dataset's atomic, fsynced append).
+        """
+        from data.curves import fit
+        from data.demo import record_demo
+
+        o = self.target(target)
+        rate = check_float(rate_hz, "rate_hz", 1.0, 1000.0)
+        try:
+            f = validate_forces(np.asarray(forces, dtype=float), self.cfg)
+        except (SimError, TypeError, ValueError) as e:
+            raise RequestError(f"forces: {e}", 422) from None
+        if f.ndim != 2 or not 4 <= len(f) <= MAX_DEMO_SAMPLES:
+            raise RequestError(f"forces must be 4..{MAX_DEMO_SAMPLES} rows of (left, right) tensions in N", 422)
+        t = np.arange(len(f)) / rate
+        if t[-1] > MAX_DEMO_SAMPLES / RECORD_RATE_HZ:
+            raise RequestError(f"a demonstration lasts at most {MAX_DEMO_SAMPLES / RECORD_RATE_HZ:.0f} s; "
+                               f"{len(f)} samples at {rate:g} Hz are {t[-1]:.1f} s", 422)
+        curve = fit(t, f, float(t[-1]), self.cfg.f_max_n)
+        demo, result = record_demo(curve, float(t[-1]), o, self.cfg, self.sim.obj, source="teleop")
+        with self._lock:
+            try:
+                (name,) = dataset.append(self.dataset_path, [demo], cfg=self.cfg)
+            except DatasetError as e:
+                raise RequestError(f"could not save the demo: {e}", 409) from None
+            self._summary = None
+            count = self.num_demos()
+        self._emit("on_dataset")
+        return name, count, result
 
     # -- policy --------------------------------------------------------------------------------
     def set_policy(self, policy: Any, info: dict[str, Any]) -> None:

@@ -71,13 +71,18 @@ def test_bad_uploads_are_refused_and_the_dataset_is_untouched(http, app, monkeyp
 
 def test_upload_a_valid_dataset_becomes_current(http, app, tmp_path):
     src = dataset.read(app.state.dataset_path)
+    full = Path(src.path).read_bytes()
     small = tmp_path / "small.h5"
     dataset.create(small, src.cfg, src.demos[:5])
     r = http.post("/api/dataset", content=small.read_bytes())
     assert r.status_code == 200 and r.json()["demos"] == 5
     assert http.get("/api/demos").json()["num_demos"] == 5
+    # The upload replaced the working file itself (a restart opens it), and the old one was kept.
+    assert app.state.dataset_path == Path(src.path) and len(dataset.read(src.path)) == 5
+    kept = sorted((app.state.workdir / "uploads").glob("replaced-*.h5"))
+    assert kept and kept[-1].read_bytes() == full
     # Put the full dataset back for the other tests.
-    r = http.post("/api/dataset", content=Path(src.path).read_bytes())
+    r = http.post("/api/dataset", content=full)
     assert r.json()["demos"] == 30
 
 
@@ -209,3 +214,27 @@ def test_token_is_required_when_set_and_for_other_hosts(tmp_path):
             assert isinstance(ws.recv(timeout=10), bytes)  # viser's first frame came through the proxy
     finally:
         running.stop()
+
+
+def test_post_a_demo_records_and_saves_it(http, app):
+    before = http.get("/api/demos").json()["num_demos"]
+    forces = [[0.0, 0.0]] * 10 + [[4.0, 1.0]] * 40 + [[1.0, 6.0]] * 50  # 2 s at 50 Hz
+    r = http.post("/api/demos", json={"target": [-0.144, 0.317], "forces": forces})
+    assert r.status_code == 201, r.text
+    body = r.json()
+    assert body["num_demos"] == before + 1 and "enclosed" in body and "links_in_contact" in body
+    demo = app.state.demo(body["name"])
+    assert demo.source == "teleop" and demo.target == (-0.144, 0.317)
+    assert abs(demo.duration_s - 99 / 50) < 1e-9
+    bad = [
+        {"target": [0.0, 0.2], "forces": forces},                 # excluded band
+        {"target": [-0.144, 0.317], "forces": [[1.0, 1.0]] * 3},  # too short
+        {"target": [-0.144, 0.317], "forces": [[1.0, 99.0]] * 10},  # over F_max
+        {"target": [-0.144, 0.317], "forces": [[1.0, -1.0]] * 10},  # tendons only pull
+        {"target": [-0.144, 0.317], "forces": [[1.0, 1.0, 1.0]] * 10},
+        {"target": [-0.144, 0.317], "forces": [[1.0, 1.0]] * 200, "rate_hz": 1.0},  # 199 s
+    ]
+    for b in bad:
+        r = http.post("/api/demos", json=b)
+        assert r.status_code == 422 and isinstance(r.json()["detail"], str), (b, r.text)
+    assert http.get("/api/demos").json()["num_demos"] == before + 1
