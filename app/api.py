@@ -54,6 +54,11 @@ class SampleRequest(BaseModel):
 
 class GraspRequest(SampleRequest):
     n: int = Field(1, ge=1, le=1000, description="sequences to draw and execute")
+    cage: bool = Field(False, description="also run the caging pull test on the enclosed ones (slower)")
+
+
+class ForcesRequest(BaseModel):
+    forces: list[Finite] = Field(..., min_length=2, max_length=2, description="(left, right) tensions in N, 0..F_max")
 
 
 class DemoRequest(BaseModel):
@@ -179,6 +184,12 @@ def create_app(state: AppState, viser_port: int, token: str | None = None) -> Fa
         rows = state.demo_summaries()
         return {"num_demos": len(rows), "dataset": state.dataset_path.name, "demos": rows}
 
+    @app.post("/api/forces", dependencies=[api])
+    def forces(req: ForcesRequest) -> dict[str, Any]:
+        """Teleoperate the live arm: set both tendon tensions, as the two sliders do."""
+        f = state.set_forces(req.forces)
+        return {"forces": f.tolist(), "sim_time_s": state.sim.frame().time_s}
+
     @app.post("/api/demos", dependencies=[api], status_code=201)
     def add_demo(req: DemoRequest) -> dict[str, Any]:
         """Execute the forces from rest at the target, record them as a demonstration and save it."""
@@ -227,7 +238,7 @@ def create_app(state: AppState, viser_port: int, token: str | None = None) -> Fa
     @app.post("/api/grasp", dependencies=[api])
     def grasp(req: GraspRequest) -> dict[str, Any]:
         o, s = state.sample(req.target, req.n, req.steps, req.seed, req.noise_scale)
-        results = state.execute(o, s)
+        results = state.execute(o, s, check_cage=req.cage)
         return {"target": list(o), "n": req.n, "successes": sum(r.enclosed for r in results),
                 "results": [r.to_dict() for r in results], "durations": s.durations.tolist(),
                 **results[0].to_dict()}

@@ -6,6 +6,8 @@ thread inside a job so the live simulation keeps a core of its own on a 2-core m
 
 from __future__ import annotations
 
+import contextlib
+import os
 import threading
 import time
 import traceback
@@ -15,6 +17,9 @@ from pathlib import Path
 from typing import Any
 
 STATES = ("running", "done", "cancelled", "failed")
+BATCH_NICE = 10
+"""Nice value added to the app's background threads (a training job, batch rollouts; Linux): the
+live simulation thread then keeps real time while they use the rest of the CPU."""
 APP_LR = 1e-3
 """Adam step size for training from the page: runs there are short (hundreds to a few thousand
 steps on a CPU), and at the paper's 1e-4 a 1500-step light run had not yet learned (README, policy status)."""
@@ -164,6 +169,9 @@ class JobManager:
         from policy.policy import load
 
         torch.set_num_threads(1)  # leave the other core to the live simulation
+        if hasattr(os, "setpriority"):  # and yield to it (Linux: per-thread nice values)
+            with contextlib.suppress(OSError):
+                os.setpriority(os.PRIO_PROCESS, threading.get_native_id(), BATCH_NICE)
         t0 = time.perf_counter()
         every = max(1, status.total // HISTORY_POINTS)
 

@@ -165,7 +165,7 @@ class LiveSim:
     @property
     def rtf(self) -> float:
         """Sim seconds advanced per wall second over the last second."""
-        w = self._rtf_window
+        w = list(self._rtf_window)  # a copy: the sim thread appends and pops meanwhile
         if len(w) < 2:
             return 0.0
         span = w[-1][0] - w[0][0]

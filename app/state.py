@@ -16,7 +16,7 @@ from typing import Any
 
 import numpy as np
 
-from app.jobs import JobManager, JobStatus
+from app.jobs import BATCH_NICE, JobManager, JobStatus
 from app.live import LiveSim
 from data import dataset
 from data.dataset import DEFAULT_DATASET, DatasetError
@@ -25,6 +25,7 @@ from sim.config import ObjectSpec, SimConfig
 from sim.controls import validate_forces
 from sim.errors import SimError
 from sim.metrics import GraspResult
+from sim.rollout import BatchRunner
 
 MAX_UPLOAD_BYTES = 64 * 1024 * 1024
 """Largest dataset accepted by upload: ~900 demos with full states; bigger files go through the CLI."""
@@ -336,4 +337,14 @@ class AppState:
         from policy.evaluate import execute
 
         targets = np.tile(np.asarray(target), (len(samples.durations), 1))
-        return execute(self.policy, targets, samples, obj=obj or self.sim.obj, check_cage=check_cage)
+        runner = BatchRunner(self.policy.sim_config, nice=BATCH_NICE)  # the live simulation keeps real time
+        return execute(self.policy, targets, samples, obj=obj or self.sim.obj, runner=runner, check_cage=check_cage)
+
+    def set_forces(self, forces: Any) -> np.ndarray:
+        """Teleop: the live arm's tendon tensions (2,) [N], 0..F_max (as the sliders set them)."""
+        try:
+            arr = np.asarray(forces, dtype=float).reshape(2)
+            self.sim.set_forces(arr)
+        except (SimError, TypeError, ValueError) as e:
+            raise RequestError(f"forces: {e}", 422) from None
+        return arr

@@ -11,7 +11,9 @@ position carried in the control array). The results are the GraspResults that
 
 from __future__ import annotations
 
+import contextlib
 import functools
+import os
 import threading
 import time
 from collections.abc import Callable, Sequence
@@ -90,9 +92,14 @@ class _Scene:
 class _Worker(threading.local):
     """A worker thread's own MjData per model: rollouts and judging never share one."""
 
-    def __init__(self, registry: list[dict[str, float]]) -> None:
+    def __init__(self, registry: list[dict[str, float]], nice: int) -> None:
         # Keyed by id, holding the model too: a model alive here can never share an id with another.
         self.datas: dict[int, tuple[mujoco.MjModel, mujoco.MjData, mujoco.MjData]] = {}
+        if nice > 0 and hasattr(os, "setpriority"):
+            # Linux gives each thread its own nice value: a real-time thread beside us (the app's
+            # live simulation) then wins the CPU whenever it wants it, and we take the rest.
+            with contextlib.suppress(OSError):
+                os.setpriority(os.PRIO_PROCESS, threading.get_native_id(), nice)
         self.busy = {"rollout_s": 0.0, "judge_s": 0.0, "cage_s": 0.0}  # this thread's seconds per phase
         registry.append(self.busy)  # list.append is atomic: the runner sums them after the run
 
@@ -111,12 +118,16 @@ class BatchRunner:
         cfg: Simulator configuration.
         obstacles: Fixed obstacles, shared by all trials.
         n_threads: Worker threads (each runs one trial at a time).
+        nice: Raise the workers' nice value by this much (Linux; 0 = leave it): batch work then
+            yields the CPU to a real-time thread in the same process.
     """
 
-    def __init__(self, cfg: SimConfig | None = None, obstacles: tuple[Obstacle, ...] = (), n_threads: int = 2) -> None:
+    def __init__(self, cfg: SimConfig | None = None, obstacles: tuple[Obstacle, ...] = (), n_threads: int = 2,
+                 nice: int = 0) -> None:
         self.cfg = cfg or SimConfig()
         self.obstacles = tuple(obstacles)
         self.n_threads = max(1, int(n_threads))
+        self.nice = int(nice)
         self._scenes: dict[Scene, _Scene] = {}
         self._busy: list[dict[str, float]] = []
 
@@ -184,7 +195,7 @@ class BatchRunner:
     def _pool(self, jobs: Sequence[Callable[[_Worker], Any]], progress: Callable[[int], None] | None) -> list[Any]:
         """Run jobs(worker) on the worker threads; results in order, progress(1) as each finishes."""
         self._busy = []
-        worker = _Worker(self._busy)
+        worker = _Worker(self._busy, self.nice)
         with ThreadPoolExecutor(self.n_threads, thread_name_prefix="spiroflow-rollout") as pool:
             futures = [pool.submit(job, worker) for job in jobs]
             if progress is not None:

@@ -1,0 +1,27 @@
+"""The soak benchmark's smoke run: two minutes of mixed use against a real server and browser.
+
+Timing goals (real-time factor, latencies) are reported by ``python -m benchmarks.soak``, never
+asserted here; this asserts what must hold on any machine: no request failed, the browser stayed
+connected, every activity ran, and memory did not run away.
+"""
+
+import os
+from pathlib import Path
+
+import pytest
+
+from benchmarks import soak
+
+# CI installs chromium (.ci/run), so there a missing browser is a failure, not a skip.
+pytestmark = pytest.mark.skipif(not Path("/usr/bin/chromium").exists() and not os.environ.get("CI"),
+                                reason="needs Debian's chromium (apt-get install chromium)")
+
+
+def test_two_minutes_of_mixed_use_have_no_errors():
+    r = soak.run(minutes=2.0, save_every_s=30.0)
+    assert r["errors"] == []
+    assert r["browser_connected"]
+    used = r["requests"]
+    assert used["/api/forces"] > 500 and used["/api/grasp"] >= 1 and used["/api/demos"] >= 3
+    assert used["/api/dataset.h5"] == 1 and used["/api/dataset"] == 1
+    assert r["rss_mb"]["growth_after_warmup"] < 500  # a leak check with room for a busy machine; goal: < 50 MB
