@@ -318,16 +318,25 @@ def condition_row(cond: Condition, records: list[dict], results: list[GraspResul
 
 
 def run_conditions(
-    conds: list[Condition], plans: Plans, cfg: StudyConfig, base: SimConfig, progress: Progress | None = None
+    conds: list[Condition], plans: Plans, cfg: StudyConfig, base: SimConfig, progress: Progress | None = None,
+    timing: dict[str, float] | None = None,
 ) -> tuple[list[dict[str, Any]], list[dict]]:
     """Execute every condition's trials in one batch (the threads stay busy across conditions).
 
-    Returns (one table row per condition, every per-trial record).
+    Returns (one table row per condition, every per-trial record); ``timing`` gets the seconds
+    spent building the trials and running them, and the rollout threads' busy seconds.
     """
+    t0 = time.perf_counter()
     per_cond = [condition_trials(c, plans, cfg, base) for c in conds]
     trials = [tr for trs, _ in per_cond for tr in trs]
+    t1 = time.perf_counter()
     runner = make_runner(cfg.backend, base, (), cfg.n_threads, cfg.address)
     results = runner.run(trials, check_cage=cfg.cage, progress=progress) if trials else []
+    if timing is not None:
+        timing.update(trials_s=t1 - t0, rollouts_s=time.perf_counter() - t1)
+        busy = getattr(runner, "busy", None)  # local threads report theirs; a Ray cluster does not
+        if busy is not None:
+            timing.update({f"thread_{k}": v for k, v in busy().items()})
     rows, records, k = [], [], 0
     for cond, (trs, recs) in zip(conds, per_cond, strict=True):
         rows.append(condition_row(cond, recs, results[k : k + len(trs)], cfg.cage))
@@ -406,7 +415,9 @@ def _grid_study(
         expert_file = out / "expert" / "coverage.json"
     expert = load_expert_plans(expert_file, targets, base)
     t_exp = time.perf_counter() - t_exp
+    t0 = time.perf_counter()
     plans = make_plans(policy, nearest, targets, cfg, expert)
+    timing = {"expert_plans_s": t_exp, "sampling_s": time.perf_counter() - t0}
     conds = conditions(name, cfg)
     total = len(conds) * len(targets) * len(METHODS)
     done = 0
@@ -417,13 +428,15 @@ def _grid_study(
         if progress is not None:
             progress(done, total)
 
-    rows, records = run_conditions(conds, plans, cfg, base, tick)
+    rows, records = run_conditions(conds, plans, cfg, base, tick, timing)
     for row in rows:
         log(f"  {row['condition']}: " + ", ".join(f"{METHOD_LABELS[m]} {_pct(row[m])}" for m in METHODS))
-    result = {"rows": rows, "n_targets": len(targets), "region": reg.name, "expert_plans": str(expert_file),
-              "expert_s": round(t_exp, 1), "trials": records, "rollouts": len([r for r in records if "success" in r])}
+    t0 = time.perf_counter()
     study_plot(name, rows, out / "study.png", len(targets), reg.name)
-    return result
+    timing["figure_s"] = time.perf_counter() - t0
+    return {"rows": rows, "n_targets": len(targets), "region": reg.name, "expert_plans": str(expert_file),
+            "expert_s": round(t_exp, 1), "trials": records, "rollouts": len([r for r in records if "success" in r]),
+            "timing": {k: round(v, 3) for k, v in timing.items()}}
 
 
 def _distribution(policy: Policy, nearest: Policy, out: Path, cfg: StudyConfig, log: Log) -> dict[str, Any]:
