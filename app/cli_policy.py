@@ -70,8 +70,10 @@ def run_train(data: str | Path | None, cfg: Any, out: str | Path, resume: str | 
 
 
 def run_sample(ckpt: str | Path, target: tuple[float, float], n: int = 100, steps: int = 30, seed: int = 0,
-               out: str | Path | None = None, execute_them: bool = True, noise_scale: float = 1.0) -> dict[str, Any]:
-    """Sample n sequences at one target; optionally execute them all and plot the distribution."""
+               out: str | Path | None = None, execute_them: bool = True, noise_scale: float = 1.0,
+               cage: bool = False) -> dict[str, Any]:
+    """Sample n sequences at one target; optionally execute them all (``cage``: with the caging
+    test) and plot the distribution."""
     from policy.evaluate import execute, force_band_plot
     from policy.policy import load
 
@@ -85,10 +87,10 @@ def run_sample(ckpt: str | Path, target: tuple[float, float], n: int = 100, step
     }
     grasped = None
     if execute_them:
-        results = execute(pol, targets, s)
+        results = execute(pol, targets, s, check_cage=cage)
         grasped = np.array([r.enclosed for r in results])
         payload["grasped"] = int(grasped.sum())
-        payload["caged"] = int(sum(r.caged for r in results))
+        payload["caged"] = int(sum(r.caged for r in results)) if cage else None
     if out is not None:
         title = (f"{n} samples at ({target[0]:.3f}, {target[1]:.3f}) m, {s.steps} steps"
                  + (f": {payload['grasped']}/{n} grasp" if grasped is not None else ""))
@@ -139,11 +141,12 @@ def _cmd_eval(a: argparse.Namespace) -> None:
 
 def _cmd_sample(a: argparse.Namespace) -> None:
     res = run_sample(a.policy, (a.target[0], a.target[1]), a.n, a.steps, a.seed, a.output, not a.no_execute,
-                     a.noise_scale)
+                     a.noise_scale, a.cage)
     lines = [f"{res['n']} sequences at ({res['target'][0]:.3f}, {res['target'][1]:.3f}) m, {res['steps']} steps; "
              f"durations {min(res['durations']):.2f}–{max(res['durations']):.2f} s"]
     if "grasped" in res:
-        lines.append(f"  {res['grasped']}/{res['n']} grasp (enclosed), {res['caged']} caged")
+        caged = "caging not tested (--cage)" if res["caged"] is None else f"{res['caged']} caged"
+        lines.append(f"  {res['grasped']}/{res['n']} grasp (enclosed), {caged}")
     if "png" in res:
         lines.append(f"  wrote {res['png']}")
     _emit(res, a.json, lines)
@@ -215,6 +218,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     s.add_argument("--steps", type=int_in(1, 1000), default=30)
     s.add_argument("--seed", type=seed_int, default=0)
     s.add_argument("--no-execute", action="store_true", help="only sample, do not simulate")
+    s.add_argument("--cage", action="store_true", help="also run the caging pull test on the enclosed ones")
     noise_flag(s)
     s.add_argument("-o", "--output", metavar="FILE.png", help="force-distribution plot")
     jflag(s)

@@ -30,7 +30,7 @@ def execute(
     obj: ObjectSpec = ObjectSpec(),
     time_scale: float = 1.0,
     runner: BatchRunner | None = None,
-    check_cage: bool = True,
+    check_cage: bool = False,
     progress: Callable[[int], None] | None = None,
 ) -> list[GraspResult]:
     """Run each sampled sequence open loop at its target: Û1* = I(Û1) over s·T, then hold and judge."""
