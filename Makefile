@@ -5,7 +5,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: serve test lint bench studies venv clean
+.PHONY: serve test lint bench soak studies venv clean
 
 $(STAMP): pyproject.toml constraints.txt
 	test -x $(BIN)/python || $(PY) -m venv $(VENV)
@@ -34,6 +34,12 @@ bench: $(STAMP)
 	$(BIN)/python -m benchmarks.sim
 	$(BIN)/python -m benchmarks.data
 	$(BIN)/python -m benchmarks.app
+	$(BIN)/python -m benchmarks.eval
+
+# A lab's day of use compressed into MINUTES (default 30): memory, real time, latencies, errors.
+MINUTES ?= 30
+soak: $(STAMP)
+	$(BIN)/python -m benchmarks.soak --minutes $(MINUTES)
 
 # Every robustness study at its default n (200 training-region targets) + the report:
 #   make studies POLICY=runs/light/best.pt [STUDIES_OUT=runs/studies]
