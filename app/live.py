@@ -117,6 +117,7 @@ class LiveSim:
         self._rtf_window: list[tuple[float, float]] = []
         self._record_every = max(1, round(1.0 / (RECORD_RATE_HZ * self.cfg.timestep_s)))
         self._steps_since_sample = 0
+        self._judge_env: Env | None = None  # judges a stopped recording off the physics thread
         self.frames = 0
 
     # -- thread ------------------------------------------------------------------------------------
@@ -204,7 +205,9 @@ class LiveSim:
             f = np.asarray(p.force_fn(np.array([min(t, p.duration_s)])), dtype=float).reshape(2)
             env.step(np.clip(f, 0.0, cfg.f_max_n))
             if t + cfg.timestep_s >= p.duration_s + cfg.hold_s:
-                result = env.judge()
+                # No caging pulls here: this is the physics thread, and a verdict that stalls it for
+                # the 8 pulls (~0.7 s) drops the live arm below real time; the tab reports `enclosed`.
+                result = env.judge(check_cage=False)
                 self._mode, self._play = "teleop", None
                 self._forces = env.data.ctrl[:2].copy()
                 if p.on_done is not None:
@@ -271,7 +274,11 @@ class LiveSim:
             self._steps_since_sample = 0
 
     def stop_recording(self) -> tuple[Demo, GraspResult] | None:
-        """End the recording; returns the demo (source 'teleop') and its verdict, or None if too short."""
+        """End the recording; returns the demo (source 'teleop') and its verdict, or None if too short.
+
+        The verdict (with the caging test) is computed on a copy of the end state in a second Env,
+        outside the lock, so the live arm keeps real time meanwhile.
+        """
         with self.lock:
             rec, self._rec = self._rec, None
             if rec is None:
@@ -280,13 +287,19 @@ class LiveSim:
                 self._sample(rec)
             if len(rec.t) < 2 or rec.t[-1] <= 0:
                 return None
-            result = self.env.judge()
-            demo = Demo(
-                t=np.array(rec.t), forces=np.array(rec.forces), target=self.env.target, duration_s=rec.t[-1],
-                obj=self.env.obj, qpos=np.array(rec.qpos), states=np.array(rec.states), source="teleop",
-                success=result.enclosed, seed=self.env.seed, created_at=now_iso(), grasp=result.to_dict(),
-            )
-            return demo, result
+            target, obj, seed, end = self.env.target, self.env.obj, self.env.seed, self.env.get_state()
+        if self._judge_env is None:
+            self._judge_env = Env(self.cfg)
+        judge_env = self._judge_env
+        judge_env.reset(target=target, obj=obj, seed=seed)
+        judge_env.set_state(end)
+        result = judge_env.judge()
+        demo = Demo(
+            t=np.array(rec.t), forces=np.array(rec.forces), target=target, duration_s=rec.t[-1],
+            obj=obj, qpos=np.array(rec.qpos), states=np.array(rec.states), source="teleop",
+            success=result.enclosed, seed=seed, created_at=now_iso(), grasp=result.to_dict(),
+        )
+        return demo, result
 
     def play(self, force_fn: ForceFn, duration_s: float, on_done: Callable[[GraspResult], None] | None = None) -> None:
         """Execute U*(t) open loop from rest at the current target, hold, then call ``on_done(result)``."""
