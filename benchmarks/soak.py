@@ -30,7 +30,8 @@ import numpy as np
 from benchmarks.browser import open_viewer
 
 WARMUP_S = 20.0
-"""RSS is compared from here on: imports, the first model compiles and torch's pools are done."""
+"""RSS growth is measured from the first sample after every activity has run once (the first
+Sample 100 loads torch's and MuJoCo's pools), or from here if none has by then."""
 TARGET = [-0.144, 0.317]
 
 
@@ -64,6 +65,7 @@ class Soak:
         self.rtf: list[tuple[float, float]] = []
         self.counts: dict[str, int] = defaultdict(int)
         self.t0 = time.perf_counter()
+        self.warm_s: float | None = None  # when every activity had run once
 
     def call(self, c: httpx.Client, method: str, path: str, expect: int = 200, **kw: Any) -> httpx.Response | None:
         t0 = time.perf_counter()
@@ -122,6 +124,8 @@ class Soak:
                         job = None  # the new long job keeps running to the end
                     self.call(c, "POST", "/api/grasp", json={"target": TARGET, "n": 100, "steps": 30})
                     next_sample = now + 60.0
+                    if self.warm_s is None:
+                        self.warm_s = time.perf_counter() - self.t0
                 if not swapped and now - self.t0 > 45:
                     r = self.call(c, "GET", "/api/dataset.h5")
                     if r is not None and r.status_code == 200:
@@ -161,12 +165,15 @@ def run(minutes: float = 30.0, save_every_s: float = 120.0) -> dict[str, Any]:
         finally:
             proc.terminate()
             proc.wait(timeout=60)
-    after = [m for t, m in rss if t >= min(WARMUP_S, rss[-1][0] / 2)]
+    warm = max(WARMUP_S, soak.warm_s or 0.0)
+    after = [m for t, m in rss if t >= min(warm, rss[-1][0] / 2)]
+    timeline = {f"{round(t / 60)} min": round(m, 1) for t, m in rss if abs(t / 60 - round(t / 60)) < 1 / 30}
     rtf = [v for t, v in soak.rtf if t >= 5.0]  # the first seconds include the browser's connection
     return {
         "minutes": minutes, "errors": soak.errors, "requests": dict(soak.counts), "browser_connected": frames_ok,
         "rss_mb": {"start": round(rss[0][1], 1), "after_warmup": round(after[0], 1), "end": round(rss[-1][1], 1),
-                   "max": round(max(m for _, m in rss), 1), "growth_after_warmup": round(rss[-1][1] - after[0], 1)},
+                   "max": round(max(m for _, m in rss), 1), "growth_after_warmup": round(rss[-1][1] - after[0], 1),
+                   "warmup_s": round(warm, 1), "timeline": timeline},
         "rtf": {"min": round(min(rtf), 3), "p5": round(float(np.percentile(rtf, 5)), 3),
                 "median": round(statistics.median(rtf), 3), "samples": len(rtf)} if rtf else None,
         "latency_s": {k: {"n": len(v), "median": round(statistics.median(v), 4),
@@ -190,8 +197,9 @@ def main() -> None:
           "Sample 100 every minute, saves, download + upload\n")
     print("| measure | value | goal |\n| --- | --- | --- |")
     print(f"| errors | {len(r['errors'])} | 0 |")
-    print(f"| RSS after warm-up → end | {m['after_warmup']:.0f} → {m['end']:.0f} MB (growth {m['growth_after_warmup']:+.0f} MB, "
-          f"max {m['max']:.0f}) | < 50 MB growth |")
+    print(f"| RSS after warm-up ({m['warmup_s']:.0f} s) → end | {m['after_warmup']:.0f} → {m['end']:.0f} MB "
+          f"(growth {m['growth_after_warmup']:+.0f} MB, max {m['max']:.0f}) | < 50 MB growth |")
+    print("| RSS by minute | " + ", ".join(f"{k}: {v:.0f}" for k, v in m["timeline"].items()) + " MB | |")
     if t:
         print(f"| real-time factor, min / p5 / median | {t['min']:.2f} / {t['p5']:.2f} / {t['median']:.2f} "
               f"({t['samples']} samples) | ≥ 0.95 throughout |")
