@@ -6,8 +6,6 @@ thread inside a job so the live simulation keeps a core of its own on a 2-core m
 
 from __future__ import annotations
 
-import contextlib
-import os
 import threading
 import time
 import traceback
@@ -15,6 +13,8 @@ from collections.abc import Callable
 from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any
+
+from sim.rollout import lower_thread_priority
 
 STATES = ("running", "done", "cancelled", "failed")
 BATCH_NICE = 10
@@ -169,9 +169,7 @@ class JobManager:
         from policy.policy import load
 
         torch.set_num_threads(1)  # leave the other core to the live simulation
-        if hasattr(os, "setpriority"):  # and yield to it (Linux: per-thread nice values)
-            with contextlib.suppress(OSError):
-                os.setpriority(os.PRIO_PROCESS, threading.get_native_id(), BATCH_NICE)
+        lower_thread_priority(BATCH_NICE)  # and yield to it
         t0 = time.perf_counter()
         every = max(1, status.total // HISTORY_POINTS)
 

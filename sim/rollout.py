@@ -79,6 +79,17 @@ Scene = tuple[SimConfig, ObjectSpec, tuple[Obstacle, ...]]
 """What one compiled model holds: the configuration, the object and the obstacles."""
 
 
+def lower_thread_priority(by: int) -> None:
+    """Raise the calling thread's nice value by ``by`` (Linux gives each thread its own): a
+    real-time thread of the same process (the app's live simulation) then wins the CPU whenever it
+    wants it, and this one takes the rest. A no-op where that is not possible."""
+    if by <= 0 or not hasattr(os, "setpriority"):
+        return
+    tid = threading.get_native_id()
+    with contextlib.suppress(OSError):
+        os.setpriority(os.PRIO_PROCESS, tid, min(19, os.getpriority(os.PRIO_PROCESS, tid) + by))
+
+
 @dataclass
 class _Scene:
     """One compiled scene: the task model (and its Env, which makes reset states on the caller's
@@ -95,11 +106,7 @@ class _Worker(threading.local):
     def __init__(self, registry: list[dict[str, float]], nice: int) -> None:
         # Keyed by id, holding the model too: a model alive here can never share an id with another.
         self.datas: dict[int, tuple[mujoco.MjModel, mujoco.MjData, mujoco.MjData]] = {}
-        if nice > 0 and hasattr(os, "setpriority"):
-            # Linux gives each thread its own nice value: a real-time thread beside us (the app's
-            # live simulation) then wins the CPU whenever it wants it, and we take the rest.
-            with contextlib.suppress(OSError):
-                os.setpriority(os.PRIO_PROCESS, threading.get_native_id(), nice)
+        lower_thread_priority(nice)
         self.busy = {"rollout_s": 0.0, "judge_s": 0.0, "cage_s": 0.0}  # this thread's seconds per phase
         registry.append(self.busy)  # list.append is atomic: the runner sums them after the run
 
