@@ -129,16 +129,10 @@ def _expert_cfg(a: argparse.Namespace, stop_when_caged: bool) -> ExpertConfig:
         raise DataUsageError(str(e)) from None
 
 
-def _positive(n: int, flag: str) -> None:
-    if n < 1:
-        raise DataUsageError(f"{flag} must be at least 1, got {n}")
-
-
 def _cmd_generate(a: argparse.Namespace) -> None:
     reg = region(a.region)
     obj = ObjectSpec.parse(a.object)
     ecfg = _expert_cfg(a, False)
-    _positive(a.n, "--n")
     bar, cb = _expert_bar(a.n, f"expert demos in '{reg.name}'", "demo")
     with bar:
         s = generate_demos(a.output, a.n, reg, a.seed, obj, expert_cfg=ecfg, n_threads=a.threads, on_target=cb)
@@ -155,7 +149,6 @@ def _cmd_generate(a: argparse.Namespace) -> None:
 def _cmd_coverage(a: argparse.Namespace) -> None:
     obj = ObjectSpec.parse(a.object)
     ecfg = _expert_cfg(a, True)
-    _positive(a.n, "--n")
     bar, cb = _expert_bar(a.n, "expert coverage", "target")
     with bar:
         s = expert_coverage(a.output, a.n, a.seed, obj, expert_cfg=ecfg, n_threads=a.threads, on_target=cb,

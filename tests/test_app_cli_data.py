@@ -68,8 +68,8 @@ def test_validate_export_merge_delete(h5, tmp_path, capsys):
         (["dataset", "merge", "{h5}", "-o", "{h5}"], "must be new"),
         (["dataset", "nope"], "invalid choice"),
         (["demos", "generate", "--region", "green", "-o", "x.h5"], "invalid choice"),
-        (["demos", "generate", "--n", "0", "-o", "{tmp}/x.h5"], "--n must be at least 1"),
-        (["coverage", "--population", "1", "-o", "{tmp}/c"], "population >= 2"),
+        (["demos", "generate", "--n", "0", "-o", "{tmp}/x.h5"], "--n: must be in 1.."),
+        (["coverage", "--population", "1", "-o", "{tmp}/c"], "--population: must be in 2.."),
     ],
 )
 def test_bad_input_is_one_line_exit_2(h5, tmp_path, argv, words):

@@ -17,7 +17,7 @@ def test_interpolation_convention_noise_at_zero_data_at_one():
 
 def test_loss_is_zero_for_the_true_straight_velocity():
     """With a known U1, the oracle velocity (U1 − U_τ)/(1 − τ) = U1 − U0 gives zero loss."""
-    u1 = torch.randn(16, 80, 3)
+    u1 = torch.randn(16, 80, 3, generator=torch.Generator().manual_seed(1))  # not the global RNG: tests before may have seeded it with 0
     gen = torch.Generator().manual_seed(0)
 
     def oracle(u, tau):
