@@ -26,7 +26,7 @@ from sim.env import PHYSICS_STATE, Env
 from sim.metrics import GraspResult, enclosure, is_enclosed
 
 FRAME_HZ = 30.0
-"""Scene updates per second (DESIGN.md: about 30 Hz); physics runs at its own timestep between them."""
+"""Scene updates per second (about 30 Hz is smooth in a browser); physics runs at its own timestep between them."""
 MAX_STEPS_PER_FRAME = 200
 """Catch-up cap: after a stall the sim drops time instead of freezing the UI to catch up."""
 MAX_RECORD_S = 60.0

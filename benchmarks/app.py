@@ -4,8 +4,8 @@
 
 A driver moves the arm continuously (sinusoidal tendon forces at 20 Hz, as a person at the
 sliders would), so every frame has something to draw; the sim loop's frame rate, the pose
-updates pushed to the browser, and the real-time factor are measured over each phase. Goal
-(issue 5): >= 1.0x real time and >= 25 Hz in both phases. Headless Chromium (software WebGL)
+updates pushed to the browser, and the real-time factor are measured over each phase. Goal:
+>= 1.0x real time and >= 25 Hz in both phases. Headless Chromium (software WebGL)
 is connected and rendering throughout, so its CPU use is part of the measurement.
 """
 

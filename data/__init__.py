@@ -1,1 +1,1 @@
-"""Demonstrations: curve operators I and I^-1, the HDF5 dataset, the expert demonstrator (issue 3)."""
+"""Demonstrations: curve operators I and I^-1, the HDF5 dataset, the expert demonstrator and coverage."""

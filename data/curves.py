@@ -3,7 +3,8 @@
 - ``sample`` is I^-1: evaluate U*(t) at N uniform steps over [0, T] (N = 80 in the paper).
 - ``fit`` is I: a least-squares cubic B-spline (scipy ``make_lsq_spline``) through N samples, or
   through a raw recording at any rate with jittered or uneven time stamps. Fixed knots keep it
-  ~1000× cheaper than automatic-smoothing splines (research/perf.md §4).
+  ~1000× cheaper than automatic-smoothing splines (about 1 ms against 1 s per recording with scipy's
+  ``make_smoothing_spline`` and its GCV smoothing, measured on 1000-sample recordings).
 """
 
 from __future__ import annotations

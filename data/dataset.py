@@ -1,4 +1,4 @@
-"""The HDF5 demonstration dataset (robomimic-compatible; schema in DESIGN.md).
+"""The HDF5 demonstration dataset (robomimic-compatible; the schema is below and in docs/data.md).
 
 Every change writes a complete new file beside the old one and atomically renames it into place
 (after an fsync), under an exclusive lock. A process killed at any moment therefore leaves either the

@@ -1,4 +1,4 @@
-"""Rectified-flow policy: DiT network, flow loss and sampler, baselines, training (issue 4).
+"""Rectified-flow policy: DiT network, flow loss and sampler, baselines, training, evaluation, studies.
 
-Dimension letters: B batch, To observation steps, Ta action steps, Da action dimension.
+Shape comments use B batch, N action steps (80), C action channels (2 forces + duration).
 """
