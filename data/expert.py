@@ -3,9 +3,10 @@
 The paper's demonstrations came from a person teleoperating the tendons. Here an optimiser plays
 that person: for one target and object it searches an 8-parameter family of smooth ramp schedules
 (pack, sweep, wrap, settle) with the cross-entropy method over batched MuJoCo rollouts, and returns
-a deterministic continuous U*(t) on [0, T] that grasps. The family and the search follow
-research/coverage.md §3–4 (successful wraps at F_max = 15 N are mostly "hook" wraps: the near
-tendon swings the distal spiral past the object, then the far tendon curls it back around).
+a deterministic continuous U*(t) on [0, T] that grasps. The family and the search come from
+the project's prototype coverage study, summarised in docs/data.md (successful wraps at F_max = 15 N
+are mostly "hook" wraps: the near tendon swings the distal spiral past the object, then the far
+tendon curls it back around).
 
 "Near" is the tendon on the target's side (left for x < 0), so one parameter vector means the
 mirror-image motion for a mirrored target.
@@ -81,7 +82,7 @@ def encode(params: Sequence[float], f_max_n: float) -> np.ndarray:
 
 
 def hand_seeds(f_max_n: float) -> np.ndarray:
-    """Hand-made starting schedules (research/coverage.md §3 plus the scripted grasp), shape (6, 8)."""
+    """Hand-made starting schedules (the prototype study's hook wraps plus the scripted grasp), shape (6, 8)."""
     f = f_max_n
     phys = [
         (0.3, 1.0, 0.0, 0.0, 1.0, f / 2, 0.0, 1.2),  # uncurl, then curl
@@ -104,7 +105,7 @@ def score(r: GraspResult) -> float:
 
 @dataclass(frozen=True)
 class ExpertConfig:
-    """CEM settings (research/coverage.md §4; 4 × 32 rollouts per target, between its screening and final budgets).
+    """CEM settings (4 × 32 rollouts per target: between the prototype study's screening and final budgets; docs/data.md).
 
     Attributes:
         iterations: CEM iterations per target.
