@@ -5,7 +5,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: serve test lint bench soak studies venv clean
+.PHONY: serve test lint bench soak studies policy venv clean
 
 $(STAMP): pyproject.toml constraints.txt
 	test -x $(BIN)/python || $(PY) -m venv $(VENV)
@@ -49,6 +49,11 @@ studies: $(STAMP)
 	for s in size shape timescale friction obstacles distribution; do \
 	  $(BIN)/spiroflow study $$s --policy $(POLICY) -o $(STUDIES_OUT)/$$s || exit 2; done
 	$(BIN)/spiroflow report $(STUDIES_OUT) -o $(STUDIES_OUT)/report
+
+# The shipped default policy (policy/assets/default.pt + default.json) from the shipped grown dataset:
+# train, evaluate (1000 R_val, 200 band, best of 32 over 200 R_val), copy. About 40 min on 2 cores.
+policy: $(STAMP)
+	$(BIN)/python -m policy.ship
 
 clean:
 	rm -rf $(VENV) .pytest_cache .ruff_cache

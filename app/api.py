@@ -25,8 +25,9 @@ from pydantic import BaseModel, Field
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
 from app.jobs import JobError
-from app.state import MAX_DEMO_SAMPLES, MAX_NOISE_SCALE, MAX_UPLOAD_BYTES, AppState, RequestError
+from app.state import MAX_DEMO_SAMPLES, MAX_EXTEND, MAX_NOISE_SCALE, MAX_UPLOAD_BYTES, AppState, RequestError
 from data.demo import RECORD_RATE_HZ
+from sim.limits import MAX_VERIFY
 
 STATIC = Path(__file__).resolve().parent.parent / "static"
 VIEWER_HTML = Path(viser.__file__).parent / "client" / "build" / "index.html"
@@ -54,6 +55,8 @@ class SampleRequest(BaseModel):
 
 class GraspRequest(SampleRequest):
     n: int = Field(1, ge=1, le=1000, description="sequences to draw and execute")
+    verify: int = Field(1, ge=1, le=MAX_VERIFY, description="each executed sequence is the best of this many samples "
+                                                            "checked in simulation (1 = the paper's single open-loop sample)")
     cage: bool = Field(False, description="also run the caging pull test on the enclosed ones (slower)")
 
 
@@ -66,6 +69,17 @@ class DemoRequest(BaseModel):
     forces: list[Annotated[list[Finite], Field(min_length=2, max_length=2)]] = Field(
         ..., min_length=4, max_length=MAX_DEMO_SAMPLES, description="(left, right) tendon tensions in N, one row per sample")
     rate_hz: float = Field(RECORD_RATE_HZ, ge=1.0, le=1000.0, allow_inf_nan=False, description="sample rate of `forces`")
+
+
+class ExtendRequest(BaseModel):
+    n: int = Field(10, ge=1, le=MAX_EXTEND, description="expert demos to add where the policy in use fails")
+    seed: int = Field(0, ge=0, le=2**31 - 1)
+    candidates: int | None = Field(None, ge=10, le=10_000,
+                                   description="uniform targets the policy is tried at first (default max(200, 10·n))")
+
+
+class SelectRequest(BaseModel):
+    id: str = Field(..., max_length=64, description="a policy id from GET /api/policies")
 
 
 class TrainRequest(BaseModel):
@@ -196,6 +210,28 @@ def create_app(state: AppState, viser_port: int, token: str | None = None) -> Fa
         name, count, result = state.record_demo(req.target, req.forces, req.rate_hz)
         return {"name": name, "num_demos": count, **result.to_dict()}
 
+    @app.post("/api/demos/extend", dependencies=[api], status_code=202)
+    def extend_demos(req: ExtendRequest) -> dict[str, Any]:
+        """Background job: the expert adds ``n`` demos where the policy in use fails (poll /api/jobs/{id})."""
+        return state.start_extend(req.n, req.seed, req.candidates).to_dict()
+
+    @app.get("/api/jobs", dependencies=[api])
+    def all_jobs() -> dict[str, Any]:
+        return {"jobs": [j.to_dict() for j in state.jobs.list()]}
+
+    @app.get("/api/jobs/{job_id}", dependencies=[api])
+    def any_job(job_id: str) -> dict[str, Any]:
+        j = state.jobs.get(job_id)
+        if j is None:
+            raise RequestError(f"no job {job_id[:40]!r}", 404)
+        return j.to_dict()
+
+    @app.post("/api/jobs/{job_id}/cancel", dependencies=[api])
+    def cancel_any(job_id: str) -> dict[str, Any]:
+        if state.jobs.get(job_id) is None:
+            raise RequestError(f"no job {job_id[:40]!r}", 404)
+        return state.jobs.cancel(job_id).to_dict()
+
     @app.delete("/api/demos/{name}", dependencies=[api])
     def delete(name: str) -> dict[str, Any]:
         return {"deleted": name, "num_demos": state.delete_demo(name)}
@@ -235,12 +271,21 @@ def create_app(state: AppState, viser_port: int, token: str | None = None) -> Fa
         return {"target": list(o), "n": req.n, "steps": req.steps, "seed": req.seed, "noise_scale": req.noise_scale,
                 "forces": s.forces.tolist(), "durations": s.durations.tolist()}
 
+    @app.get("/api/policies", dependencies=[api])
+    def policies() -> dict[str, Any]:
+        return state.policy_list()
+
+    @app.post("/api/policies/select", dependencies=[api])
+    def select_policy(req: SelectRequest) -> dict[str, Any]:
+        return state.select_policy(req.id)
+
     @app.post("/api/grasp", dependencies=[api])
     def grasp(req: GraspRequest) -> dict[str, Any]:
-        o, s = state.sample(req.target, req.n, req.steps, req.seed, req.noise_scale)
-        results = state.execute(o, s, check_cage=req.cage)
-        return {"target": list(o), "n": req.n, "successes": sum(r.enclosed for r in results),
-                "results": [r.to_dict() for r in results], "durations": s.durations.tolist(),
+        o, v = state.verified(req.target, req.n, req.verify, req.steps, req.seed, req.noise_scale, req.cage)
+        results = v.results
+        return {"target": list(o), "n": req.n, "verify": req.verify, "successes": sum(r.enclosed for r in results),
+                "candidates_grasped": v.grasped.tolist(), "chosen": v.chosen.tolist(),
+                "results": [r.to_dict() for r in results], "durations": v.samples.durations.tolist(),
                 **results[0].to_dict()}
 
     return app

@@ -143,7 +143,7 @@ def _policy_errors(command: str) -> tuple[type[Exception], ...]:
         return cli_serve.errors() + cli_policy.errors()
     if command in {"study", "export", "report"}:
         return cli_policy.errors() + cli_study.errors()
-    return cli_policy.errors() if command in {"train", "eval", "sample", "reproduce"} else ()
+    return cli_policy.errors() if command in {"train", "eval", "sample", "reproduce", "demos"} else ()
 
 
 def main(argv: Sequence[str] | None = None) -> int:

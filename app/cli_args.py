@@ -8,8 +8,10 @@ option's name and the allowed range before any work starts.
 from __future__ import annotations
 
 import argparse
+import importlib.util
 import math
 from collections.abc import Callable
+from pathlib import Path
 
 SEED_MAX = 2**31 - 1
 """Seeds are 31-bit so every generator (NumPy, torch, MuJoCo's reset) accepts them."""
@@ -62,3 +64,23 @@ def finite(text: str) -> float:
 
 seed_int = int_in(0, SEED_MAX)
 """An argparse ``type`` for every ``--seed``."""
+
+
+DEFAULT_POLICY_NAME = "default"
+"""``--policy default`` names the policy shipped with the package."""
+
+
+def default_policy_path() -> Path:
+    """Where the shipped policy lives, found without importing the policy package (and torch)."""
+    spec = importlib.util.find_spec("policy")
+    assert spec is not None and spec.origin is not None
+    return Path(spec.origin).parent / "assets" / "default.pt"
+
+
+def policy_arg(text: str) -> Path:
+    """An argparse ``type`` for ``--policy``: ``default`` (the shipped policy) or an existing checkpoint file."""
+    path = default_policy_path() if text == DEFAULT_POLICY_NAME else Path(text)
+    if not path.is_file():
+        what = "the shipped default policy is missing" if text == DEFAULT_POLICY_NAME else "no such checkpoint file"
+        raise argparse.ArgumentTypeError(f"{what}: {path}")
+    return path

@@ -9,7 +9,7 @@ from typing import Any
 
 from tqdm import tqdm
 
-from app.cli_args import float_in, int_in, seed_int
+from app.cli_args import float_in, int_in, policy_arg, seed_int
 from data import dataset
 from data.expert import ExpertConfig, ExpertResult
 from data.generate import DEMO_ROBUST_M, GenerateError, expert_coverage, generate_demos
@@ -146,6 +146,43 @@ def _cmd_generate(a: argparse.Namespace) -> None:
     ])
 
 
+def _cmd_extend(a: argparse.Namespace) -> None:
+    from policy.extend import Failures, extend
+    from policy.policy import load
+
+    source = Path(a.data) if a.data else dataset.DEFAULT_DATASET
+    if Path(a.output).resolve() == source.resolve():
+        raise DataUsageError("the extended dataset must be a new file (-o), not the source dataset")
+    dataset.validate(source)  # a damaged source fails here, in one line, before the policy runs
+    pol = load(a.policy)
+    reg = region(a.region)
+    obj = ObjectSpec.parse(a.object)
+    ecfg = _expert_cfg(a, False)
+    n_cand = a.candidates or None
+    probe = tqdm(desc="policy over candidate targets", unit="trial", dynamic_ncols=True, disable=a.json)
+    found: dict[str, Any] = {}
+
+    def on_candidates(f: Failures) -> None:
+        probe.close()
+        found.update(n=len(f.candidates), failed=int((~f.grasped).sum()))
+        if not a.json:
+            print(f"the policy failed at {found['failed']} of {found['n']} uniform targets in '{reg.name}'")
+
+    bar, cb = _expert_bar(a.n, "expert demos where it failed", "demo")
+    with bar:
+        s = extend(pol, source, a.output, a.n, reg, a.seed, obj, n_cand, ecfg, a.threads, a.steps,
+                   on_target=cb, on_candidates=on_candidates, progress=probe.update)
+    payload = {"path": str(s.path), "source": str(s.source), "added": s.names, "num_added": len(s.names),
+               "attempts": s.attempts, "failed_targets": s.failed_targets, "rollouts": s.rollouts,
+               "wall_s": round(s.wall_s, 1), "resumed_with": s.resumed, "candidates": found}
+    _emit(payload, a.json, [
+        f"wrote {s.path}: {s.source.name} + {len(s.names)} expert demos where the policy failed"
+        + (f" (resumed with {s.resumed} already made)" if s.resumed else ""),
+        f"  {s.attempts} targets tried, {len(s.failed_targets)} the expert could not grasp, {s.rollouts} rollouts, "
+        f"{s.wall_s:.0f} s",
+    ])
+
+
 def _cmd_coverage(a: argparse.Namespace) -> None:
     obj = ObjectSpec.parse(a.object)
     ecfg = _expert_cfg(a, True)
@@ -217,6 +254,25 @@ def register(sub: argparse._SubParsersAction, parser_class: type[argparse.Argume
                      help="score schedules over the target and four neighbours this far away, so demos grasp "
                           f"with the object a little off (default {DEMO_ROBUST_M * 1000:g} mm; 0 = target only)")
     gen.set_defaults(func=_cmd_generate)
+
+    ext = gsub.add_parser("extend", help="add K expert demos where a policy fails, to a copy of a dataset",
+                          description="Try the policy once at uniform candidate targets, let the expert solve K of "
+                                      "the failed ones (spread over the failures, farthest from the dataset's own "
+                                      "targets first) and write the dataset plus those demos to OUT.h5. The source "
+                                      "is never written; an interrupted run resumes when started again the same way.")
+    ext.add_argument("--policy", required=True, type=policy_arg, metavar="CKPT",
+                     help="a checkpoint, or default (the shipped policy)")
+    ext.add_argument("--data", help="source dataset .h5 (default: the shipped 30-demo dataset)")
+    ext.add_argument("--n", type=int_in(1, 100_000), required=True, help="demos to add (K)")
+    ext.add_argument("--region", default="all", choices=sorted(REGIONS), help="where candidates are drawn (default all = R_val)")
+    ext.add_argument("--candidates", type=int_in(0, 1_000_000), default=0,
+                     help="uniform targets the policy is tried at (default max(200, 10·K))")
+    ext.add_argument("--steps", type=int_in(1, 1000), default=30, help="Euler steps of the flow policy (default 30)")
+    ext.add_argument("-o", "--output", required=True, metavar="OUT.h5")
+    expert_args(ext, ExpertConfig.iterations, ExpertConfig.population, 0)
+    ext.add_argument("--robust-mm", type=float_in(0.0, 50.0), default=DEMO_ROBUST_M * 1000,
+                     help=f"as for generate (default {DEMO_ROBUST_M * 1000:g} mm; 0 = target only, 5× cheaper)")
+    ext.set_defaults(func=_cmd_extend)
 
     c = sub.add_parser("coverage", help="share of uniform R_val targets the expert grasps (the policy's upper bound)")
     c.add_argument("--n", type=int_in(1, 100_000), default=200, help="uniform targets (default 200)")

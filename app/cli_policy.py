@@ -10,11 +10,12 @@ from typing import Any
 import numpy as np
 from tqdm import tqdm
 
-from app.cli_args import finite, float_in, int_in, seed_int
+from app.cli_args import finite, float_in, int_in, policy_arg, seed_int
 from data import dataset
 from data.curves import N_SAMPLES
 from data.region import REGIONS, region
 from sim import ObjectSpec
+from sim.limits import MAX_VERIFY
 
 # torch and the policy package load only when a policy command runs, so every other subcommand
 # (and --help) starts fast. MODELS mirrors policy.train.MODELS (a test checks they agree).
@@ -71,23 +72,32 @@ def run_train(data: str | Path | None, cfg: Any, out: str | Path, resume: str | 
 
 def run_sample(ckpt: str | Path, target: tuple[float, float], n: int = 100, steps: int = 30, seed: int = 0,
                out: str | Path | None = None, execute_them: bool = True, noise_scale: float = 1.0,
-               cage: bool = False) -> dict[str, Any]:
+               cage: bool = False, verify_n: int = 1) -> dict[str, Any]:
     """Sample n sequences at one target; optionally execute them all (``cage``: with the caging
-    test) and plot the distribution."""
-    from policy.evaluate import execute, force_band_plot
+    test) and plot the distribution. With ``verify_n`` = N > 1 each of the n is the best of N
+    candidates checked in simulation (n·N rollouts; they are executed anyway)."""
+    from policy.evaluate import force_band_plot
     from policy.policy import load
+    from policy.verify import execute, verify
 
     pol = load(ckpt)
     target = pol.sim_config.workspace.validate(target)
     targets = np.repeat(np.array([target]), n, axis=0)
-    s = pol.sample(targets, steps=steps, seed=seed, noise_scale=noise_scale)
+    checked = None
+    if verify_n > 1:
+        checked = verify(pol, targets, verify_n, steps=steps, seed=seed, noise_scale=noise_scale, check_cage=cage)
+        s = checked.samples
+    else:
+        s = pol.sample(targets, steps=steps, seed=seed, noise_scale=noise_scale)
     payload: dict[str, Any] = {
-        "target": list(target), "n": n, "steps": s.steps, "seed": seed, "noise_scale": noise_scale,
+        "target": list(target), "n": n, "steps": s.steps, "seed": seed, "noise_scale": noise_scale, "verify": verify_n,
         "forces": np.round(s.forces, 4).tolist(), "durations": np.round(s.durations, 4).tolist(),
     }
     grasped = None
-    if execute_them:
-        results = execute(pol, targets, s, check_cage=cage)
+    if checked is not None:
+        payload["candidates_grasped"] = int(checked.grasped.sum())
+    if execute_them or checked is not None:
+        results = checked.results if checked is not None else execute(pol, targets, s, check_cage=cage)
         grasped = np.array([r.enclosed for r in results])
         payload["grasped"] = int(grasped.sum())
         payload["caged"] = int(sum(r.caged for r in results)) if cage else None
@@ -122,13 +132,16 @@ def _cmd_eval(a: argparse.Namespace) -> None:
     pol = load(a.policy)
     bar = tqdm(total=a.n, desc="rollouts", unit="trial", dynamic_ncols=True, disable=a.json)
     with bar:
+        bar.total = a.n * a.verify
         s = evaluate(pol, a.n, a.seed, a.steps, region(a.region), ObjectSpec.parse(a.object), a.time_scale,
-                     out_dir=a.output, progress=bar.update, noise_scale=a.noise_scale, check_cage=a.cage)
+                     out_dir=a.output, progress=bar.update, noise_scale=a.noise_scale, check_cage=a.cage,
+                     verify_n=a.verify)
     lo, hi = s["ci95"]
     tr = s["training_region"]
     caged = "caged not tested (--cage)" if s["caged"] is None else f"caged {100 * s['caged']['success_rate']:.1f} %"
+    how = f", best of {a.verify} checked in simulation" if a.verify > 1 else " (one open-loop sample per target)"
     lines = [
-        f"{s['policy']} policy, {s['steps']} Euler steps: {100 * s['success_rate']:.1f} % grasped "
+        f"{s['policy']} policy, {s['steps']} Euler steps{how}: {100 * s['success_rate']:.1f} % grasped "
         f"(95 % CI {100 * lo:.1f}–{100 * hi:.1f} %) over {s['n']} uniform targets in '{s['region']}'",
         f"  {caged}; inside the training region "
         + (f"{100 * tr['success_rate']:.1f} % of {tr['n']}" if tr["n"] else "no targets"),
@@ -141,12 +154,14 @@ def _cmd_eval(a: argparse.Namespace) -> None:
 
 def _cmd_sample(a: argparse.Namespace) -> None:
     res = run_sample(a.policy, (a.target[0], a.target[1]), a.n, a.steps, a.seed, a.output, not a.no_execute,
-                     a.noise_scale, a.cage)
+                     a.noise_scale, a.cage, a.verify)
     lines = [f"{res['n']} sequences at ({res['target'][0]:.3f}, {res['target'][1]:.3f}) m, {res['steps']} steps; "
              f"durations {min(res['durations']):.2f}–{max(res['durations']):.2f} s"]
     if "grasped" in res:
         caged = "caging not tested (--cage)" if res["caged"] is None else f"{res['caged']} caged"
-        lines.append(f"  {res['grasped']}/{res['n']} grasp (enclosed), {caged}")
+        best = (f" (each the best of {res['verify']}; {res['candidates_grasped']} of {res['n'] * res['verify']} "
+                "candidates grasped)" if res["verify"] > 1 else "")
+        lines.append(f"  {res['grasped']}/{res['n']} grasp (enclosed){best}, {caged}")
     if "png" in res:
         lines.append(f"  wrote {res['png']}")
     _emit(res, a.json, lines)
@@ -173,6 +188,11 @@ def register(sub: argparse._SubParsersAction) -> None:
     def jflag(sp: argparse.ArgumentParser) -> None:
         sp.add_argument("--json", action="store_true", help="print one JSON object as the last line of stdout")
 
+    def verify_flag(sp: argparse.ArgumentParser, what: str) -> None:
+        sp.add_argument("--verify", type=int_in(1, MAX_VERIFY), default=1, metavar="N",
+                        help=f"{what} the best of N samples checked in simulation (1..{MAX_VERIFY}; default 1 = "
+                             "the paper's single open-loop sample)")
+
     def noise_flag(sp: argparse.ArgumentParser) -> None:
         sp.add_argument("--noise-scale", type=float_in(0.0, 2.0), default=1.0, metavar="S",
                         help="std of the flow's starting noise (default 1; 0 = one deterministic sequence per target)")
@@ -195,7 +215,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     t.set_defaults(func=_cmd_train)
 
     e = sub.add_parser("eval", help="success rate over uniform targets, one open-loop execution each")
-    e.add_argument("--policy", required=True, metavar="CKPT")
+    e.add_argument("--policy", required=True, type=policy_arg, metavar="CKPT", help="a checkpoint, or default (the shipped policy)")
     e.add_argument("--n", type=int_in(1, 100_000), default=1000)
     e.add_argument("--seed", type=seed_int, default=0)
     e.add_argument("--steps", type=int_in(1, 1000), default=30, help="Euler steps (default 30)")
@@ -204,6 +224,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     e.add_argument("--time-scale", type=float_in(0.05, 20.0), default=1.0,
                    help="play each sequence over s·T (0.05–20; default 1)")
     noise_flag(e)
+    verify_flag(e, "execute at each target")
     e.add_argument("--cage", action="store_true",
                    help="also run the caging pull test on every enclosed grasp (reports 'caged'; several times "
                         "the physics of the grasp itself)")
@@ -212,7 +233,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     e.set_defaults(func=_cmd_eval)
 
     s = sub.add_parser("sample", help="sample force sequences at one target, plot them and count grasps")
-    s.add_argument("--policy", required=True, metavar="CKPT")
+    s.add_argument("--policy", required=True, type=policy_arg, metavar="CKPT", help="a checkpoint, or default (the shipped policy)")
     s.add_argument("--target", nargs=2, type=finite, required=True, metavar=("X", "Z"))
     s.add_argument("--n", type=int_in(1, 10_000), default=100)
     s.add_argument("--steps", type=int_in(1, 1000), default=30)
@@ -220,6 +241,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     s.add_argument("--no-execute", action="store_true", help="only sample, do not simulate")
     s.add_argument("--cage", action="store_true", help="also run the caging pull test on the enclosed ones")
     noise_flag(s)
+    verify_flag(s, "each returned sequence is")
     s.add_argument("-o", "--output", metavar="FILE.png", help="force-distribution plot")
     jflag(s)
     s.set_defaults(func=_cmd_sample)

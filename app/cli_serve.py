@@ -9,22 +9,36 @@ import threading
 from pathlib import Path
 from typing import Any
 
-from app.cli_args import int_in
+from app.cli_args import DEFAULT_POLICY_NAME, default_policy_path, int_in, policy_arg
 from data.dataset import DatasetError
+
+NO_POLICY = "none"
+
+
+def _serve_policy(text: str) -> str:
+    """``default``, ``none`` or an existing checkpoint file (checked while parsing)."""
+    return text if text in (DEFAULT_POLICY_NAME, NO_POLICY) else str(policy_arg(text))
 
 
 def _cmd_serve(a: argparse.Namespace) -> None:
     from app.server import DEFAULT_WORKDIR, start
 
+    shipped = default_policy_path()
     running = start(port=a.port, host=a.host, token=a.token, dataset=a.dataset,
-                    workdir=a.workdir or DEFAULT_WORKDIR, policy=a.policy)
+                    workdir=a.workdir or DEFAULT_WORKDIR,
+                    policy=None if a.policy in (DEFAULT_POLICY_NAME, NO_POLICY) else Path(a.policy),
+                    shipped_policy=shipped if a.policy != NO_POLICY and shipped.is_file() else None)
     url = running.url + (f"?token={a.token}" if a.token else "")
     st = running.state
     print(f"spiroflow is running: {url}", flush=True)
     print(f"  viewer   {running.url}viewer", flush=True)
     print(f"  API docs {running.url}docs", flush=True)
+    info = st.policy_info
     print(f"  dataset  {st.dataset_path} ({st.num_demos()} demos); policy: "
-          f"{'loaded' if st.policy is not None else 'none until one is trained'}", flush=True)
+          + (f"{info['label']} — {info['summary']}" if info else "none until one is trained"), flush=True)
+    if a.policy == DEFAULT_POLICY_NAME and not shipped.is_file():
+        print(f"note: the shipped default policy is missing ({shipped}; `make policy` makes it)", file=sys.stderr,
+              flush=True)
     print(f"PORT={running.port}", flush=True)  # for scripts and tests that start it on port 0
     stop = threading.Event()
     for sig in (signal.SIGINT, signal.SIGTERM):
@@ -46,7 +60,9 @@ def register(sub: Any) -> None:
                    help="dataset to work on (created on the first save); default: a working copy of the shipped "
                         "30-demo dataset in the work folder")
     s.add_argument("--workdir", type=Path, default=None, help="working files (default runs/app)")
-    s.add_argument("--policy", type=Path, default=None, help="a checkpoint (best.pt) to load at start")
+    s.add_argument("--policy", default=DEFAULT_POLICY_NAME, type=_serve_policy, metavar="CKPT|default|none",
+                   help="policy in use at start: a checkpoint (best.pt), default (the shipped policy; the default) "
+                        "or none; the shipped one stays in the page's list either way unless none")
     s.set_defaults(func=_cmd_serve)
 
 

@@ -9,10 +9,11 @@ from typing import Any
 
 from tqdm import tqdm
 
-from app.cli_args import finite, float_in, int_in, seed_int
+from app.cli_args import finite, float_in, int_in, policy_arg, seed_int
 from app.cli_policy import PolicyUsageError
 from data.region import REGIONS
 from sim import ObjectSpec
+from sim.limits import MAX_VERIFY
 
 STUDY_NAMES = ("size", "shape", "timescale", "friction", "obstacles", "distribution")
 """Mirrors policy.studies.STUDIES (a test checks they agree) so --help does not load torch."""
@@ -73,8 +74,9 @@ def _cmd_export(a: argparse.Namespace) -> None:
 
     pol = load(a.policy)
     s = export_plan(pol, (a.target[0], a.target[1]), a.output, a.steps, a.seed, a.time_scale,
-                    ObjectSpec.parse(a.object), a.rate)
-    lines = [f"target ({s['target'][0]:.3f}, {s['target'][1]:.3f}) m: T = {s['duration_s']:.2f} s × {a.time_scale:g}, "
+                    ObjectSpec.parse(a.object), a.rate, a.verify)
+    checked = (f"best of {a.verify} checked in simulation ({s['verify_grasped']} grasp), " if a.verify > 1 else "")
+    lines = [checked + f"target ({s['target'][0]:.3f}, {s['target'][1]:.3f}) m: T = {s['duration_s']:.2f} s × {a.time_scale:g}, "
              f"simulated {'grasp' if s['grasp']['enclosed'] else 'no grasp'}; peak Δl "
              f"{1000 * s['peak_dl_m'][0]:.1f} / {1000 * s['peak_dl_m'][1]:.1f} mm (left / right)",
              f"wrote {a.output}/forces.csv, displacement.csv, export.json, export.png"]
@@ -108,7 +110,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                                    "uniform targets under each condition of the study; writes study.json, study.png "
                                    "and study.md.")
     s.add_argument("name", choices=STUDY_NAMES)
-    s.add_argument("--policy", required=True, metavar="CKPT")
+    s.add_argument("--policy", required=True, type=policy_arg, metavar="CKPT", help="a checkpoint, or default (the shipped policy)")
     s.add_argument("--n", type=int_in(1, 100_000), default=200, help="uniform targets per condition (default 200)")
     s.add_argument("--seed", type=seed_int, default=0, help="seeds the targets and the sampling (default 0)")
     s.add_argument("--steps", type=int_in(1, 1000), default=30, help="Euler steps of the flow policy (default 30)")
@@ -133,13 +135,15 @@ def register(sub: argparse._SubParsersAction) -> None:
                        description="Sample one force sequence at the target, execute it in MuJoCo and write the "
                                    "force function and the tendon displacement profiles Δl(t) (CSV + JSON + PNG) "
                                    "for position-controlled motors; --onnx also exports the velocity network.")
-    e.add_argument("--policy", required=True, metavar="CKPT")
+    e.add_argument("--policy", required=True, type=policy_arg, metavar="CKPT", help="a checkpoint, or default (the shipped policy)")
     e.add_argument("--target", nargs=2, type=finite, required=True, metavar=("X", "Z"), help="object position in m")
     e.add_argument("--steps", type=int_in(1, 1000), default=30, help="Euler steps (default 30)")
     e.add_argument("--seed", type=seed_int, default=0)
     e.add_argument("--time-scale", type=float_in(0.05, 5.0), default=1.0, help="play over s·T (0.05–5; default 1)")
     e.add_argument("--rate", type=float_in(0.0, 100_000.0, lo_open=True), help="resample the CSVs to this command rate in Hz (default: physics, 500)")
     e.add_argument("--object", default="cylinder:0.03", metavar="SHAPE:SIZE")
+    e.add_argument("--verify", type=int_in(1, MAX_VERIFY), default=1, metavar="N",
+                   help=f"export the best of N samples checked in simulation (1..{MAX_VERIFY}; default 1 = the sample as drawn)")
     e.add_argument("--onnx", action="store_true", help="also write velocity.onnx + sampler.json, with a parity check")
     e.add_argument("-o", "--output", required=True, metavar="DIR")
     jflag(e)

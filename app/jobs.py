@@ -1,4 +1,4 @@
-"""Background jobs of the app (policy training), one at a time, with progress and cancel.
+"""Background jobs of the app (training a policy, growing the dataset), one at a time, with progress and cancel.
 
 A job runs in its own thread and never on the UI or physics thread. Torch is limited to one
 thread inside a job so the live simulation keeps a core of its own on a 2-core machine.
@@ -16,7 +16,9 @@ from typing import Any
 
 from sim.rollout import lower_thread_priority
 
-STATES = ("running", "done", "cancelled", "failed")
+STATES = ("running", "cancelling", "done", "cancelled", "failed")
+ACTIVE = ("running", "cancelling")
+"""A job in these states still holds the one job slot (a cancel takes effect at its next step)."""
 BATCH_NICE = 10
 """Nice value added to the app's background threads (a training job, batch rollouts; Linux): the
 live simulation thread then keeps real time while they use the rest of the CPU."""
@@ -37,10 +39,10 @@ class JobStatus:
     """What a client sees of a job.
 
     Attributes:
-        id: Job id (``train-<n>``).
-        kind: 'train'.
+        id: Job id (``train-<n>`` or ``extend-<n>``).
+        kind: 'train' or 'extend'.
         state: One of STATES.
-        step / total: Progress in optimiser steps.
+        step / total: Progress in optimiser steps (train) or demos added (extend).
         loss: Latest smoothed training loss; val: latest validation score (lower is better).
         history: (step, loss) points for the live loss plot, at most ``HISTORY_POINTS``.
         elapsed_s / eta_s: Wall time so far and the estimated time left [s].
@@ -104,8 +106,16 @@ class JobManager:
         self._n = 0
 
     def running(self) -> JobStatus | None:
+        """The job that holds the slot (running or cancelling), if any."""
         with self._lock:
-            return next((j for j in self._jobs.values() if j.state == "running"), None)
+            return next((j for j in self._jobs.values() if j.state in ACTIVE), None)
+
+    def _check_free(self) -> None:
+        """Under ``_lock``: JobError if a job holds the slot."""
+        busy = next((j for j in self._jobs.values() if j.state in ACTIVE), None)
+        if busy is not None:
+            what = "a training job" if busy.kind == "train" else "a dataset job"
+            raise JobError(f"{what} is already running ({busy.id}); cancel it or wait for it to finish")
 
     def get(self, job_id: str) -> JobStatus | None:
         with self._lock:
@@ -121,8 +131,7 @@ class JobManager:
         from policy.train import TrainConfig, Trainer, TrainError  # torch loads lazily
 
         with self._lock:
-            if any(j.state == "running" for j in self._jobs.values()):
-                raise JobError("a training job is already running; cancel it or wait for it to finish")
+            self._check_free()
             try:
                 cfg = TrainConfig(model=model, iters=int(iters), seed=int(seed), lr=lr or APP_LR, patch=APP_PATCH,
                                   val_every=max(1, min(250, int(iters) // 4 or 1)))
@@ -149,12 +158,94 @@ class JobManager:
         return status
 
     def cancel(self, job_id: str) -> JobStatus:
+        """Ask a job to stop; it reads ``cancelling`` until it has, then ``cancelled``."""
         with self._lock:
             job = self._jobs.get(job_id)
             if job is None:
                 raise KeyError(job_id)
             self._cancel[job_id].set()
+            with job.lock:
+                if job.state == "running":
+                    job.state = "cancelling"
+        if self.on_update is not None:
+            self.on_update(job)
         return job
+
+    def start_extend(self, data_path: Path, policy: Any, n: int, seed: int = 0,
+                     candidates: int | None = None) -> JobStatus:
+        """Add ``n`` expert demos where ``policy`` fails (``policy.extend``), computed on a snapshot of
+        the dataset; when the job ends (done or cancelled) the demos made so far are handed to ``on_done``."""
+        with self._lock:
+            self._check_free()
+            self._n += 1
+            job_id = f"extend-{self._n}"
+            out = self.workdir / job_id
+            out.mkdir(parents=True, exist_ok=True)
+            snap = out / "dataset.h5"
+            snap.write_bytes(Path(data_path).read_bytes())
+            status = JobStatus(job_id, "extend", total=int(n), settings={"n": int(n), "seed": int(seed),
+                                                                         "candidates": candidates,
+                                                                         "dataset": str(data_path)})
+            cancel = threading.Event()
+            self._jobs[job_id], self._cancel[job_id] = status, cancel
+            th = threading.Thread(target=self._run_extend, args=(status, policy, snap, out, cancel), name=job_id,
+                                  daemon=True)
+            self._threads[job_id] = th
+        th.start()
+        return status
+
+    def _run_extend(self, status: JobStatus, policy: Any, snap: Path, out: Path, cancel: threading.Event) -> None:
+        from data import dataset
+        from data.expert import ExpertConfig
+        from policy.extend import extend
+
+        lower_thread_priority(BATCH_NICE)  # the rollout threads it starts inherit this
+        t0 = time.perf_counter()
+        n_source = len(dataset.read(snap))
+
+        class Cancelled(Exception):
+            pass
+
+        def on_rollout(_: int) -> None:
+            if cancel.is_set():
+                raise Cancelled
+
+        def on_target(res: Any) -> None:
+            with status.lock:
+                status.step = min(status.total, status.step + int(res.success))
+                status.elapsed_s = time.perf_counter() - t0
+                rate = status.step / status.elapsed_s if status.step else 0.0
+                status.eta_s = (status.total - status.step) / rate if rate > 0 else None
+            if self.on_update is not None:
+                self.on_update(status)
+            if cancel.is_set():
+                raise Cancelled
+
+        final, error, added = "done", None, []
+        grown = out / "grown.h5"
+        try:
+            seed = int(status.settings["seed"])
+            # Target-only scoring (robust_m = 0): 5x fewer rollouts than the shipped demos' robust
+            # search, so a page job adds a demo in ~10-15 s instead of about a minute.
+            ecfg = ExpertConfig(seed=seed, stop_when_caged=False, restarts=0, robust_m=0.0)
+            extend(policy, snap, grown, status.total, seed=seed, n_candidates=status.settings["candidates"],
+                   expert_cfg=ecfg, on_target=on_target, progress=on_rollout)
+            added = list(dataset.read(grown).demos[n_source:])
+        except Cancelled:
+            final = "cancelled"
+            partial = grown.with_name(grown.name + ".partial")
+            added = list(dataset.read(partial).demos[n_source:]) if partial.exists() else []
+        except Exception as e:  # reported, never lost in the thread
+            final, error = "failed", f"{type(e).__name__}: {e}"
+            traceback.print_exc()
+        with status.lock:
+            status.elapsed_s, status.eta_s, status.error = time.perf_counter() - t0, 0.0, error
+        if self.on_done is not None:
+            self.on_done(status, added, final)
+        with status.lock:
+            status.state = final
+        if self.on_update is not None:
+            self.on_update(status)
 
     def wait(self, job_id: str, timeout: float | None = None) -> JobStatus:
         with self._lock:

@@ -21,7 +21,7 @@ import numpy as np
 
 from data.demo import RECORD_RATE_HZ, Demo, now_iso
 from sim.config import ObjectSpec, SimConfig
-from sim.controls import ForceFn, validate_forces
+from sim.controls import ForceFn, force_controls, validate_forces
 from sim.env import PHYSICS_STATE, Env
 from sim.metrics import GraspResult, enclosure, is_enclosed
 
@@ -78,9 +78,9 @@ class _Recording:
 
 @dataclass
 class _Play:
-    force_fn: ForceFn
-    duration_s: float
+    ctrl: np.ndarray  # (n_run + n_hold, 2) [N]: the same per-step controls as Env.execute and BatchRunner
     on_done: Callable[[GraspResult], None] | None
+    k: int = 0
 
 
 @dataclass
@@ -109,7 +109,6 @@ class LiveSim:
         self._rec: _Recording | None = None
         self._play: _Play | None = None
         self._replay: _Replay | None = None
-        self._play_t0 = 0.0
         self._version = 0
         self._listeners: list[Callable[[Frame], None]] = []
         self._thread: threading.Thread | None = None
@@ -201,10 +200,10 @@ class LiveSim:
         if self._mode == "play":
             assert self._play is not None
             p = self._play
-            t = env.data.time - self._play_t0
-            f = np.asarray(p.force_fn(np.array([min(t, p.duration_s)])), dtype=float).reshape(2)
-            env.step(np.clip(f, 0.0, cfg.f_max_n))
-            if t + cfg.timestep_s >= p.duration_s + cfg.hold_s:
+            env.data.ctrl[:2] = p.ctrl[p.k]
+            mujoco.mj_step(env.model, env.data)
+            p.k += 1
+            if p.k == len(p.ctrl):
                 # No caging pulls here: this is the physics thread, and a verdict that stalls it for
                 # the 8 pulls (~0.7 s) drops the live arm below real time; the tab reports `enclosed`.
                 result = env.judge(check_cage=False)
@@ -301,14 +300,20 @@ class LiveSim:
         )
         return demo, result
 
-    def play(self, force_fn: ForceFn, duration_s: float, on_done: Callable[[GraspResult], None] | None = None) -> None:
-        """Execute U*(t) open loop from rest at the current target, hold, then call ``on_done(result)``."""
+    def play(self, force_fn: ForceFn, duration_s: float, on_done: Callable[[GraspResult], None] | None = None,
+             time_scale: float = 1.0) -> None:
+        """Execute U*(t) open loop from rest at the current target, hold, then call ``on_done(result)``.
+
+        The run steps the same precomputed per-step controls as ``Env.execute`` and the batched
+        rollouts (``sim.controls.force_controls``) from the same reset, so the live verdict is
+        the one a verification in simulation found for this sequence.
+        """
         if not (math.isfinite(duration_s) and duration_s > 0):
             raise ValueError(f"duration must be a positive number of seconds, got {duration_s!r}")
+        ctrl = force_controls(force_fn, float(duration_s), time_scale, self.cfg)
         with self.lock:
             self.reset()
-            self._play = _Play(force_fn, float(duration_s), on_done)
-            self._play_t0 = float(self.env.data.time)
+            self._play = _Play(ctrl, on_done)
             self._mode = "play"
 
     def replay(self, demo: Demo, on_done: Callable[[], None] | None = None) -> None:

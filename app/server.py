@@ -65,7 +65,8 @@ class Running:
 
 
 def start(port: int = DEFAULT_PORT, host: str = "127.0.0.1", token: str | None = None,
-          dataset: Path | None = None, workdir: Path = DEFAULT_WORKDIR, policy: Path | None = None) -> Running:
+          dataset: Path | None = None, workdir: Path = DEFAULT_WORKDIR, policy: Path | None = None,
+          shipped_policy: Path | None = None) -> Running:
     """Start the app in background threads and return once it accepts connections.
 
     Args:
@@ -75,13 +76,16 @@ def start(port: int = DEFAULT_PORT, host: str = "127.0.0.1", token: str | None =
         dataset: The dataset to work on (created on the first save if missing); None = a working
             copy of the shipped default in ``workdir``.
         workdir: Working files (dataset copy, uploads, training runs).
-        policy: A checkpoint to load at start (optional).
+        policy: A checkpoint to load at start and put in use (optional).
+        shipped_policy: The package's default policy, listed as "default" (in use unless ``policy`` is given).
     """
     if not is_loopback(host) and not token:
         raise ServeError(f"--host {host} exposes the app beyond this machine; it needs --token as well")
     if token is not None and len(token) < 8:
         raise ServeError("--token must be at least 8 characters")
     state = AppState(dataset, workdir)
+    if shipped_policy is not None:
+        state.load_shipped_policy(shipped_policy)
     if policy is not None:
         state.load_policy(policy)
     # viser listens on loopback only and is reached through the proxy; its banner (printed even with

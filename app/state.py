@@ -18,12 +18,14 @@ import numpy as np
 
 from app.jobs import BATCH_NICE, JobManager, JobStatus
 from app.live import LiveSim
+from app.policies import SHIPPED_ID, PolicyEntry, PolicyRegistry, measured_record
 from data import dataset
 from data.dataset import DEFAULT_DATASET, DatasetError
 from data.demo import RECORD_RATE_HZ, Demo
 from sim.config import ObjectSpec, SimConfig
 from sim.controls import validate_forces
 from sim.errors import SimError
+from sim.limits import MAX_VERIFY
 from sim.metrics import GraspResult
 from sim.rollout import BatchRunner
 
@@ -33,6 +35,8 @@ MAX_SAMPLES = 1000
 MAX_STEPS = 1000
 MAX_DEMO_SAMPLES = 3000
 """Longest demonstration POST /api/demos takes: 60 s at the teleop rate of 50 Hz."""
+MAX_EXTEND = 200
+"""Most expert demos one page job adds (about 15 s each on 2 cores)."""
 MAX_NOISE_SCALE = 2.0
 """Largest std of the flow's starting noise a request may ask for (Policy.sample allows the same)."""
 
@@ -117,8 +121,7 @@ class AppState:
         self.cfg = cfg or SimConfig()
         self.sim = LiveSim(self.cfg)
         self.controls = Controls()
-        self.policy: Any = None
-        self.policy_info: dict[str, Any] = {}
+        self.policies = PolicyRegistry()
         self._pending: tuple[Demo, GraspResult] | None = None  # the stopped recording, under _lock
         self._lock = threading.RLock()
         self._uploads = 0
@@ -136,9 +139,25 @@ class AppState:
     def _job_update(self, status: JobStatus) -> None:
         self._emit("on_job", status)
 
-    def _job_done(self, status: JobStatus, policy: Any, final: str) -> None:
+    def _job_done(self, status: JobStatus, result: Any, final: str) -> None:
+        """A finished training run joins the list (put in use only when none is: it never replaces
+        one); the demos of a dataset job, finished or cancelled, are appended to the working dataset."""
+        if status.kind == "extend":
+            if result:
+                with self._lock:
+                    dataset.append(self.dataset_path, list(result), cfg=self.cfg)
+                    self._summary = None
+                self._emit("on_dataset")
+            return
+        policy = result
         if policy is not None and final == "done":
-            self.set_policy(policy, {"job": status.id, "checkpoint": status.checkpoint, **status.settings})
+            val = policy.meta.get("best_val")
+            entry = PolicyEntry(status.id, f"{status.id}: {status.settings.get('model', policy.kind)}, "
+                                f"{status.settings.get('iters', '?')} iterations", "trained", policy,
+                                status.checkpoint, float(val) if val is not None and math.isfinite(val) else None,
+                                settings={"job": status.id, **status.settings})
+            self.policies.add(entry, use=self.policies.current is None)
+            self._emit("on_policy")
 
     # -- validation ----------------------------------------------------------------------------
     def target(self, value: Any) -> tuple[float, float]:
@@ -301,19 +320,61 @@ class AppState:
         return name, count, result
 
     # -- policy --------------------------------------------------------------------------------
+    @property
+    def policy(self) -> Any:
+        """The policy in use (``policy.policy.Policy``), or None."""
+        e = self.policies.current
+        return None if e is None else e.policy
+
+    @property
+    def policy_info(self) -> dict[str, Any]:
+        """The entry of the policy in use as a dict ({} when none is)."""
+        e = self.policies.current
+        return {} if e is None else e.to_dict()
+
     def set_policy(self, policy: Any, info: dict[str, Any]) -> None:
-        self.policy = policy
-        self.policy_info = {"kind": policy.kind, "params": policy.num_params(), **info}
+        """List ``policy`` (as ``info['id']``, default "loaded") and put it in use."""
+        entry_id = str(info.get("id") or info.get("job") or "loaded")
+        self.policies.add(PolicyEntry(entry_id, str(info.get("label", entry_id)), str(info.get("source", "loaded")),
+                                      policy, info.get("checkpoint"), info.get("val"), info.get("measured"),
+                                      settings={k: v for k, v in info.items()
+                                                if k not in ("id", "label", "source", "checkpoint", "val", "measured")}),
+                          use=True)
         self._emit("on_policy")
 
-    def load_policy(self, path: Path) -> None:
+    def load_policy(self, path: Path, entry_id: str = "loaded", label: str | None = None,
+                    source: str = "loaded", use: bool = True) -> PolicyEntry:
+        """Load a checkpoint into the list (and into use, by default)."""
         from policy.policy import load
 
-        self.set_policy(load(path), {"checkpoint": str(path)})
+        path = Path(path)
+        pol = load(path)
+        val = pol.meta.get("best_val")
+        entry = PolicyEntry(entry_id, label or f"{path.name} ({pol.kind})", source, pol, str(path),
+                            float(val) if val is not None and math.isfinite(val) else None, measured_record(path),
+                            settings={"model": pol.meta.get("train_config", {}).get("model", pol.kind)})
+        self.policies.add(entry, use=use)
+        self._emit("on_policy")
+        return entry
+
+    def load_shipped_policy(self, path: Path) -> PolicyEntry:
+        """The package's default policy, listed as "default" and put in use."""
+        return self.load_policy(path, SHIPPED_ID, "shipped default", "shipped")
+
+    def select_policy(self, entry_id: Any) -> dict[str, Any]:
+        """Put a listed policy in use; returns its entry."""
+        if not isinstance(entry_id, str) or self.policies.use(entry_id) is None:
+            known = ", ".join(e.id for e in self.policies.entries()) or "none yet"
+            raise RequestError(f"no policy {str(entry_id)[:40]!r} in the list (known: {known})", 404)
+        self._emit("on_policy")
+        return self.policy_info
+
+    def policy_list(self) -> dict[str, Any]:
+        return {"in_use": self.policies.in_use, "policies": [e.to_dict() for e in self.policies.entries()]}
 
     def _need_policy(self) -> Any:
         if self.policy is None:
-            raise RequestError("no trained policy yet: train one (Policy tab or POST /api/train) first", 409)
+            raise RequestError("no policy in use: train one (Train tab or POST /api/train) or pick one from the list", 409)
         return self.policy
 
     def sample(self, target: Any, n: Any = 100, steps: Any = 30, seed: Any = 0,
@@ -334,11 +395,46 @@ class AppState:
                 check_cage: bool = True) -> list[GraspResult]:
         """Run sampled sequences in batch (not in the live view) and judge each (success = enclosed;
         ``check_cage`` adds the caging pull test to enclosed ones)."""
-        from policy.evaluate import execute
+        from policy.verify import execute
 
         targets = np.tile(np.asarray(target), (len(samples.durations), 1))
         runner = BatchRunner(self.policy.sim_config, nice=BATCH_NICE)  # the live simulation keeps real time
         return execute(self.policy, targets, samples, obj=obj or self.sim.obj, runner=runner, check_cage=check_cage)
+
+    def verified(self, target: Any, n: Any = 1, verify: Any = 1, steps: Any = 30, seed: Any = 0,
+                 noise_scale: Any = 1.0, cage: bool = False) -> tuple[tuple[float, float], Any]:
+        """``n`` sequences at ``target``, each the best of ``verify`` candidates run in batch (not in the
+        live view); returns (target, ``policy.verify.Verified``). ``verify`` = 1 runs the samples unchecked."""
+        from policy.verify import verify as run_verify
+
+        o = self.target(target)
+        n = check_int(n, "n", 1, MAX_SAMPLES)
+        k = check_int(verify, "verify", 1, MAX_VERIFY)
+        if n * k > MAX_SAMPLES * 10:
+            raise RequestError(f"n × verify is at most {MAX_SAMPLES * 10} rollouts, got {n * k}", 422)
+        steps = check_int(steps, "steps", 1, MAX_STEPS)
+        seed = check_int(seed, "seed", 0, 2**31 - 1)
+        noise_scale = check_float(noise_scale, "noise_scale", 0.0, MAX_NOISE_SCALE)
+        pol = self._need_policy()
+        runner = BatchRunner(pol.sim_config, nice=BATCH_NICE)  # the live simulation keeps real time
+        return o, run_verify(pol, np.tile(np.asarray(o), (n, 1)), k, steps=steps, seed=seed, noise_scale=noise_scale,
+                             obj=self.sim.obj, runner=runner, check_cage=bool(cage))
+
+    def start_extend(self, n: Any = 10, seed: Any = 0, candidates: Any = None) -> JobStatus:
+        """Background job: add ``n`` expert demos where the policy in use fails (see ``policy.extend``)."""
+        from app.jobs import JobError
+
+        n = check_int(n, "n", 1, MAX_EXTEND)
+        seed = check_int(seed, "seed", 0, 2**31 - 1)
+        cand = None if candidates is None else check_int(candidates, "candidates", 10, 10_000)
+        pol = self._need_policy()
+        if pol.sim_config != self.cfg:
+            raise RequestError("the policy in use was trained under another simulator configuration than the "
+                               "dataset; pick or train another one", 409)
+        try:
+            return self.jobs.start_extend(self.dataset_path, pol, n, seed, cand)
+        except JobError as e:
+            raise RequestError(str(e), 409) from None
 
     def set_forces(self, forces: Any) -> np.ndarray:
         """Teleop: the live arm's tendon tensions (2,) [N], 0..F_max (as the sliders set them)."""

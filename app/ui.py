@@ -16,10 +16,12 @@ import numpy as np
 import viser
 from viser import uplot
 
+from app.jobs import ACTIVE
 from app.live import Frame
 from app.scene import SceneView, table_point
-from app.state import MAX_NOISE_SCALE, AppState, RequestError
+from app.state import MAX_EXTEND, MAX_NOISE_SCALE, AppState, RequestError
 from sim.config import SHAPES
+from sim.limits import MAX_VERIFY, PAGE_VERIFY
 
 STATUS_HZ = 5.0
 MODELS = ("light", "paper", "mlp", "cnn", "transformer", "nearest")
@@ -54,6 +56,18 @@ def band_data(forces: np.ndarray) -> tuple[np.ndarray, ...]:
     return tuple(np.asarray(c, dtype=np.float64) for c in cols)
 
 
+def _policy_label(e: dict[str, Any]) -> str:
+    """The dropdown's text for a policy entry: its name and the number that says how good it is."""
+    m = e.get("measured") or {}
+    if "r_val_verify" in m:
+        score = f"{100 * m['r_val_verify']['success_rate']:.0f} % of R_val verified"
+    elif e.get("val") is not None:
+        score = f"val {e['val']:.4f}"
+    else:
+        score = "not measured"
+    return f"{e['label']} ({score})"
+
+
 class AppUI:
     """Builds the panel on a viser server and keeps it in sync with the app state."""
 
@@ -66,6 +80,9 @@ class AppUI:
         self._last_status = 0.0
         self._sampling = threading.Lock()
         self._names: dict[int, str] = {}
+        self._policy_ids: dict[str, str] = {}  # dropdown label -> policy id
+        self._syncing_pick = False  # True while the panel itself sets the dropdown
+        self._last_job_ui = 0.0  # when the training widgets were last updated (perf_counter s)
         self._build()
         server.on_client_connect(self._connect)
         server.on_client_disconnect(self._disconnect)
@@ -111,6 +128,14 @@ class AppUI:
             self.delete_btn = gui.add_button("Delete", icon=viser.Icon.TRASH, color="red")
             self.download_btn = gui.add_button("Download dataset", icon=viser.Icon.DOWNLOAD)
             self.upload_btn = gui.add_upload_button("Upload dataset", icon=viser.Icon.UPLOAD, mime_type=".h5")
+            with gui.add_folder("Grow the data where the policy fails"):
+                self.extend_n = gui.add_number("Expert demos to add", initial_value=10, min=1, max=MAX_EXTEND, step=1)
+                self.extend_btn = gui.add_button("Add demos where it fails", icon=viser.Icon.PLUS,
+                                                 hint="try the policy in use over the workspace; the expert "
+                                                      "demonstrator solves K of the targets it missed (~15 s each)")
+                self.extend_cancel_btn = gui.add_button("Cancel adding", disabled=True)
+                self.extend_progress = gui.add_progress_bar(0.0, animated=False)
+                self.extend_md = gui.add_markdown("")
         with tabs.add_tab("Train", viser.Icon.BRAIN):
             self.model = gui.add_dropdown("Model", MODELS, initial_value="light")
             self.iters = gui.add_number("Iterations", initial_value=300, min=1, max=100000, step=1)
@@ -124,7 +149,13 @@ class AppUI:
                 aspect=1.6, visible=False,
             )
         with tabs.add_tab("Grasp", viser.Icon.HAND_GRAB):
+            self.policy_pick = gui.add_dropdown("Policy in use", ("-",), hint="the shipped default and every policy "
+                                                "trained here; a new run is listed, never put in use by itself")
             self.policy_md = gui.add_markdown("")
+            self.verify_on = gui.add_checkbox("Verify in simulation", initial_value=True,
+                                              hint="sample N sequences, run them all in batch and execute the best "
+                                                   "live; off = the paper's single open-loop sample")
+            self.verify_n = gui.add_number("Candidates N", initial_value=PAGE_VERIFY, min=1, max=MAX_VERIFY, step=1)
             self.steps = gui.add_number("Euler steps", initial_value=30, min=1, max=1000, step=1)
             self.noise = gui.add_number("Noise scale", initial_value=1.0, min=0.0, max=MAX_NOISE_SCALE, step=0.05,
                                         hint="std of the starting noise: 1 = the trained prior, "
@@ -155,11 +186,13 @@ class AppUI:
                         (self.place_btn, self._place), (self.replay_btn, self._replay),
                         (self.delete_btn, self._delete), (self.download_btn, self._download),
                         (self.train_btn, self._train), (self.cancel_btn, self._cancel_train),
-                        (self.grasp_btn, self._grasp), (self.sample_btn, self._sample)):
+                        (self.grasp_btn, self._grasp), (self.sample_btn, self._sample),
+                        (self.extend_btn, self._extend), (self.extend_cancel_btn, self._cancel_train)):
             btn.on_click(self._guarded(fn))
         self.shape.on_update(self._guarded(self._object))
         self.size_mm.on_update(self._guarded(self._object))
         self.upload_btn.on_upload(self._guarded(self._upload))
+        self.policy_pick.on_update(self._guarded(self._pick_policy))
 
     # -- clients and the controls ---------------------------------------------------------------------
     def _connect(self, client: viser.ClientHandle) -> None:
@@ -360,12 +393,30 @@ class AppUI:
         self._refresh_policy()
 
     def _refresh_policy(self) -> None:
+        listed = self.state.policy_list()
+        labels = {e["id"]: _policy_label(e) for e in listed["policies"]}
+        self._policy_ids = {v: k for k, v in labels.items()}
+        in_use = listed["in_use"]
+        self._syncing_pick = True
+        try:
+            self.policy_pick.options = tuple(labels.values()) or ("-",)
+            self.policy_pick.value = labels[in_use] if in_use in labels else self.policy_pick.options[0]
+        finally:
+            self._syncing_pick = False
         info = self.state.policy_info
-        if self.state.policy is None:
-            self.policy_md.content = "**No trained policy yet.** Choose a model and press Train."
+        if not info:
+            self.policy_md.content = "**No policy in use yet.** Choose a model in the Train tab and press Train."
         else:
-            self.policy_md.content = (f"**Policy:** {info.get('model', info['kind'])} ({info['params']:,} parameters)"
-                                      f" from {info.get('job') or info.get('checkpoint')}")
+            self.policy_md.content = (f"**In use:** {info['label']}: {info['model']} ({info['params']:,} parameters). "
+                                      f"{info['summary'][:1].upper()}{info['summary'][1:]}.")
+
+    def _pick_policy(self, event: Any) -> None:
+        if self._syncing_pick or self.policy_pick.value not in self._policy_ids:
+            return
+        entry_id = self._policy_ids[self.policy_pick.value]
+        if entry_id != self.state.policies.in_use:
+            info = self.state.select_policy(entry_id)
+            self._notify(event, "Policy in use", f"{info['label']}", color="green", seconds=3.0)
 
     def _train(self, event: Any) -> None:
         from app.jobs import JobError
@@ -384,10 +435,32 @@ class AppUI:
         if job is not None:
             self.state.jobs.cancel(job.id)
 
+    def _extend(self, event: Any) -> None:
+        job = self.state.start_extend(int(self.extend_n.value))
+        self.extend_btn.disabled = True
+        self.extend_cancel_btn.disabled = False
+        self.extend_md.content = f"{job.id}: trying the policy over the workspace, then the expert adds {job.total} demos…"
+
+    def _extend_update(self, status: Any, final: bool) -> None:
+        self.extend_progress.value = 100.0 * status.progress
+        eta = f", ETA {status.eta_s:.0f} s" if status.eta_s else ""
+        self.extend_md.content = f"{status.id} **{status.state}**: {status.step} of {status.total} demos added{eta}"
+        if final:
+            self.extend_btn.disabled = False
+            self.extend_cancel_btn.disabled = True
+            if status.state == "failed":
+                self._notify(None, "Adding demos failed", status.error or "", color="red")
+            else:
+                self._notify(None, f"Adding demos {status.state}", f"{status.step} expert demos added to the dataset",
+                             color="green")
+
     def on_job(self, status: Any) -> None:
         now = time.perf_counter()
-        final = status.state != "running"
-        if not final and now - getattr(self, "_last_job_ui", 0.0) < 0.5:
+        final = status.state not in ACTIVE
+        if status.kind == "extend":
+            self._extend_update(status, final)
+            return
+        if not final and now - self._last_job_ui < 0.5:
             return  # the plot and bar update at 2 Hz, not per optimiser step
         self._last_job_ui = now
         self.progress.value = 100.0 * status.progress
@@ -407,19 +480,31 @@ class AppUI:
                 self._notify(None, f"Training {status.state}", f"{status.id}: step {status.step}", color="green")
 
     def _grasp(self, event: Any) -> None:
-        o, s = self.state.sample(self.sim.target, 1, int(self.steps.value), seed=int(time.time()) % 100000,
-                                 noise_scale=float(self.noise.value))
+        n_verify = int(self.verify_n.value) if self.verify_on.value else 1
+        seed = int(time.time()) % 100000
+        head = ""
+        if n_verify > 1:
+            self.sample_md.content = f"checking {n_verify} sampled sequences in simulation…"
+            o, v = self.state.verified(self.sim.target, 1, n_verify, int(self.steps.value), seed,
+                                       float(self.noise.value))
+            s, k = v.samples, int(v.grasped[0])
+            head = (f"{k} of {n_verify} grasp in simulation; executing the best. " if k else
+                    f"none of {n_verify} grasp in simulation; executing the closest one. ")
+        else:
+            o, s = self.state.sample(self.sim.target, 1, int(self.steps.value), seed=seed,
+                                     noise_scale=float(self.noise.value))
         curve, duration = s.curve(0, self.state.cfg.f_max_n), float(s.durations[0])
 
         def done(res: Any) -> None:
             verdict = "grasped" if res.enclosed else "did not grasp"
-            self.sample_md.content = f"Grasp at ({o[0]:.3f}, {o[1]:.3f}) m: **{verdict}** ({res.links_in_contact} links)"
+            self.sample_md.content = (f"{head}Grasp at ({o[0]:.3f}, {o[1]:.3f}) m: **{verdict}** "
+                                      f"({res.links_in_contact} links in contact)")
             self._notify(None, "Grasp " + ("succeeded" if res.enclosed else "failed"), self.sample_md.content,
                          color="green" if res.enclosed else "orange")
             self._set_sliders(self.sim.forces)
 
         self.sim.play(curve, duration, on_done=done)
-        self.sample_md.content = f"executing a {duration:.2f} s sample live…"
+        self.sample_md.content = f"{head}executing a {duration:.2f} s sequence live…"
 
     def _sample(self, event: Any) -> None:
         if not self._sampling.acquire(blocking=False):

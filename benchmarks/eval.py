@@ -25,9 +25,9 @@ from mujoco import rollout as mj_rollout
 
 from data.dataset import DEFAULT_DATASET
 from data.region import WHOLE
-from policy.evaluate import trials_of
 from policy.policy import load
 from policy.train import TrainConfig, Trainer
+from policy.verify import trials_of
 from sim.rollout import CONTROL_SPEC, BatchRunner
 
 

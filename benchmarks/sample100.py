@@ -20,9 +20,9 @@ import numpy as np
 from app.state import AppState
 from benchmarks.eval import bare_rollouts
 from data.dataset import DEFAULT_DATASET
-from policy.evaluate import trials_of
 from policy.policy import load
 from policy.train import TrainConfig, Trainer
+from policy.verify import trials_of
 from sim.rollout import BatchRunner
 
 TARGETS = ((-0.16, 0.265), (0.12, 0.28), (-0.2, 0.15))

@@ -18,35 +18,9 @@ from data.plots import target_map  # noqa: E402
 from data.region import TRAINING_BAND, WHOLE, Region  # noqa: E402
 from data.stats import wilson_interval  # noqa: E402
 from policy.policy import Policy, Samples  # noqa: E402
+from policy.verify import verify  # noqa: E402
 from sim.config import ObjectSpec  # noqa: E402
-from sim.metrics import GraspResult  # noqa: E402
-from sim.rollout import BatchRunner, Trial, make_trial  # noqa: E402
-
-
-def execute(
-    policy: Policy,
-    targets: np.ndarray,
-    samples: Samples,
-    obj: ObjectSpec = ObjectSpec(),
-    time_scale: float = 1.0,
-    runner: BatchRunner | None = None,
-    check_cage: bool = False,
-    progress: Callable[[int], None] | None = None,
-) -> list[GraspResult]:
-    """Run each sampled sequence open loop at its target: Û1* = I(Û1) over s·T, then hold and judge."""
-    runner = runner or BatchRunner(policy.sim_config)
-    return runner.run(trials_of(policy, targets, samples, obj, time_scale), check_cage=check_cage, progress=progress)
-
-
-def trials_of(policy: Policy, targets: np.ndarray, samples: Samples, obj: ObjectSpec = ObjectSpec(),
-              time_scale: float = 1.0) -> list[Trial]:
-    """One Trial per sampled sequence at its target: I(Û1) sampled at every physics step, then the hold."""
-    cfg = policy.sim_config
-    return [
-        make_trial(samples.curve(i, cfg.f_max_n), float(samples.durations[i]), tuple(map(float, targets[i])), cfg, obj,
-                   time_scale)
-        for i in range(len(targets))
-    ]
+from sim.rollout import BatchRunner  # noqa: E402
 
 
 def rate(flags: np.ndarray) -> dict[str, Any]:
@@ -69,8 +43,10 @@ def evaluate(
     progress: Callable[[int], None] | None = None,
     noise_scale: float = 1.0,
     check_cage: bool = False,
+    verify_n: int = 1,
 ) -> dict[str, Any]:
-    """Success over ``n`` i.i.d. uniform targets of ``region`` (default R_val), one sample each.
+    """Success over ``n`` i.i.d. uniform targets of ``region`` (default R_val), one sample each
+    (the paper's protocol) or, with ``verify_n`` = N > 1, the best of N checked in simulation.
 
     Targets and sampling noise come from ``seed``. With ``out_dir``, writes ``eval.json`` (summary
     and per-trial records) and ``eval.png`` (the map with the training region). ``check_cage``
@@ -83,29 +59,32 @@ def evaluate(
     """
     targets = region.sample(n, seed=seed, spread=False)
     t0 = time.perf_counter()
-    samples = policy.sample(targets, steps=steps, seed=seed, noise_scale=noise_scale)
+    reps = np.repeat(targets, verify_n, axis=0)  # (n·N, 2)
+    samples = policy.sample(reps, steps=steps, seed=seed, noise_scale=noise_scale)
     t_sample = time.perf_counter() - t0
     t0 = time.perf_counter()
-    to_run = trials_of(policy, targets, samples, obj, time_scale)
-    t_controls = time.perf_counter() - t0
     runner = BatchRunner(policy.sim_config, n_threads=n_threads)
-    results = runner.run(to_run, check_cage=check_cage, progress=progress)
+    checked = verify(policy, targets, verify_n, obj=obj, time_scale=time_scale, runner=runner,
+                     check_cage=check_cage, progress=progress, samples=samples)
     t_sim = time.perf_counter() - t0
+    samples, results = checked.samples, checked.results
     ok = np.array([r.enclosed for r in results])
     caged = np.array([r.caged for r in results])
     in_train = TRAINING_BAND.contains(targets[:, 0], targets[:, 1])
     trials = [
         {"target": targets[i].tolist(), "duration_s": float(samples.durations[i]), "success": bool(ok[i]),
-         "in_training_region": bool(in_train[i]), **results[i].to_dict()}
+         "in_training_region": bool(in_train[i]), **results[i].to_dict(),
+         **({"verify_grasped": int(checked.grasped[i])} if verify_n > 1 else {})}
         for i in range(n)
     ]
     summary = {
         **rate(ok), "caged": rate(caged) if check_cage else None, "training_region": rate(ok[in_train]),
         "policy": policy.kind, "params": policy.num_params(), "steps": samples.steps, "seed": seed, "noise_scale": noise_scale,
-        "region": region.name, "object": obj.to_dict(), "time_scale": time_scale,
+        "region": region.name, "object": obj.to_dict(), "time_scale": time_scale, "verify": verify_n,
+        "candidates_grasped": rate(np.concatenate([[r.enclosed for r in g] for g in checked.candidates])),
         "sample_s": round(t_sample, 2), "simulate_s": round(t_sim, 2),
-        "timing": {"sample_s": round(t_sample, 3), "controls_s": round(t_controls, 3),
-                   "rollouts_s": round(t_sim - t_controls, 3), "threads": n_threads,
+        "timing": {"sample_s": round(t_sample, 3), "controls_s": round(checked.controls_s, 3),
+                   "rollouts_s": round(t_sim - checked.controls_s, 3), "threads": n_threads,
                    **{f"thread_{k}": round(v, 3) for k, v in runner.busy().items()}},
     }
     if out_dir is not None:
@@ -113,7 +92,8 @@ def evaluate(
         out.mkdir(parents=True, exist_ok=True)
         (out / "eval.json").write_text(json.dumps({**summary, "trials": trials}, indent=1))
         lo, hi = summary["ci95"]
-        title = (f"{policy.kind} policy ({samples.steps} Euler steps): {100 * summary['success_rate']:.1f} % grasped "
+        how = f"{samples.steps} Euler steps" + (f", best of {verify_n} verified" if verify_n > 1 else "")
+        title = (f"{policy.kind} policy ({how}): {100 * summary['success_rate']:.1f} % grasped "
                  f"(95 % CI {100 * lo:.1f}–{100 * hi:.1f} %), n = {n}")
         target_map(targets, ok, out / "eval.png", title, TRAINING_BAND, policy.sim_config.workspace)
     summary["trials"] = trials

@@ -28,6 +28,7 @@ import torch  # noqa: E402
 from policy.data import Normalizer  # noqa: E402
 from policy.flow import euler_grid, euler_sample  # noqa: E402
 from policy.policy import Policy, PolicyError  # noqa: E402
+from policy.verify import verify  # noqa: E402
 from sim.config import ObjectSpec  # noqa: E402
 from sim.controls import force_controls  # noqa: E402
 from sim.displacement import tendon_displacement, write_displacement_csv  # noqa: E402
@@ -57,8 +58,12 @@ def export_plan(
     time_scale: float = 1.0,
     obj: ObjectSpec = ObjectSpec(),
     rate_hz: float | None = None,
+    verify_n: int = 1,
 ) -> dict[str, Any]:
     """Sample one force sequence at ``target``, execute it in simulation and write the motor profiles.
+
+    With ``verify_n`` = N > 1 the exported sequence is the best of N samples checked in simulation
+    (:mod:`policy.verify`); N = 1 exports the single sample unchecked.
 
     Args:
         policy: Any policy kind.
@@ -77,7 +82,12 @@ def export_plan(
     target = cfg.workspace.validate(target)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    s = policy.sample(np.array([target]), steps=steps, seed=seed)
+    verified = None
+    if verify_n > 1:
+        verified = verify(policy, np.array([target]), verify_n, steps=steps, seed=seed, obj=obj, time_scale=time_scale)
+        s = verified.samples
+    else:
+        s = policy.sample(np.array([target]), steps=steps, seed=seed)
     curve, duration = s.curve(0, cfg.f_max_n), float(s.durations[0])
     env = Env(cfg)
     env.reset(target=target, obj=obj)
@@ -95,6 +105,7 @@ def export_plan(
     knots_t = np.linspace(0.0, duration * time_scale, s.forces.shape[1])
     summary = {
         "target": list(target), "object": obj.to_dict(), "policy": policy.kind, "seed": seed, "steps": s.steps,
+        "verify": verify_n, "verify_grasped": None if verified is None else int(verified.grasped[0]),
         "duration_s": duration, "time_scale": time_scale, "executed_s": duration * time_scale,
         "hold_s": cfg.hold_s, "rate_hz": rate_hz or 1.0 / cfg.timestep_s,
         "grasp": verdict.to_dict(), "peak_dl_m": np.abs(dl).max(axis=0).tolist(),

@@ -205,10 +205,17 @@ class BatchRunner:
         worker = _Worker(self._busy, self.nice)
         with ThreadPoolExecutor(self.n_threads, thread_name_prefix="spiroflow-rollout") as pool:
             futures = [pool.submit(job, worker) for job in jobs]
-            if progress is not None:
-                for _ in as_completed(futures):
-                    progress(1)
-            return [f.result() for f in futures]
+            try:
+                if progress is not None:
+                    for _ in as_completed(futures):
+                        progress(1)
+                return [f.result() for f in futures]
+            except BaseException:
+                # progress may raise to stop the batch (a cancelled job): drop the queued trials
+                # instead of letting the pool's exit run them all.
+                for f in futures:
+                    f.cancel()
+                raise
 
     def run_with_states(
         self,

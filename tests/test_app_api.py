@@ -29,7 +29,7 @@ def wait_job(http, job_id, timeout=300):
     t0 = time.time()
     while time.time() - t0 < timeout:
         j = http.get(f"/api/train/{job_id}").json()
-        if j["state"] != "running":
+        if j["state"] not in ("running", "cancelling"):
             return j
         time.sleep(0.3)
     raise AssertionError(f"job {job_id} did not finish in {timeout} s")
@@ -102,7 +102,7 @@ def test_demo_list_and_delete(http, app):
 
 def test_sampling_before_training_and_bad_sample_requests(http):
     r = http.post("/api/sample", json={"target": [0.1, 0.3], "n": 3})
-    assert r.status_code == 409 and "no trained policy" in r.json()["detail"]
+    assert r.status_code == 409 and "no policy in use" in r.json()["detail"]
     assert http.post("/api/grasp", json={"target": [0.1, 0.3]}).status_code == 409
     bad = [
         {"target": [0.0, 0.2]},                   # inside the excluded band

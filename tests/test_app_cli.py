@@ -7,6 +7,7 @@ import sys
 import pytest
 
 from app import cli
+from app.cli_args import default_policy_path
 from sim import DEFAULT_TARGET
 
 
@@ -53,12 +54,12 @@ def test_bad_input_is_one_stderr_line_and_exit_2(argv, words):
         (["train", "--lr", "nan", "-o", "/tmp/x"], "--lr: must be a number in (0, 1]"),
         (["train", "--batch", "0", "-o", "/tmp/x"], "--batch: must be in 1.."),
         (["train", "--max-demos", "-1", "-o", "/tmp/x"], "--max-demos: must be in 0.."),
-        (["eval", "--policy", "p.pt", "--seed", "-1"], "--seed: must be in 0.."),
-        (["eval", "--policy", "p.pt", "--time-scale", "inf"], "--time-scale: must be a number"),
-        (["sample", "--policy", "p.pt", "--target", "nan", "0.3"], "--target: must be a finite number"),
-        (["study", "size", "--policy", "p.pt", "--n", "0", "-o", "/tmp/x"], "--n: must be in 1.."),
-        (["study", "size", "--policy", "p.pt", "--threads", "0", "-o", "/tmp/x"], "--threads: must be in 1.."),
-        (["export", "--policy", "p.pt", "--target", "0.1", "0.3", "--rate", "0", "-o", "/tmp/x"], "--rate: must be"),
+        (["eval", "--policy", "pyproject.toml", "--seed", "-1"], "--seed: must be in 0.."),
+        (["eval", "--policy", "pyproject.toml", "--time-scale", "inf"], "--time-scale: must be a number"),
+        (["sample", "--policy", "pyproject.toml", "--target", "nan", "0.3"], "--target: must be a finite number"),
+        (["study", "size", "--policy", "pyproject.toml", "--n", "0", "-o", "/tmp/x"], "--n: must be in 1.."),
+        (["study", "size", "--policy", "pyproject.toml", "--threads", "0", "-o", "/tmp/x"], "--threads: must be in 1.."),
+        (["export", "--policy", "pyproject.toml", "--target", "0.1", "0.3", "--rate", "0", "-o", "/tmp/x"], "--rate: must be"),
         (["demos", "generate", "--population", "1", "-o", "/tmp/x.h5"], "--population: must be in 2.."),
         (["coverage", "--robust-mm", "1", "-o", "/tmp/x"], "unrecognized arguments"),
         (["serve", "--port", "70000"], "--port: must be in 0..65535"),
@@ -119,7 +120,8 @@ def test_serve_starts_prints_its_url_and_stops_on_sigterm(tmp_path):
         port = int(lines[-1].strip().split("=")[1])
         with urllib.request.urlopen(f"http://127.0.0.1:{port}/api/health", timeout=30) as r:
             health = json.loads(r.read())
-        assert health["demos"] == 30 and health["policy"] is False
+        # The shipped default policy is in use from the start (when the package has one).
+        assert health["demos"] == 30 and health["policy"] is default_policy_path().is_file()
         assert (tmp_path / "demos.h5").exists()  # worked on a copy of the shipped dataset
         proc.send_signal(signal.SIGTERM)
         assert proc.wait(timeout=60) == 0

@@ -69,7 +69,7 @@ def test_simultaneous_training_requests_start_one_job(app, clients):
 
     for seen in _at_once(clients, poll):  # every snapshot is one consistent progress report
         for s in seen:
-            assert s["state"] in ("running", "cancelled", "done") and 0 <= s["step"] <= s["total"]
+            assert s["state"] in ("running", "cancelling", "cancelled", "done") and 0 <= s["step"] <= s["total"]
             assert len(s["history"]) <= s["step"] + 1 and s["progress"] == pytest.approx(s["step"] / s["total"])
     app.state.jobs.cancel(job["id"])
     assert app.state.jobs.wait(job["id"], timeout=120).state == "cancelled"

@@ -121,7 +121,7 @@ def test_app_state_works_on_a_copy_and_validates(tmp_path):
         st.target([0.0, 0.2])
     with pytest.raises(RequestError, match="two numbers"):
         st.target("left")
-    with pytest.raises(RequestError, match="no trained policy"):
+    with pytest.raises(RequestError, match="no policy in use"):
         st.sample([0.1, 0.3])
     with pytest.raises(RequestError, match="n must be"):
         st.sample([0.1, 0.3], n=0)

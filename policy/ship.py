@@ -1,0 +1,78 @@
+"""Make the shipped default policy: train on the app's dataset, measure it, write it into ``policy/assets``.
+
+``make policy`` runs this. It trains the light DiT with the budget below, evaluates the best
+checkpoint the way the README reports it (one open-loop sample over 1000 uniform R_val targets and
+200 training-band targets; the best of 32 verified over 200 R_val targets), and writes
+``policy/assets/default.pt`` with ``default.json`` beside it (the settings, the training time and the
+measured rates, which the app shows next to the policy). Every step is a ``spiroflow`` command
+whose output stays in ``--work``, so an interrupted run goes on where it stopped.
+
+    .venv/bin/python -m policy.ship [--data FILE] [--iters 6000] [--work runs/ship]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+ASSETS = Path(__file__).resolve().parent / "assets"
+SHIPPED = ASSETS / "default.pt"
+TRAIN = {"model": "light", "patch": "4", "lr": "1e-3", "iters": "6000", "seed": "0"}
+"""The shipped recipe (the comparison behind it is in docs/policy.md)."""
+EVALS = {  # name -> (targets, region, extra eval arguments)
+    "r_val": (1000, "all", []),
+    "band": (200, "train", []),
+    "r_val_verify": (200, "all", ["--verify", "32"]),
+}
+
+
+def spiroflow(args: list[str]) -> None:
+    """One CLI call; a failure stops the whole run with its exit code."""
+    print("$ spiroflow " + " ".join(args), flush=True)
+    rc = subprocess.call([sys.executable, "-m", "app.cli", *args])
+    if rc != 0:
+        raise SystemExit(rc)
+
+
+def main(argv: list[str] | None = None) -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--data", default=str(ASSETS.parent.parent / "data" / "assets" / "grown_demos.h5"),
+                    help="training dataset (default: the shipped grown dataset, data/assets/grown_demos.h5)")
+    ap.add_argument("--iters", default=TRAIN["iters"])
+    ap.add_argument("--work", default="runs/ship", help="training run and evaluations (default runs/ship)")
+    ap.add_argument("--out", default=str(SHIPPED), help="where the policy goes (default policy/assets/default.pt)")
+    a = ap.parse_args(argv)
+    work = Path(a.work)
+    run = work / "train"
+    log = run / "log.json"
+    if not log.exists() or json.loads(log.read_text()).get("step", 0) < int(a.iters):
+        resume = ["--resume", str(run / "last.pt")] if (run / "last.pt").exists() else []
+        spiroflow(["train", "--data", a.data, "--model", TRAIN["model"], "--patch", TRAIN["patch"], "--lr", TRAIN["lr"],
+                   "--iters", a.iters, "--seed", TRAIN["seed"], "-o", str(run), "--json", *resume])
+    measured = {}
+    for name, (n, where, extra) in EVALS.items():
+        ev = work / f"eval_{name}"
+        if not (ev / "eval.json").exists():
+            spiroflow(["eval", "--policy", str(run / "best.pt"), "--n", str(n), "--region", where, "--seed", "0",
+                       "-o", str(ev), "--json", *extra])
+        s = json.loads((ev / "eval.json").read_text())
+        measured[name] = {"n": s["n"], "success_rate": s["success_rate"], "ci95": s["ci95"], "region": where,
+                          "verify": s.get("verify", 1), "steps": s["steps"], "seed": s["seed"]}
+    train_log = json.loads(log.read_text())
+    out = Path(a.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    shutil.copyfile(run / "best.pt", out)
+    record = {"recipe": {**TRAIN, "iters": a.iters, "data": Path(a.data).name},
+              "training": {k: train_log.get(k) for k in ("step", "best_val", "best_step", "wall_s", "n_train_demos",
+                                                         "n_valid_demos", "params")},
+              "measured": measured}
+    out.with_suffix(".json").write_text(json.dumps(record, indent=1) + "\n")
+    print(json.dumps(record["measured"]))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,106 @@
+"""The app's policy list, verified grasps and the dataset job, through the REST API of a running server."""
+
+import time
+
+import httpx
+import pytest
+
+from app.server import start
+from data import dataset
+from sim import Env
+from tests import golden as G
+
+BAND_TARGET = [-0.144, 0.317]
+
+
+@pytest.fixture(scope="module")
+def app(tmp_path_factory):
+    work = tmp_path_factory.mktemp("app")
+    shipped = G.nearest_policy(work).save(work / "shipped" / "default.pt")
+    (work / "shipped" / "default.json").write_text(
+        '{"measured": {"r_val_verify": {"n": 200, "success_rate": 0.5, "ci95": [0.43, 0.57], "verify": 32}}}')
+    running = start(port=0, workdir=work / "run", shipped_policy=shipped)
+    yield running
+    running.stop()
+
+
+@pytest.fixture()
+def http(app):
+    with httpx.Client(base_url=app.url, timeout=120) as c:
+        yield c
+
+
+def wait_job(http, job_id, timeout=300):
+    t0 = time.time()
+    while time.time() - t0 < timeout:
+        j = http.get(f"/api/jobs/{job_id}").json()
+        if j["state"] not in ("running", "cancelling"):
+            return j
+        time.sleep(0.3)
+    raise AssertionError(f"job {job_id} did not finish in {timeout} s")
+
+
+def test_the_shipped_policy_is_in_use_with_its_measured_rate(http):
+    listed = http.get("/api/policies").json()
+    assert listed["in_use"] == "default"
+    (e,) = listed["policies"]
+    assert e["source"] == "shipped" and e["measured"]["r_val_verify"]["success_rate"] == 0.5
+    assert "50.0 % of uniform R_val targets, best of 32 verified (n = 200)" in e["summary"]
+    assert http.get("/api/policy").json()["id"] == "default"
+
+
+def test_a_finished_run_is_listed_but_does_not_replace_the_policy_in_use(http):
+    job = http.post("/api/train", json={"model": "nearest", "iters": 1}).json()
+    done = wait_job(http, job["id"])
+    assert done["state"] == "done"
+    listed = http.get("/api/policies").json()
+    assert listed["in_use"] == "default" and {p["id"] for p in listed["policies"]} == {"default", job["id"]}
+    r = http.post("/api/policies/select", json={"id": job["id"]})
+    assert r.status_code == 200 and r.json()["id"] == job["id"]
+    assert http.get("/api/policies").json()["in_use"] == job["id"]
+    r = http.post("/api/policies/select", json={"id": "nope"})
+    assert r.status_code == 404 and "no policy 'nope'" in r.json()["detail"]
+    assert http.post("/api/policies/select", json={"id": "default"}).json()["id"] == "default"
+
+
+def test_verified_grasp_returns_the_best_of_n(http, app):
+    for bad in (0, 101, 2.5):
+        r = http.post("/api/grasp", json={"target": BAND_TARGET, "verify": bad})
+        assert r.status_code == 422 and "verify" in r.json()["detail"]
+    g = http.post("/api/grasp", json={"target": BAND_TARGET, "verify": 3}).json()
+    assert g["verify"] == 3 and g["candidates_grasped"] == [3] and g["chosen"] == [0]  # replay: 3 equal candidates
+    # The reported verdict is what a plain Env gives for the chosen sequence.
+    pol = app.state.policy
+    s = pol.sample([BAND_TARGET])
+    env = Env(pol.sim_config)
+    env.reset(target=tuple(BAND_TARGET))
+    ref = env.execute(s.curve(0, pol.f_max_n), float(s.durations[0]), check_cage=False)
+    assert {k: g[k] for k in ref.to_dict()} == ref.to_dict()
+
+
+def test_dataset_job_adds_expert_demos_where_the_policy_fails(http, app):
+    before = len(dataset.read(app.state.dataset_path))
+    assert http.post("/api/demos/extend", json={"n": 0}).status_code == 422
+    job = http.post("/api/demos/extend", json={"n": 1, "seed": 0, "candidates": 40})
+    assert job.status_code == 202, job.text
+    j = job.json()
+    assert j["kind"] == "extend" and j["total"] == 1
+    busy = http.post("/api/train", json={"model": "nearest", "iters": 1})
+    assert busy.status_code == 409 and "already running" in busy.json()["detail"]
+    done = wait_job(http, j["id"], timeout=600)
+    assert done["state"] == "done" and done["step"] == 1, done
+    after = dataset.validate(app.state.dataset_path)
+    assert len(after) == before + 1
+    new = after.demos[-1]
+    assert new.source == "expert" and new.success
+    assert http.get("/api/demos").json()["num_demos"] == before + 1
+
+
+def test_cancel_reads_cancelling_until_the_job_stops(http):
+    j = http.post("/api/demos/extend", json={"n": 50, "candidates": 2000}).json()
+    time.sleep(1.0)  # cancelled while the policy is still being tried at the candidates
+    r = http.post(f"/api/jobs/{j['id']}/cancel").json()
+    assert r["state"] in ("cancelling", "cancelled")
+    done = wait_job(http, j["id"], timeout=600)
+    assert done["state"] == "cancelled" and done["step"] < 50
+    assert http.post("/api/jobs/extend-99/cancel").status_code == 404
