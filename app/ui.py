@@ -24,6 +24,8 @@ from sim.config import SHAPES
 from sim.limits import MAX_VERIFY, PAGE_VERIFY
 
 STATUS_HZ = 5.0
+SLIDER_STEP_N = 0.05
+"""Resolution of the force sliders [N]."""
 MODELS = ("light", "paper", "mlp", "cnn", "transformer", "nearest")
 SAMPLE_N = 100
 SAMPLE_RGBA = ("rgba(200,40,40,0.22)", "rgba(40,90,200,0.22)")
@@ -102,9 +104,9 @@ class AppUI:
             self.release_btn = gui.add_button("Release controls")
         tabs = gui.add_tab_group()
         with tabs.add_tab("Teleop", viser.Icon.HAND_FINGER):
-            self.f_left = gui.add_slider("Left tendon [N]", min=0.0, max=fmax, step=0.05, initial_value=0.0,
+            self.f_left = gui.add_slider("Left tendon [N]", min=0.0, max=fmax, step=SLIDER_STEP_N, initial_value=0.0,
                                          hint="tension of tL, on the -x side: curls the arm toward -x")
-            self.f_right = gui.add_slider("Right tendon [N]", min=0.0, max=fmax, step=0.05, initial_value=0.0,
+            self.f_right = gui.add_slider("Right tendon [N]", min=0.0, max=fmax, step=SLIDER_STEP_N, initial_value=0.0,
                                           hint="tension of tR, on the +x side: curls the arm toward +x")
             self.reset_btn = gui.add_button("Reset", icon=viser.Icon.REFRESH, hint="arm back to rest, forces to 0")
             self.record_btn = gui.add_button("Record", icon=viser.Icon.PLAYER_RECORD, color="red",
@@ -266,6 +268,14 @@ class AppUI:
     def _set_sliders(self, forces: np.ndarray) -> None:
         self.f_left.value, self.f_right.value = float(forces[0]), float(forces[1])
 
+    def _hold_sequence_end(self) -> None:
+        """After a Grasp or a Replay the arm stays under the sequence's last forces (so the grasp
+        stays visible), rounded to the sliders' step, and the sliders show exactly those forces."""
+        f = np.clip(np.round(self.sim.forces / SLIDER_STEP_N) * SLIDER_STEP_N, 0.0, self.state.cfg.f_max_n)
+        f = np.round(f, 2)  # 0.05-multiples without float noise, as the slider shows them
+        self.sim.set_forces(f)
+        self._set_sliders(f)
+
     def _reset(self, event: Any) -> None:
         self.sim.reset()
         self._set_sliders(np.zeros(2))
@@ -359,7 +369,12 @@ class AppUI:
 
     def _replay(self, event: Any) -> None:
         demo = self.state.demo(self.demo_pick.value)
-        self.sim.replay(demo, on_done=lambda: self._notify(None, "Replay done", demo.name, seconds=2.0))
+        def done() -> None:
+            self._hold_sequence_end()
+            self._notify(None, "Replay done", f"{demo.name}; the sliders show the forces the arm is now under",
+                         seconds=3.0)
+
+        self.sim.replay(demo, on_done=done)
         self.target_x.value, self.target_z.value = round(demo.target[0], 4), round(demo.target[1], 4)
 
     def _delete(self, event: Any) -> None:
@@ -501,7 +516,7 @@ class AppUI:
                                       f"({res.links_in_contact} links in contact)")
             self._notify(None, "Grasp " + ("succeeded" if res.enclosed else "failed"), self.sample_md.content,
                          color="green" if res.enclosed else "orange")
-            self._set_sliders(self.sim.forces)
+            self._hold_sequence_end()
 
         self.sim.play(curve, duration, on_done=done)
         self.sample_md.content = f"{head}executing a {duration:.2f} s sequence live…"

@@ -233,6 +233,37 @@ def test_tiny_training_run_then_sample_100_shows_200_force_series(app, page):
     until(identical, timeout=120, what="identical noise-free samples")
 
 
+def test_pick_a_policy_and_grasp_with_verification(app, page):
+    """A run listed in the Grasp tab's dropdown is put in use from there; Grasp with verification on
+    checks N samples in simulation, says how many grasped and executes the best live, with the
+    verdict the verification found."""
+    in_use = app.state.policies.in_use
+    job = app.state.jobs.start_training(app.state.dataset_path, "nearest", 1)
+    app.state.jobs.wait(job.id, timeout=60)
+    until(lambda: job.id in {e.id for e in app.state.policies.entries()}, what="the run to be listed")
+    assert app.state.policies.in_use == (in_use or job.id)  # listed; in use only if none was
+    page.get_by_role("tab", name="Grasp").click()
+    label = next(lab for lab in app.ui.policy_pick.options if lab.startswith(job.id))
+    app.ui.policy_pick.value = label  # what choosing the option does; the page's dropdown follows
+    until(lambda: app.state.policies.in_use == job.id, what="the picked policy to be in use")
+    page.get_by_text(re.compile(rf"In use: {job.id}")).first.wait_for(timeout=20_000)
+    demo = dataset.read(app.state.dataset_path).demos[0]
+    page.get_by_role("tab", name="Teleop").click()
+    set_number(page, "Target x [m]", round(demo.target[0], 4))
+    set_number(page, "Target z [m]", round(demo.target[1], 4))
+    page.get_by_role("button", name="Place target", exact=True).click()
+    until(lambda: np.allclose(app.state.sim.target, demo.target, atol=1e-3), what="the target to move")
+    page.get_by_role("tab", name="Grasp").click()
+    assert app.ui.verify_on.value is True and app.ui.verify_n.value == 32  # on by default
+    set_number(page, "Candidates N", 4)
+    until(lambda: app.ui.verify_n.value == 4, what="N")
+    page.get_by_role("button", name="Grasp", exact=True).click()
+    page.get_by_text(re.compile(r"4 of 4 grasp in simulation; executing the best")).first.wait_for(timeout=120_000)
+    page.get_by_text(re.compile(r"Grasp at \(.*\) m: grasped")).first.wait_for(timeout=60_000)
+    close_webgl_notice(page)
+    page.screenshot(path=str(SHOTS / "grasp_verified.png"))
+
+
 def test_a_second_browser_cannot_take_the_controls(app, page, pw):
     holder = app.state.controls.holder
     forces = app.state.sim.forces
