@@ -21,6 +21,7 @@ from fastapi import Depends, FastAPI, HTTPException, Request, WebSocket
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import FileResponse, JSONResponse, Response
 from fastapi.staticfiles import StaticFiles
+from fastapi_offline import FastAPIOffline
 from pydantic import BaseModel, Field
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
@@ -111,9 +112,11 @@ def _presented(headers: Any, query: Any, cookies: Any) -> str | None:
 
 def create_app(state: AppState, viser_port: int, token: str | None = None) -> FastAPI:
     """The FastAPI application around one AppState and its viser server on ``viser_port`` (loopback)."""
-    app = FastAPI(title="spiroflow", version="0.1.0",
-                  description="SpiRob teleoperation, demonstrations and rectified-flow grasping policies.",
-                  responses={"4XX": {"model": ErrorReply, "description": "bad input: `detail` says what and why"}})
+    # Swagger UI from the package's own copy (fastapi-offline), not a CDN: lab networks are often
+    # offline. /redoc is dropped: one set of API docs is enough.
+    app = FastAPIOffline(title="spiroflow", version="0.1.0", redoc_url=None, favicon_url="/favicon.ico",
+                         description="SpiRob teleoperation, demonstrations and rectified-flow grasping policies.",
+                         responses={"4XX": {"model": ErrorReply, "description": "bad input: `detail` says what and why"}})
 
     def auth(request: Request) -> None:
         if not _token_ok(_presented(request.headers, request.query_params, request.cookies), token):
@@ -146,6 +149,10 @@ def create_app(state: AppState, viser_port: int, token: str | None = None) -> Fa
     @app.get("/", include_in_schema=False)
     def index(request: Request, _: None = Depends(auth)) -> Response:
         return _remember(FileResponse(STATIC / "index.html"), request)
+
+    @app.get("/favicon.ico", include_in_schema=False)
+    def favicon() -> FileResponse:
+        return FileResponse(STATIC / "favicon.ico", media_type="image/x-icon")
 
     @app.get("/viewer", include_in_schema=False)
     @app.get("/viewer/", include_in_schema=False)

@@ -45,6 +45,7 @@ class JobStatus:
         step / total: Progress in optimiser steps (train) or demos added (extend).
         loss: Latest smoothed training loss; val: latest validation score (lower is better).
         history: (step, loss) points for the live loss plot, at most ``HISTORY_POINTS``.
+        val_history: (step, validation score) at every validation.
         elapsed_s / eta_s: Wall time so far and the estimated time left [s].
         settings: The request (model, iterations, seed, ...).
         checkpoint: Path of the best checkpoint once done.
@@ -59,6 +60,7 @@ class JobStatus:
     loss: float | None = None
     val: float | None = None
     history: list[tuple[int, float]] = field(default_factory=list)
+    val_history: list[tuple[int, float]] = field(default_factory=list)
     elapsed_s: float = 0.0
     eta_s: float | None = None
     settings: dict[str, Any] = field(default_factory=dict)
@@ -76,6 +78,7 @@ class JobStatus:
         with self.lock:
             d = {f.name: getattr(self, f.name) for f in fields(self) if f.name != "lock"}
             d["history"] = [list(p) for p in self.history]
+            d["val_history"] = [list(p) for p in self.val_history]
             d["settings"] = dict(self.settings)
             d["progress"] = self.progress
         return d
@@ -154,7 +157,7 @@ class JobManager:
             self._jobs[job_id], self._cancel[job_id] = status, cancel
             th = threading.Thread(target=self._run, args=(status, trainer, cancel, out), name=job_id, daemon=True)
             self._threads[job_id] = th
-        th.start()
+            th.start()  # under the lock: wait() never sees a listed thread that has not started
         return status
 
     def cancel(self, job_id: str) -> JobStatus:
@@ -191,7 +194,7 @@ class JobManager:
             th = threading.Thread(target=self._run_extend, args=(status, policy, snap, out, cancel), name=job_id,
                                   daemon=True)
             self._threads[job_id] = th
-        th.start()
+            th.start()  # under the lock: wait() never sees a listed thread that has not started
         return status
 
     def _run_extend(self, status: JobStatus, policy: Any, snap: Path, out: Path, cancel: threading.Event) -> None:
@@ -269,6 +272,7 @@ class JobManager:
                 status.step, status.loss, status.elapsed_s = p.step, p.loss, p.elapsed_s
                 if p.val is not None:
                     status.val = p.val
+                    status.val_history.append((p.step, float(p.val)))
                 if p.step % every == 0 or p.step == p.total:
                     status.history.append((p.step, float(p.loss)))
                 rate = p.step / max(p.elapsed_s, 1e-9)

@@ -24,26 +24,56 @@ from sim.config import SHAPES
 from sim.limits import MAX_VERIFY, PAGE_VERIFY
 
 STATUS_HZ = 5.0
+TABLE_ROWS = 12
+"""Demos per page of the Demos tab's table."""
+HOWTO = """1. **Teleop**: move the two tendon sliders; the arm uncurls and curls.
+2. **Place the object**: click on the table (or type x, z and press Place target). The green area is
+   R_val, the workspace where a target may lie; the orange strip is the training band, where the
+   30 shipped demonstrations are (30–32.5 cm from the base, within 42° of straight ahead).
+3. **Record → Stop → Save** a demonstration: the arm starts from rest; wrap the cylinder, stop, save.
+4. **Train** a policy on the demos (Train tab), then pick the one to use (Grasp tab).
+5. **Grasp** at the target: with *verify in simulation* on, the page checks N sampled force
+   sequences first and executes the best one live. **Sample 100** plots the policy's distribution."""
 SLIDER_STEP_N = 0.05
 """Resolution of the force sliders [N]."""
 MODELS = ("light", "paper", "mlp", "cnn", "transformer", "nearest")
 SAMPLE_N = 100
-SAMPLE_RGBA = ("rgba(200,40,40,0.22)", "rgba(40,90,200,0.22)")
+SAMPLE_RGBA = ("rgba(200,40,40,0.25)", "rgba(40,90,200,0.25)")
+MISSED_RGBA = "rgba(120,120,120,0.18)"
+BAND_FILL = ("rgba(150,0,0,0.10)", "rgba(0,40,150,0.10)")
 MEAN_RGB = ("rgb(150,0,0)", "rgb(0,40,150)")
 
 
-def _band_series() -> tuple[uplot.Series, ...]:
+def _band_series(grasped: np.ndarray | None = None) -> tuple[uplot.Series, ...]:
+    """x, then every sample (L, R interleaved; coloured when it grasped, grey when it did not,
+    coloured while not yet run), then each tendon's mean, p10 and p90."""
     x = uplot.Series(label="t / T")
-    samples = [uplot.Series(label=f"{'L' if i % 2 == 0 else 'R'} {i // 2}", stroke=SAMPLE_RGBA[i % 2], width=1)
+    samples = [uplot.Series(label=f"{'L' if i % 2 == 0 else 'R'} {i // 2}", width=1,
+                            stroke=SAMPLE_RGBA[i % 2] if grasped is None or grasped[i // 2] else MISSED_RGBA)
                for i in range(2 * SAMPLE_N)]
     summary = []
     for k, side in enumerate(("left", "right")):
         summary += [
-            uplot.Series(label=f"{side} mean", stroke=MEAN_RGB[k], width=2.5),
-            uplot.Series(label=f"{side} p10", stroke=MEAN_RGB[k], width=1, dash=(4, 4)),
-            uplot.Series(label=f"{side} p90", stroke=MEAN_RGB[k], width=1, dash=(4, 4)),
+            uplot.Series(label=f"{side} mean", stroke=MEAN_RGB[k], width=3),
+            uplot.Series(label=f"{side} p10", stroke=MEAN_RGB[k], width=1.5, dash=(4, 4)),
+            uplot.Series(label=f"{side} p90", stroke=MEAN_RGB[k], width=1.5, dash=(4, 4)),
         ]
     return (x, *samples, *summary)
+
+
+def _band_fills() -> tuple[uplot.Band, ...]:
+    """The p10–p90 band of each tendon filled, so it reads as a band among 200 thin lines."""
+    first = 1 + 2 * SAMPLE_N
+    return tuple(uplot.Band(series=(first + 3 * k + 2, first + 3 * k + 1), fill=BAND_FILL[k]) for k in range(2))
+
+
+def sample_legend(k: int | None) -> str:
+    """The Sample 100 plot's legend, in words."""
+    runs = ("coloured thin lines: the sampled sequences (not run yet)" if k is None else
+            f"coloured thin lines: the **{k} of {SAMPLE_N}** sequences that grasped in simulation; grey: the "
+            f"{SAMPLE_N - k} that did not")
+    return (f"**Legend** — red: left tendon, blue: right; thick line: mean; shaded band between dashed lines: "
+            f"10th–90th percentile; {runs}.")
 
 
 def band_data(forces: np.ndarray) -> tuple[np.ndarray, ...]:
@@ -70,6 +100,15 @@ def _policy_label(e: dict[str, Any]) -> str:
     return f"{e['label']} ({score})"
 
 
+def loss_data(history: np.ndarray, val: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """uPlot columns of the training plot: steps, the loss at them, and the validation MSE joined
+    between its measurements (every ``val_every`` steps) onto the same steps; floored at 1e-6 for
+    the log scale. Before the first validation the first measurement is shown."""
+    steps, loss = history[:, 0], np.maximum(history[:, 1], 1e-6)
+    v = np.interp(steps, val[:, 0], val[:, 1]) if len(val) else loss
+    return steps, loss, np.maximum(v, 1e-6)
+
+
 class AppUI:
     """Builds the panel on a viser server and keeps it in sync with the app state."""
 
@@ -82,6 +121,11 @@ class AppUI:
         self._last_status = 0.0
         self._sampling = threading.Lock()
         self._names: dict[int, str] = {}
+        self._n_browsers = 0  # browsers that have connected so far
+        self._shown_demo: str | None = None  # the Demo dropdown's selection, as the panel last set or saw it
+        self._select_demo: str | None = None  # select this demo at the next refresh (the one just saved)
+        self._demo_names: tuple[str, ...] = ()
+        self._syncing_demo = False  # True while the panel itself sets the dropdown
         self._policy_ids: dict[str, str] = {}  # dropdown label -> policy id
         self._syncing_pick = False  # True while the panel itself sets the dropdown
         self._last_job_ui = 0.0  # when the training widgets were last updated (perf_counter s)
@@ -99,7 +143,7 @@ class AppUI:
         gui.configure_theme(titlebar_content=None, dark_mode=False)
         self.status = gui.add_markdown("starting…")
         self.holder_md = gui.add_markdown("**Controls:** free")
-        with gui.add_folder("Controls holder", expand_by_default=False):
+        with gui.add_folder("Controls holder", expand_by_default=True):
             self.take_btn = gui.add_button("Take controls", icon=viser.Icon.HAND_GRAB)
             self.release_btn = gui.add_button("Release controls")
         tabs = gui.add_tab_group()
@@ -125,6 +169,7 @@ class AppUI:
                                               min=10.0, max=80.0, step=1.0)
         with tabs.add_tab("Demos", viser.Icon.DATABASE):
             self.demos_md = gui.add_markdown("")
+            self.demo_page = gui.add_number("Table page", initial_value=1, min=1, max=1, step=1)
             self.demo_pick = gui.add_dropdown("Demo", ("-",))
             self.replay_btn = gui.add_button("Replay", icon=viser.Icon.PLAYER_PLAY)
             self.delete_btn = gui.add_button("Delete", icon=viser.Icon.TRASH, color="red")
@@ -146,9 +191,13 @@ class AppUI:
             self.progress = gui.add_progress_bar(0.0, animated=False)
             self.train_md = gui.add_markdown("")
             self.loss_plot = gui.add_uplot(
-                (np.zeros(1), np.zeros(1)), (uplot.Series(label="step"), uplot.Series(label="loss", stroke="black")),
-                title="training loss", scales={"x": uplot.Scale(time=False, auto=True), "y": uplot.Scale(distr=3)},
-                aspect=1.6, visible=False,
+                (np.zeros(1), np.ones(1), np.ones(1)),
+                (uplot.Series(label="step"), uplot.Series(label="training loss", stroke="black", width=1.5),
+                 uplot.Series(label="validation MSE", stroke="rgb(200,90,0)", width=2.0, dash=(6, 3))),
+                title="training: flow-matching loss and validation MSE (log scale)",
+                scales={"x": uplot.Scale(time=False, auto=True), "y": uplot.Scale(distr=3)},
+                axes=(uplot.Axis(label="optimiser step"), uplot.Axis(label="loss / MSE", size=60)),
+                legend=uplot.Legend(show=True), padding=(18, 12, 0, 0), aspect=1.4, visible=False,
             )
         with tabs.add_tab("Grasp", viser.Icon.HAND_GRAB):
             self.policy_pick = gui.add_dropdown("Policy in use", ("-",), hint="the shipped default and every policy "
@@ -170,10 +219,12 @@ class AppUI:
             x0 = np.linspace(0, 1, 80)
             self.sample_plot = gui.add_uplot(
                 tuple([x0] + [np.zeros(80)] * (2 * SAMPLE_N + 6)), _band_series(),
-                title="sampled tendon forces [N] over t / T (red: left, blue: right)",
+                title=f"{SAMPLE_N} sampled tendon force sequences",
                 scales={"x": uplot.Scale(time=False, auto=True)}, legend=uplot.Legend(show=False),
-                aspect=1.4, visible=False,
+                axes=(uplot.Axis(label="t / T"), uplot.Axis(label="force [N]", size=50)), bands=_band_fills(),
+                padding=(14, 12, 0, 0), aspect=1.4, visible=False,
             )
+            self.sample_legend = gui.add_markdown("", visible=False)
         self._wire()
         self._refresh_demos()
         self._refresh_policy()
@@ -195,17 +246,32 @@ class AppUI:
         self.size_mm.on_update(self._guarded(self._object))
         self.upload_btn.on_upload(self._guarded(self._upload))
         self.policy_pick.on_update(self._guarded(self._pick_policy))
+        self.demo_pick.on_update(self._demo_picked)
+        self.demo_page.on_update(lambda _: self._refresh_demos())
 
     # -- clients and the controls ---------------------------------------------------------------------
     def _connect(self, client: viser.ClientHandle) -> None:
-        self._names[client.client_id] = f"browser #{client.client_id}"
+        self._n_browsers += 1  # people count from 1
+        self._names[client.client_id] = f"browser #{self._n_browsers}"
         if self.state.controls.claim(client.client_id):
             client.add_notification("You hold the controls", "Other browsers that open this page can watch.",
                                     auto_close_seconds=4.0)
         else:
             client.add_notification("Watching", f"{self._holder_name()} holds the controls.", auto_close_seconds=6.0)
-        client.gui.add_markdown(f"You are **{self._names[client.client_id]}**.", order=-1)
+        client.gui.add_markdown(f"You are **{self._names[client.client_id]}**.", order=-2)
+        self._add_howto(client)
         self._refresh_holder()
+
+    def _add_howto(self, client: viser.ClientHandle) -> None:
+        """A short how-to for this browser only, until it is dismissed."""
+        folder = client.gui.add_folder("How to use this page", order=-1)
+        with folder:
+            client.gui.add_markdown(HOWTO)
+            got_it = client.gui.add_button("Got it, hide this")
+
+        @got_it.on_click
+        def _(_: Any) -> None:
+            folder.remove()
 
     def _disconnect(self, client: viser.ClientHandle) -> None:
         self.state.controls.release(client.client_id)
@@ -245,6 +311,7 @@ class AppUI:
     def _notify(self, event: Any, title: str, body: str, color: str | None = None, seconds: float = 6.0) -> None:
         clients = [event.client] if event is not None and event.client is not None else list(
             self.server.get_clients().values())
+        body = body.replace("**", "").replace("`", "")  # notifications show text as it is, not Markdown
         for c in clients:
             c.add_notification(title, body, color=color, auto_close_seconds=seconds)
 
@@ -263,7 +330,15 @@ class AppUI:
             f = self.sim.forces  # undo the watcher's change on every browser
             self.f_left.value, self.f_right.value = float(f[0]), float(f[1])
             return
-        self.sim.set_forces(np.array([self.f_left.value, self.f_right.value]))
+        fmax = self.state.cfg.f_max_n
+        typed = np.array([self.f_left.value, self.f_right.value], dtype=float)
+        f = np.clip(np.nan_to_num(typed, nan=0.0), 0.0, fmax)
+        if not np.array_equal(f, typed):
+            # A typed value beyond the slider's range: the arm gets the clamped force and the box shows it.
+            self._set_sliders(f)
+            self._notify(event, "Force limited", f"tendon forces are 0–{fmax:g} N; typed ({typed[0]:g}, {typed[1]:g}) N, "
+                         f"applied ({f[0]:g}, {f[1]:g}) N", color="yellow", seconds=4.0)
+        self.sim.set_forces(f)
 
     def _set_sliders(self, forces: np.ndarray) -> None:
         self.f_left.value, self.f_right.value = float(forces[0]), float(forces[1])
@@ -301,14 +376,21 @@ class AppUI:
         self._recording_buttons()
 
     def _save(self, event: Any) -> None:
+        pending = self.state.pending
+        encloses = pending is None or pending[1].enclosed
         name, count = self.state.save_pending()
-        self.record_md.content = f"Saved **{name}**; the dataset has **{count}** demos."
-        self._notify(event, "Demo saved", f"{name} saved; the dataset now has {count} demos.", color="green")
+        self._select_demo = name
+        self._refresh_demos()
+        note = "" if encloses else " It does not enclose the object: delete it if it should not teach the policy."
+        self.record_md.content = f"Saved **{name}**; the dataset has **{count}** demos.{note}"
+        self._notify(event, "Demo saved", f"{name} saved; the dataset now has {count} demos.{note}",
+                     color="green" if encloses else "yellow", seconds=6.0 if encloses else 10.0)
         self._recording_buttons()
 
     def _discard(self, event: Any) -> None:
         self.state.set_pending(None)
-        self.record_md.content = "Recording discarded."
+        self.record_md.content = ""  # a notification to this browser, not a line every later browser sees
+        self._notify(event, "Recording discarded", "nothing was saved", seconds=3.0)
         self._recording_buttons()
 
     def _recording_buttons(self) -> None:
@@ -334,8 +416,15 @@ class AppUI:
             raise RequestError("stop the recording before moving the target")
         try:
             o = self.state.target(xz)
-        except RequestError as e:
-            self._notify(event, "Target refused", e.detail, color="red")
+        except RequestError:
+            x, z = self.sim.target
+            self.target_x.value, self.target_z.value = round(x, 4), round(z, 4)  # back to where the object is
+            try:
+                shown = f"({float(xz[0]):.3f}, {float(xz[1]):.3f}) m is"
+            except (TypeError, ValueError, IndexError):
+                shown = "that is"
+            self._notify(event, "Target refused", f"{shown} outside the workspace: {self.state.cfg.workspace.in_words()}. "
+                         f"The object stays at ({x:.3f}, {z:.3f}) m.", color="red", seconds=8.0)
             return
         self.sim.reset(target=o)
         self._set_sliders(np.zeros(2))
@@ -354,18 +443,46 @@ class AppUI:
 
     def _refresh_demos(self) -> None:
         rows = self.state.demo_summaries()
+        names = tuple(r["name"] for r in rows) or ("-",)
+        pages = max(1, -(-len(rows) // TABLE_ROWS))
+        self.demo_page.max = pages
+        page = min(max(1, int(self.demo_page.value)), pages)
+        # The selection: the demo just saved, else the one selected before (kept across a delete
+        # of another demo), else the neighbour of a deleted one.
+        prev, wanted = self._shown_demo, self._select_demo
+        self._select_demo = None
+        if wanted in names:
+            pick = wanted
+        elif prev in names:
+            pick = prev
+        else:
+            old = self._demo_names
+            i = old.index(prev) if prev in old else len(names) - 1
+            pick = names[min(i, len(names) - 1)]
+        self._demo_names = names
+        if wanted in names:
+            page = names.index(wanted) // TABLE_ROWS + 1
+        self.demo_page.value = page
         ok = sum(r["success"] for r in rows)
         lines = [f"**{len(rows)} demos** in `{self.state.dataset_path.name}` ({ok} enclose the object)", "",
                  "| demo | source | target (x, z) m | T s | ok |", "|---|---|---|---|---|"]
+        shown = rows[(page - 1) * TABLE_ROWS : page * TABLE_ROWS]
         lines += [f"| {r['name']} | {r['source']} | {r['target'][0]:.3f}, {r['target'][1]:.3f} | "
-                  f"{r['duration_s']:.2f} | {'yes' if r['success'] else 'no'} |" for r in rows[-12:]]
-        if len(rows) > 12:
-            lines.append(f"\n(the last 12 of {len(rows)})")
+                  f"{r['duration_s']:.2f} | {'yes' if r['success'] else 'no'} |" for r in shown]
+        if pages > 1:
+            lines.append(f"\npage {page} of {pages} (set the table page below; the Demo list holds every demo)")
         self.demos_md.content = "\n".join(lines)
-        names = tuple(r["name"] for r in rows) or ("-",)
-        self.demo_pick.options = names
-        if self.demo_pick.value not in names:
-            self.demo_pick.value = names[-1]
+        self._syncing_demo = True
+        try:
+            self.demo_pick.options = names
+            self.demo_pick.value = pick
+        finally:
+            self._syncing_demo = False
+        self._shown_demo = pick
+
+    def _demo_picked(self, _: Any) -> None:
+        if not self._syncing_demo:
+            self._shown_demo = self.demo_pick.value
 
     def _replay(self, event: Any) -> None:
         demo = self.state.demo(self.demo_pick.value)
@@ -436,9 +553,13 @@ class AppUI:
     def _train(self, event: Any) -> None:
         from app.jobs import JobError
 
+        self.train_btn.disabled = True  # at once: starting (a dataset snapshot, loading torch) takes seconds
+        self.train_md.content = "starting…"
         try:
             job = self.state.jobs.start_training(self.state.dataset_path, self.model.value, int(self.iters.value))
         except JobError as e:
+            self.train_btn.disabled = False
+            self.train_md.content = ""
             raise RequestError(str(e), 409) from None
         self.train_btn.disabled = True
         self.cancel_btn.disabled = False
@@ -485,7 +606,7 @@ class AppUI:
         self.train_md.content = f"{status.id} **{status.state}**: step {status.step}/{status.total} {loss}{val}{eta}"
         if status.history:
             h = np.asarray(status.history, dtype=float)
-            self.loss_plot.data = (h[:, 0], np.maximum(h[:, 1], 1e-6))
+            self.loss_plot.data = loss_data(h, np.asarray(status.val_history, dtype=float).reshape(-1, 2))
         if final:
             self.train_btn.disabled = False
             self.cancel_btn.disabled = True
@@ -527,12 +648,18 @@ class AppUI:
         try:
             o, s = self.state.sample(self.sim.target, SAMPLE_N, int(self.steps.value), seed=0,
                                      noise_scale=float(self.noise.value))
+            self.sample_plot.series = _band_series()
             self.sample_plot.data = band_data(s.forces)
             self.sample_plot.visible = True
+            self.sample_legend.content, self.sample_legend.visible = sample_legend(None), True
             self.sample_md.content = f"{SAMPLE_N} samples at ({o[0]:.3f}, {o[1]:.3f}) m; executing them in batch…"
             # Success is `enclosed`; the caging pull test would double the wait for 100 rollouts.
             results = self.state.execute(o, s, check_cage=False)
-            k = sum(r.enclosed for r in results)
+            grasped = np.array([r.enclosed for r in results])
+            k = int(grasped.sum())
+            self.sample_plot.series = _band_series(grasped)
+            self.sample_plot.title = f"{SAMPLE_N} sampled tendon force sequences: {k} of {SAMPLE_N} grasp"
+            self.sample_legend.content = sample_legend(k)
             t = s.durations
             self.sample_md.content = (f"**{k}/{SAMPLE_N} grasp** at ({o[0]:.3f}, {o[1]:.3f}) m; durations "
                                       f"{t.min():.2f}–{t.max():.2f} s")

@@ -51,6 +51,13 @@ class Workspace:
             f"z >= {self.z_min} m, excluding {self.x_exc_min} <= x <= {self.x_exc_max} m"
         )
 
+    def in_words(self) -> str:
+        """R_val for a person: what the page says when a target is refused."""
+        cm = lambda v: f"{100 * v:g}"  # noqa: E731
+        return (f"{cm(self.r_in)}–{cm(self.r_out)} cm from the base, x between {cm(self.x_min)} and {cm(self.x_max)} cm, "
+                f"no lower than {cm(self.z_min)} cm (z), and not in the {cm(self.x_exc_max - self.x_exc_min)} cm wide "
+                f"lane straight in front of the base (|x| < {cm(self.x_exc_max)} cm)")
+
     def validate(self, target: npt.ArrayLike) -> tuple[float, float]:
         """Return ``(x, z)`` as floats, or raise :class:`SimError` naming R_val's bounds."""
         arr = np.asarray(target, dtype=float).reshape(-1)

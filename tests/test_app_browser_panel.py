@@ -1,0 +1,205 @@
+"""The panel as a person uses it, in headless Chromium: it stays in step with the arm, explains
+itself, and the API docs work offline. Each test sets up what it needs (no order between them)."""
+
+import re
+import time
+
+import numpy as np
+import pytest
+
+from app.server import start
+from app.ui import SAMPLE_N
+from data import dataset
+from tests.test_app_browser import CHROMIUM, SHOTS, close_webgl_notice, launch, open_viewer, set_number, until
+
+sync_api = pytest.importorskip("playwright.sync_api")
+pytestmark = pytest.mark.skipif(not CHROMIUM.exists() and not __import__("os").environ.get("CI"),
+                                reason="needs Debian's chromium (apt-get install chromium)")
+
+
+@pytest.fixture(scope="module")
+def app(tmp_path_factory):
+    running = start(port=0, workdir=tmp_path_factory.mktemp("app"))
+    yield running
+    running.stop()
+
+
+@pytest.fixture(scope="module")
+def pw():
+    with sync_api.sync_playwright() as p:
+        yield p
+
+
+@pytest.fixture(scope="module")
+def ctx(app, pw):
+    c = launch(pw)
+    yield c
+    c.close()
+
+
+@pytest.fixture()
+def page(app, ctx):
+    page = open_viewer(ctx, app.url)
+    until(lambda: app.state.controls.holder is not None, what="a browser to hold the controls")
+    close_webgl_notice(page)
+    return page
+
+
+def box_value(page, label) -> float:
+    row = page.locator("label", has_text=label).locator("xpath=ancestor::div[contains(@class,'Flex-root')][1]")
+    return float(row.locator("input:not([type='hidden'])").last.input_value())
+
+
+def notifications(page) -> list[str]:
+    return [t for t in page.locator(".mantine-Notification-root").all_inner_texts()]
+
+
+def test_the_howto_shows_once_per_browser_and_can_be_dismissed(app, page):
+    page.get_by_text("How to use this page").first.wait_for(timeout=20_000)
+    assert page.get_by_text("Record → Stop → Save").first.is_visible()
+    assert page.get_by_text("R_val, the workspace where a target may lie").first.is_visible()
+    assert page.get_by_text(re.compile(r"You are browser #[1-9]")).first.is_visible()  # counted from 1
+    assert page.get_by_role("button", name="Take controls", exact=True).is_visible()  # the folder is open
+    page.get_by_role("button", name="Got it, hide this", exact=True).click()
+    page.get_by_text("How to use this page").first.wait_for(state="hidden", timeout=20_000)
+
+
+def test_an_out_of_range_force_is_clamped_and_said(app, page):
+    app.state.sim.reset()
+    set_number(page, "Left tendon", 99)
+    fmax = app.state.cfg.f_max_n
+    until(lambda: app.state.sim.forces[0] == fmax, what="the clamped force to reach the arm")
+    until(lambda: box_value(page, "Left tendon") == fmax, what="the box to show what applies")
+    page.get_by_text("Force limited").first.wait_for(timeout=10_000)
+    set_number(page, "Left tendon", -3)
+    until(lambda: app.state.sim.forces[0] == 0.0 and box_value(page, "Left tendon") == 0.0, what="the clamp at 0")
+
+
+def test_a_refused_typed_target_reverts_the_boxes_and_says_why(app, page):
+    before = app.state.sim.target
+    set_number(page, "Target x [m]", 0.5)
+    set_number(page, "Target z [m]", 0.5)
+    page.get_by_role("button", name="Place target", exact=True).click()
+    page.get_by_text(re.compile(r"outside the workspace: 15–35 cm from the base")).first.wait_for(timeout=10_000)
+    assert app.state.sim.target == before
+    until(lambda: (box_value(page, "Target x [m]"), box_value(page, "Target z [m]"))
+          == (round(before[0], 4), round(before[1], 4)), what="the boxes to show the object's position again")
+
+
+def test_notifications_show_plain_text_not_markdown(app, page):
+    app.state.sim.reset()
+    page.get_by_role("button", name="Record", exact=True).click()
+    until(lambda: app.state.sim.recording, what="recording")
+    time.sleep(0.3)
+    page.get_by_role("button", name="Stop", exact=True).click()
+    until(lambda: app.state.pending is not None, what="the stopped recording")
+    n0 = app.state.num_demos()
+    page.get_by_role("button", name="Save", exact=True).click()
+    page.get_by_text(re.compile(r"does not enclose the object")).first.wait_for(timeout=20_000)  # said at save
+    until(lambda: app.state.num_demos() == n0 + 1, what="the save")
+    texts = notifications(page)
+    assert texts and not any("**" in t for t in texts), texts
+    # The demo just saved is the one selected for Replay and Delete.
+    newest = dataset.read(app.state.dataset_path).names[-1]
+    assert app.ui.demo_pick.value == newest
+    # Deleting another demo keeps that selection.
+    app.state.delete_demo("demo_0")
+    until(lambda: app.ui.demo_pick.value == newest and "demo_0" not in app.ui.demo_pick.options, what="the selection")
+
+
+def test_discard_is_told_to_this_browser_only(app, page):
+    page.get_by_role("button", name="Record", exact=True).click()
+    until(lambda: app.state.sim.recording, what="recording")
+    time.sleep(0.3)
+    page.get_by_role("button", name="Stop", exact=True).click()
+    until(lambda: app.state.pending is not None, what="the stopped recording")
+    page.get_by_role("button", name="Discard", exact=True).click()
+    page.get_by_text("Recording discarded").first.wait_for(timeout=10_000)
+    assert app.ui.record_md.content == ""  # nothing left in the shared panel for later browsers
+
+
+def test_every_demo_can_be_reached(app, page):
+    rows = app.state.demo_summaries()
+    assert len(rows) > 12
+    assert set(app.ui.demo_pick.options) == {r["name"] for r in rows}
+    page.get_by_role("tab", name="Demos").click()
+    set_number(page, "Table page", 2)
+    second = rows[12]["name"]
+    until(lambda: f"| {second} |" in app.ui.demos_md.content, what="page 2 of the table")
+    page.get_by_text(re.compile(r"page 2 of \d+")).first.wait_for(timeout=10_000)
+
+
+def test_train_button_says_starting_at_once_and_plots_validation(app, page):
+    page.get_by_role("tab", name="Train").click()
+    set_number(page, "Iterations", 20)
+    until(lambda: app.ui.iters.value == 20, what="the iteration count")
+    page.get_by_role("button", name="Train", exact=True).click()
+    until(lambda: app.ui.train_btn.disabled, timeout=2.0, what="the Train button to be disabled at once")
+    until(lambda: app.state.jobs.list() != [], timeout=60, what="the job")
+    job = app.state.jobs.list()[-1]
+    app.state.jobs.wait(job.id, timeout=240)
+    until(lambda: not app.ui.train_btn.disabled, timeout=30, what="the button back")
+    uuid = app.ui.loss_plot._impl.uuid
+    js = f"() => window.__viserTestpoints?.uplots?.['{uuid}']?.chart?.series?.map(s => s.label) ?? null"
+    until(lambda: page.evaluate(js) is not None, what="the loss plot")
+    assert {"training loss", "validation MSE"} <= set(page.evaluate(js))
+    axes = page.evaluate(f"() => window.__viserTestpoints.uplots['{uuid}'].chart.axes.map(a => a.label)")
+    assert axes == ["optimiser step", "loss / MSE"]
+
+
+def test_sample_100_has_a_legend_and_greys_the_misses(app, page):
+    if app.state.policy is None:
+        job = app.state.jobs.start_training(app.state.dataset_path, "light", 20)
+        app.state.jobs.wait(job.id, timeout=240)
+    until(lambda: app.state.policy is not None, timeout=60, what="a policy")
+    page.get_by_role("tab", name="Grasp").click()
+    set_number(page, "Euler steps", 4)
+    until(lambda: app.ui.steps.value == 4, what="the step count")
+    page.get_by_role("button", name=f"Sample {SAMPLE_N}", exact=True).click()
+    page.get_by_text(re.compile(rf"\d+/{SAMPLE_N} grasp")).first.wait_for(timeout=240_000)
+    k = int(re.search(rf"(\d+)/{SAMPLE_N} grasp", app.ui.sample_md.content).group(1))
+    page.get_by_text(re.compile(rf"{k} of {SAMPLE_N}.*sequences that grasped in simulation")).first.wait_for(
+        timeout=20_000)
+    uuid = app.ui.sample_plot._impl.uuid
+    js = f"""() => {{
+        const c = window.__viserTestpoints?.uplots?.['{uuid}']?.chart;
+        if (!c) return null;
+        return [c.series.filter(s => /^L \\d+$/.test(s.label)).map(s => s._stroke ?? s.stroke),
+                c.axes.map(a => a.label)];
+    }}"""
+    until(lambda: page.evaluate(js) is not None, what="the sample plot")
+
+    def greys() -> int:
+        strokes, _ = page.evaluate(js)
+        return sum("120,120,120" in str(s) for s in strokes)
+
+    until(lambda: greys() == SAMPLE_N - k, timeout=20, what="the missed sequences drawn grey")
+    assert page.evaluate(js)[1] == ["t / T", "force [N]"]
+    close_webgl_notice(page)
+    SHOTS.mkdir(parents=True, exist_ok=True)
+    page.screenshot(path=str(SHOTS / "sample100.png"))
+
+
+def test_api_docs_work_with_the_internet_blocked(app, pw):
+    ctx = launch(pw)
+    outside = []
+
+    def block(route):
+        if route.request.url.startswith(app.url):
+            route.continue_()
+        else:
+            outside.append(route.request.url)
+            route.abort()
+
+    try:
+        ctx.route("**/*", block)
+        page = ctx.pages[0]
+        page.goto(app.url + "docs")
+        page.get_by_text("/api/grasp").first.wait_for(timeout=60_000)
+        assert page.get_by_text("/api/policies").first.is_visible()
+        assert not outside, outside
+        favicon = page.request.get(app.url + "favicon.ico")
+        assert favicon.status == 200 and favicon.headers["content-type"] == "image/x-icon"
+        assert np.frombuffer(favicon.body()[:4], np.uint8).tolist() == [0, 0, 1, 0]  # an ICO header
+    finally:
+        ctx.close()
