@@ -275,9 +275,9 @@ class AppState:
                 ds = dataset.validate(tmp)
             except (DatasetError, OSError) as e:
                 tmp.unlink(missing_ok=True)
-                why = str(e).replace(str(tmp), "the upload")  # no server path in the reply
-                raise RequestError(f"{Path(str(filename)).name or 'upload'} is not a valid spiroflow dataset: {why}",
-                                   422) from None
+                why = str(e).replace(f"{tmp}: ", "").replace(str(tmp), "the file")  # no server path in the reply
+                raise RequestError(f"{Path(str(filename)).name or 'upload'} arrived but is not a valid spiroflow dataset "
+                                   f"({why}); the current dataset is unchanged", 422) from None
             if self.dataset_path.exists():
                 shutil.copyfile(self.dataset_path, up / f"replaced-{self._uploads}.h5")
             tmp.replace(self.dataset_path)

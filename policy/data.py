@@ -89,7 +89,8 @@ def mirror(actions: np.ndarray, targets: np.ndarray) -> tuple[np.ndarray, np.nda
     """The mirror images: (x, z) → (−x, z) with the two tendons swapped.
 
     The arm, its tendons and the table are symmetric about the x = 0 plane, so a demo mirrored this
-    way is an exact demo of the mirrored target (research/coverage.md §1: mirror check within one link).
+    way is an exact demo of the mirrored target (a mirrored rollout ends within one link of the mirror
+    image of the original: docs/policy.md, "Mirror augmentation").
     """
     m_actions = actions[..., [1, 0, 2]]
     m_targets = targets * np.array([-1.0, 1.0])

@@ -9,7 +9,7 @@
 - Action Decoder: a 1-D CNN over time back to the action channels; its last layer is zero-initialised
   so the initial velocity is 0 (DiT's FinalLayer).
 
-τ-embedding pitfall (research/policy.md §4.4): DiT's sinusoidal embedder was made for integer steps
+τ-embedding pitfall (docs/policy.md, "Network"): DiT's sinusoidal embedder was made for integer steps
 in [0, 1000); fed raw τ ∈ [0, 1] its code is nearly linear in τ. τ is scaled by 1000 first.
 
 Sampling runs the fixed Euler grid through :meth:`VelocityDiT.prepare`, which computes the state

@@ -30,10 +30,11 @@ EVALS = {  # name -> (targets, region, extra eval arguments)
 }
 
 
-def spiroflow(args: list[str]) -> None:
-    """One CLI call; a failure stops the whole run with its exit code."""
+def spiroflow(args: list[str], quiet: bool = False) -> None:
+    """One CLI call; a failure stops the whole run with its exit code. ``quiet`` drops its stdout
+    (an evaluation's JSON holds every trial; the file it writes is what is read)."""
     print("$ spiroflow " + " ".join(args), flush=True)
-    rc = subprocess.call([sys.executable, "-m", "app.cli", *args])
+    rc = subprocess.call([sys.executable, "-m", "app.cli", *args], stdout=subprocess.DEVNULL if quiet else None)
     if rc != 0:
         raise SystemExit(rc)
 
@@ -58,7 +59,7 @@ def main(argv: list[str] | None = None) -> None:
         ev = work / f"eval_{name}"
         if not (ev / "eval.json").exists():
             spiroflow(["eval", "--policy", str(run / "best.pt"), "--n", str(n), "--region", where, "--seed", "0",
-                       "-o", str(ev), "--json", *extra])
+                       "-o", str(ev), "--json", *extra], quiet=True)
         s = json.loads((ev / "eval.json").read_text())
         measured[name] = {"n": s["n"], "success_rate": s["success_rate"], "ci95": s["ci95"], "region": where,
                           "verify": s.get("verify", 1), "steps": s["steps"], "seed": s["seed"]}

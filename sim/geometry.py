@@ -39,7 +39,8 @@ class SpiralParams:
         hole_base_frac: Tendon-hole offset at the base as a fraction of the base half-width.
         face_angle_rad: Tilt α of the unit end faces that carry the holes [rad]; the hole sits
             e = offset·tan(α) from the joint so that the tendon span closes near the Δθ stop
-            (α slightly above Δθ/2 lets the arm curl fully; research/spirob.md §0.2).
+            (α slightly above Δθ/2 lets the arm curl fully: with the holes on faces at Δθ/2 the span
+            would close only at the stop itself; docs/design.md, "The arm").
         depth_frac: Out-of-plane thickness of a unit as a fraction of its width.
     """
 

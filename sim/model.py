@@ -5,7 +5,7 @@ origin, pointing along +z at rest and bending in the x–z plane about hinges on
 Two spatial tendons run through holes on the units' tilted end faces: ``tL`` on the −x side and
 ``tR`` on the +x side; motor actuators ``fL``/``fR`` pull them with ctrl = tension in N.
 
-Two pitfalls of a naive SpiRob model are handled here (research/spirob.md §0):
+Two pitfalls of a naive SpiRob model are handled here (docs/design.md, "The arm"):
 
 - the ~2400:1 base-to-tip inertia ratio makes soft joint limits vanish on the tip links, so the
   limits are stiff (``solreflimit = 2·dt``) and every joint gets armature that caps its natural
@@ -15,7 +15,7 @@ Two pitfalls of a naive SpiRob model are handled here (research/spirob.md §0):
 
 The table is not a contact surface: a hinge-only chain is rigid along the table normal, so a
 plane contact would share the arm's weight among 24 supports arbitrarily and a per-unit slide
-model costs ~9× in speed (research/coverage.md §8). Its friction is instead a Coulomb
+model cost ~9× in speed in the prototype (docs/design.md, "The table and friction"). Its friction is instead a Coulomb
 ``frictionloss`` on each hinge: μ·g·Σ_j m_j·r_ij, the torque that drags the distal units about
 that hinge in the rest pose. It keeps what table friction does to the task (the arm stays where
 the tendons leave it and loses some reach) at no speed cost, at the price of overestimating the

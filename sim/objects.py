@@ -64,7 +64,7 @@ def object_geoms(obj: ObjectSpec, height_m: float, rgba: str) -> str:
 
     A cylinder collides as a capsule of the same radius whose straight part spans the table to
     ``height_m``: identical in the table plane where the arm touches it, and 15–30 % cheaper than
-    a cylinder geom (research/perf.md); a visual-only cylinder is drawn over it.
+    a cylinder geom (measured in the prototype; docs/design.md, "Objects"); a visual-only cylinder is drawn over it.
     """
     r = obj.size_m / 2.0
     h2 = height_m / 2.0

@@ -166,3 +166,31 @@ def test_cli_sample_and_eval_report_verification(ckpt):
     proc = _run("eval", "--policy", str(ckpt), "--n", "3", "--verify", "2", "--region", "train", "--json")
     s = json.loads(proc.stdout.strip().splitlines()[-1])
     assert proc.returncode == 0 and s["verify"] == 2 and s["candidates_grasped"]["n"] == 6
+
+
+SHIPPED_TARGETS = [(0.1941, 0.0016), (-0.1733, 0.0015), (0.0646, 0.3172)]
+"""Where the shipped policy's samples grasp often (20–28 of 32 in its verified evaluation), so the
+check below has a wide margin on any CPU."""
+
+
+def test_the_shipped_policy_loads_safely_and_grasps_at_fixed_targets():
+    import torch
+
+    from app.cli_args import default_policy_path
+    from policy.policy import load
+
+    path = default_policy_path()
+    ck = torch.load(path, map_location="cpu", weights_only=True)  # plain tensors and numbers only
+    assert ck["format"] == "spiroflow-policy"
+    pol = load(path)
+    record = json.loads(path.with_suffix(".json").read_text())
+    assert record["measured"]["r_val_verify"]["verify"] == 32 and record["recipe"]["data"] == "grown_demos.h5"
+    v = verify(pol, np.array(SHIPPED_TARGETS), 16, seed=0)
+    assert all(r.enclosed for r in v.results), v.grasped
+    assert v.grasped.min() >= 4  # many of 16, not a lucky one
+
+
+def test_policy_default_names_the_shipped_policy_on_the_command_line():
+    proc = _run("sample", "--policy", "default", "--target", "0.1941", "0.0016", "--n", "2", "--steps", "4", "--json")
+    res = json.loads(proc.stdout.strip().splitlines()[-1])
+    assert proc.returncode == 0 and res["n"] == 2 and np.asarray(res["forces"]).shape == (2, 80, 2)
