@@ -223,21 +223,25 @@ def create_app(state: AppState, viser_port: int, token: str | None = None) -> Fa
         return state.start_extend(req.n, req.seed, req.candidates).to_dict()
 
     @app.get("/api/jobs", dependencies=[api])
+    @app.get("/api/train", dependencies=[api])
     def all_jobs() -> dict[str, Any]:
         return {"jobs": [j.to_dict() for j in state.jobs.list()]}
 
-    @app.get("/api/jobs/{job_id}", dependencies=[api])
-    def any_job(job_id: str) -> dict[str, Any]:
+    def known_job(job_id: str) -> Any:
         j = state.jobs.get(job_id)
         if j is None:
             raise RequestError(f"no job {job_id[:40]!r}", 404)
-        return j.to_dict()
+        return j
+
+    @app.get("/api/jobs/{job_id}", dependencies=[api])
+    @app.get("/api/train/{job_id}", dependencies=[api])
+    def one_job(job_id: str) -> dict[str, Any]:
+        return known_job(job_id).to_dict()
 
     @app.post("/api/jobs/{job_id}/cancel", dependencies=[api])
-    def cancel_any(job_id: str) -> dict[str, Any]:
-        if state.jobs.get(job_id) is None:
-            raise RequestError(f"no job {job_id[:40]!r}", 404)
-        return state.jobs.cancel(job_id).to_dict()
+    @app.post("/api/train/{job_id}/cancel", dependencies=[api])
+    def cancel_job(job_id: str) -> dict[str, Any]:
+        return state.jobs.cancel(known_job(job_id).id).to_dict()
 
     @app.delete("/api/demos/{name}", dependencies=[api])
     def delete(name: str) -> dict[str, Any]:
@@ -251,22 +255,6 @@ def create_app(state: AppState, viser_port: int, token: str | None = None) -> Fa
             code = 409 if "already running" in str(e) else 422
             raise RequestError(str(e), code) from None
 
-    @app.get("/api/train", dependencies=[api])
-    def jobs() -> dict[str, Any]:
-        return {"jobs": [j.to_dict() for j in state.jobs.list()]}
-
-    @app.get("/api/train/{job_id}", dependencies=[api])
-    def job(job_id: str) -> dict[str, Any]:
-        j = state.jobs.get(job_id)
-        if j is None:
-            raise RequestError(f"no training job {job_id!r}", 404)
-        return j.to_dict()
-
-    @app.post("/api/train/{job_id}/cancel", dependencies=[api])
-    def cancel(job_id: str) -> dict[str, Any]:
-        if state.jobs.get(job_id) is None:
-            raise RequestError(f"no training job {job_id!r}", 404)
-        return state.jobs.cancel(job_id).to_dict()
 
     @app.get("/api/policy", dependencies=[api])
     def policy() -> dict[str, Any]:

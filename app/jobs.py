@@ -140,24 +140,14 @@ class JobManager:
                                   val_every=max(1, min(250, int(iters) // 4 or 1)))
             except TrainError as e:
                 raise JobError(str(e)) from None
-            self._n += 1
-            job_id = f"train-{self._n}"
-            out = self.workdir / job_id
-            out.mkdir(parents=True, exist_ok=True)
-            # Train on a snapshot: demos saved meanwhile must not change the data under the trainer.
-            snap = out / "dataset.h5"
-            snap.write_bytes(Path(data_path).read_bytes())
+            job_id, out, snap = self._new_job("train", data_path)
             try:
                 trainer = Trainer(snap, cfg, out)
             except (TrainError, ValueError) as e:
                 raise JobError(str(e)) from None
             status = JobStatus(job_id, "train", total=cfg.iters, settings={
                 "model": model, "iters": cfg.iters, "seed": cfg.seed, "lr": cfg.lr, "dataset": str(data_path)})
-            cancel = threading.Event()
-            self._jobs[job_id], self._cancel[job_id] = status, cancel
-            th = threading.Thread(target=self._run, args=(status, trainer, cancel, out), name=job_id, daemon=True)
-            self._threads[job_id] = th
-            th.start()  # under the lock: wait() never sees a listed thread that has not started
+            self._launch(status, self._run, trainer, out)
         return status
 
     def cancel(self, job_id: str) -> JobStatus:
@@ -180,22 +170,31 @@ class JobManager:
         the dataset; when the job ends (done or cancelled) the demos made so far are handed to ``on_done``."""
         with self._lock:
             self._check_free()
-            self._n += 1
-            job_id = f"extend-{self._n}"
-            out = self.workdir / job_id
-            out.mkdir(parents=True, exist_ok=True)
-            snap = out / "dataset.h5"
-            snap.write_bytes(Path(data_path).read_bytes())
+            job_id, out, snap = self._new_job("extend", data_path)
             status = JobStatus(job_id, "extend", total=int(n), settings={"n": int(n), "seed": int(seed),
                                                                          "candidates": candidates,
                                                                          "dataset": str(data_path)})
-            cancel = threading.Event()
-            self._jobs[job_id], self._cancel[job_id] = status, cancel
-            th = threading.Thread(target=self._run_extend, args=(status, policy, snap, out, cancel), name=job_id,
-                                  daemon=True)
-            self._threads[job_id] = th
-            th.start()  # under the lock: wait() never sees a listed thread that has not started
+            self._launch(status, self._run_extend, policy, snap, out)
         return status
+
+    def _new_job(self, kind: str, data_path: Path) -> tuple[str, Path, Path]:
+        """Under ``_lock``: the next id, its folder and a snapshot of the dataset in it (demos saved
+        meanwhile must not change the data under the job)."""
+        self._n += 1
+        job_id = f"{kind}-{self._n}"
+        out = self.workdir / job_id
+        out.mkdir(parents=True, exist_ok=True)
+        snap = out / "dataset.h5"
+        snap.write_bytes(Path(data_path).read_bytes())
+        return job_id, out, snap
+
+    def _launch(self, status: JobStatus, target: Callable[..., None], *args: Any) -> None:
+        """Under ``_lock``: list the job and start its thread ``target(status, *args, cancel_event)``."""
+        cancel = threading.Event()
+        self._jobs[status.id], self._cancel[status.id] = status, cancel
+        th = threading.Thread(target=target, args=(status, *args, cancel), name=status.id, daemon=True)
+        self._threads[status.id] = th
+        th.start()  # under the lock: wait() never sees a listed thread that has not started
 
     def _run_extend(self, status: JobStatus, policy: Any, snap: Path, out: Path, cancel: threading.Event) -> None:
         from data import dataset
@@ -257,7 +256,7 @@ class JobManager:
             th.join(timeout)
         return self._jobs[job_id]
 
-    def _run(self, status: JobStatus, trainer: Any, cancel: threading.Event, out: Path) -> None:
+    def _run(self, status: JobStatus, trainer: Any, out: Path, cancel: threading.Event) -> None:
         import torch
 
         from policy.policy import load

@@ -15,3 +15,11 @@ def env(cfg: SimConfig) -> Env:
     e = Env(cfg)
     e.reset(target=(-0.144, 0.317))
     return e
+
+
+@pytest.fixture(scope="module")
+def pw():
+    """Playwright's sync API for a browser-test module (the browser itself is Debian's chromium)."""
+    sync_api = pytest.importorskip("playwright.sync_api")
+    with sync_api.sync_playwright() as p:
+        yield p

@@ -28,7 +28,7 @@ def http(app):
 def wait_job(http, job_id, timeout=300):
     t0 = time.time()
     while time.time() - t0 < timeout:
-        j = http.get(f"/api/train/{job_id}").json()
+        j = http.get(f"/api/jobs/{job_id}").json()
         if j["state"] not in ("running", "cancelling"):
             return j
         time.sleep(0.3)

@@ -19,7 +19,7 @@ from app.server import start
 from app.ui import SAMPLE_N
 from data import dataset
 
-sync_api = pytest.importorskip("playwright.sync_api")
+pytest.importorskip("playwright.sync_api")
 CHROMIUM = Path("/usr/bin/chromium")
 # CI installs chromium (.ci/run), so there a missing browser is a failure, not a skip.
 pytestmark = pytest.mark.skipif(not CHROMIUM.exists() and not os.environ.get("CI"),
@@ -74,12 +74,6 @@ def app(tmp_path_factory):
     running = start(port=0, workdir=tmp_path_factory.mktemp("app"))
     yield running
     running.stop()
-
-
-@pytest.fixture(scope="module")
-def pw():
-    with sync_api.sync_playwright() as p:
-        yield p
 
 
 @pytest.fixture(scope="module")

@@ -12,7 +12,7 @@ from app.ui import SAMPLE_N
 from data import dataset
 from tests.test_app_browser import CHROMIUM, SHOTS, close_webgl_notice, launch, open_viewer, set_number, until
 
-sync_api = pytest.importorskip("playwright.sync_api")
+pytest.importorskip("playwright.sync_api")
 pytestmark = pytest.mark.skipif(not CHROMIUM.exists() and not __import__("os").environ.get("CI"),
                                 reason="needs Debian's chromium (apt-get install chromium)")
 
@@ -22,12 +22,6 @@ def app(tmp_path_factory):
     running = start(port=0, workdir=tmp_path_factory.mktemp("app"))
     yield running
     running.stop()
-
-
-@pytest.fixture(scope="module")
-def pw():
-    with sync_api.sync_playwright() as p:
-        yield p
 
 
 @pytest.fixture(scope="module")

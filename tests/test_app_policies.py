@@ -9,6 +9,7 @@ from app.server import start
 from data import dataset
 from sim import Env
 from tests import golden as G
+from tests.test_app_api import wait_job
 
 BAND_TARGET = [-0.144, 0.317]
 
@@ -28,16 +29,6 @@ def app(tmp_path_factory):
 def http(app):
     with httpx.Client(base_url=app.url, timeout=120) as c:
         yield c
-
-
-def wait_job(http, job_id, timeout=300):
-    t0 = time.time()
-    while time.time() - t0 < timeout:
-        j = http.get(f"/api/jobs/{job_id}").json()
-        if j["state"] not in ("running", "cancelling"):
-            return j
-        time.sleep(0.3)
-    raise AssertionError(f"job {job_id} did not finish in {timeout} s")
 
 
 def test_the_shipped_policy_is_in_use_with_its_measured_rate(http):
