@@ -147,14 +147,15 @@ def _cmd_generate(a: argparse.Namespace) -> None:
 
 
 def _cmd_extend(a: argparse.Namespace) -> None:
-    from policy.extend import Failures, extend
+    from policy.extend import Failures, check_compatible, extend
     from policy.policy import load
 
     source = Path(a.data) if a.data else dataset.DEFAULT_DATASET
     if Path(a.output).resolve() == source.resolve():
         raise DataUsageError("the extended dataset must be a new file (-o), not the source dataset")
-    dataset.validate(source)  # a damaged source fails here, in one line, before the policy runs
+    src = dataset.validate(source)  # a damaged source fails here, in one line, before the policy runs
     pol = load(a.policy)
+    check_compatible(pol, src)
     reg = region(a.region)
     obj = ObjectSpec.parse(a.object)
     ecfg = _expert_cfg(a, False)

@@ -1,8 +1,8 @@
 """Make the README's app screenshots in headless Chromium: `python -m docs.screenshots [--policy CKPT]`.
 
 Teleop: the scripted grasp played live at the default target, caught while wrapped. Grasp: 100
-samples of the given policy at a training-region target. Writes docs/img/app_teleop.png and
-docs/img/app_grasp.png.
+samples of the given policy (default: the shipped one) at a training-band target, the ones that
+grasped in colour. Writes docs/img/app_teleop.png and docs/img/app_grasp.png.
 """
 
 from __future__ import annotations
@@ -15,6 +15,7 @@ from pathlib import Path
 
 from playwright.sync_api import sync_playwright
 
+from app.cli_args import policy_arg
 from app.server import start
 from benchmarks.browser import open_viewer
 from sim import DEFAULT_TARGET, scripted_grasp
@@ -33,13 +34,14 @@ def _close_notifications(page) -> None:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--policy", type=Path, default=None)
-    ap.add_argument("--target", nargs=2, type=float, default=(-0.15, 0.27))
+    ap.add_argument("--policy", type=policy_arg, default="default", help="checkpoint or default (the shipped policy)")
+    ap.add_argument("--target", nargs=2, type=float, default=(0.0646, 0.3172))
     a = ap.parse_args()
     running = start(port=0, workdir=Path(tempfile.mkdtemp(prefix="shots_")), policy=a.policy)
     ui, sim = running.ui, running.state.sim
     with sync_playwright() as pw:
         ctx, page = open_viewer(pw, running.url, 1400, 1000)
+        page.get_by_role("button", name="Got it, hide this", exact=True).click()
         sim.reset(target=DEFAULT_TARGET)
         sched = scripted_grasp(DEFAULT_TARGET)
         done = []

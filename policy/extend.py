@@ -70,6 +70,13 @@ def find_failures(
     return Failures(cand, grasped, order)
 
 
+def check_compatible(policy: Policy, src: dataset.Dataset) -> None:
+    """PolicyError unless ``policy`` acts in the dataset's simulator (its actions are forces of that F_max)."""
+    if policy.sim_config != src.cfg:
+        raise PolicyError(f"the policy was trained with another simulator configuration than {src.path} "
+                          f"(F_max {policy.sim_config.f_max_n} N vs {src.cfg.f_max_n} N, or other settings)")
+
+
 def extend(
     policy: Policy,
     source: str | Path,
@@ -92,9 +99,7 @@ def extend(
     actions would mean other forces) or never fails among the candidates.
     """
     src = dataset.validate(source)
-    if policy.sim_config != src.cfg:
-        raise PolicyError(f"the policy was trained with another simulator configuration than {source} "
-                          f"(F_max {policy.sim_config.f_max_n} N vs {src.cfg.f_max_n} N, or other settings)")
+    check_compatible(policy, src)
     m = n_candidates or max(200, CANDIDATES_PER_DEMO * n)
     known = np.array([d.target for d in src.demos]).reshape(-1, 2)
     fails = find_failures(policy, known, m, region, seed, obj, steps, n_threads, progress)

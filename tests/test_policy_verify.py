@@ -4,6 +4,7 @@ import hashlib
 import json
 import subprocess
 import sys
+from dataclasses import replace
 
 import h5py
 import numpy as np
@@ -142,7 +143,11 @@ def test_cli_bad_input_is_one_line_and_writes_nothing(ckpt, tmp_path):
     not_ckpt = tmp_path / "junk.pt"
     not_ckpt.write_bytes(b"junk")
     out = tmp_path / "out.h5"
+    other = G.nearest_policy(tmp_path / "other")
+    other.sim_config = replace(other.sim_config, f_max_n=20.0)  # its actions would mean other forces
+    other_ckpt = other.save(tmp_path / "other.pt")
     cases = [
+        (["demos", "extend", "--policy", str(other_ckpt), "--n", "1", "-o", str(out)], "another simulator configuration"),
         (["demos", "extend", "--policy", str(ckpt), "--data", str(damaged), "--n", "1", "-o", str(out)], "demo_1"),
         (["demos", "extend", "--policy", str(not_ckpt), "--n", "1", "-o", str(out)], "not a readable policy"),
         (["demos", "extend", "--policy", str(tmp_path / "none.pt"), "--n", "1", "-o", str(out)], "no such checkpoint"),
