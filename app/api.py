@@ -318,8 +318,8 @@ async def _proxy(ws: WebSocket, port: int) -> None:
             _, pending = await asyncio.wait(tasks, return_when=asyncio.FIRST_COMPLETED)
             for t in pending:
                 t.cancel()
-    except Exception:  # viser unreachable or the handshake failed: the browser sees a closed socket
-        pass
+    except Exception as e:  # viser unreachable or the handshake failed: the browser sees a closed socket
+        log.warning("viewer websocket to viser on port %d failed: %s: %s", port, type(e).__name__, e)
     finally:
         with contextlib.suppress(Exception):
             await ws.close()

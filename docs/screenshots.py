@@ -15,7 +15,7 @@ from pathlib import Path
 
 from playwright.sync_api import sync_playwright
 
-from app.cli_args import policy_arg
+from app.cli_args import default_policy_path, policy_arg
 from app.server import start
 from benchmarks.browser import open_viewer
 from sim import DEFAULT_TARGET, scripted_grasp
@@ -37,7 +37,9 @@ def main() -> None:
     ap.add_argument("--policy", type=policy_arg, default="default", help="checkpoint or default (the shipped policy)")
     ap.add_argument("--target", nargs=2, type=float, default=(0.0646, 0.3172))
     a = ap.parse_args()
-    running = start(port=0, workdir=Path(tempfile.mkdtemp(prefix="shots_")), policy=a.policy)
+    shipped = a.policy == default_policy_path()
+    running = start(port=0, workdir=Path(tempfile.mkdtemp(prefix="shots_")), policy=None if shipped else a.policy,
+                    shipped_policy=a.policy if shipped else None)
     ui, sim = running.ui, running.state.sim
     with sync_playwright() as pw:
         ctx, page = open_viewer(pw, running.url, 1400, 1000)

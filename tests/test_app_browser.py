@@ -265,7 +265,6 @@ def test_a_second_browser_cannot_take_the_controls(app, page, pw):
     try:
         page2 = open_viewer(ctx2, app.url)
         page2.get_by_text("Watching").first.wait_for(timeout=20_000)
-        page2.get_by_text("Controls holder").first.click()
         page2.get_by_role("button", name="Take controls", exact=True).click()
         page2.get_by_text("Controls are taken").first.wait_for(timeout=20_000)
         set_number(page2, "Left tendon", 1)
