@@ -136,7 +136,7 @@ class Soak:
     def _wait_job(self, c: httpx.Client, job: str) -> None:
         while True:
             r = self.call(c, "GET", f"/api/train/{job}")
-            if r is None or r.json().get("state") != "running":
+            if r is None or r.json().get("state") not in ("running", "cancelling"):
                 return
             time.sleep(0.2)
 

@@ -275,6 +275,6 @@ def test_a_second_browser_cannot_take_the_controls(app, page, pw):
         row = page2.locator("label", has_text="Left tendon").locator("xpath=ancestor::div[contains(@class,'Flex-root')][1]")
         until(lambda: float(row.locator("input:not([type='hidden'])").last.input_value()) == forces[0],
               timeout=10, what="the watcher's slider to snap back")
-        assert page2.get_by_text(f"held by browser #{holder}").first.is_visible()
+        assert page2.get_by_text(f"held by {app.ui._holder_name()}").first.is_visible()
     finally:
         ctx2.close()
