@@ -240,14 +240,7 @@ class JobManager:
         except Exception as e:  # reported, never lost in the thread
             final, error = "failed", f"{type(e).__name__}: {e}"
             traceback.print_exc()
-        with status.lock:
-            status.elapsed_s, status.eta_s, status.error = time.perf_counter() - t0, 0.0, error
-        if self.on_done is not None:
-            self.on_done(status, added, final)
-        with status.lock:
-            status.state = final
-        if self.on_update is not None:
-            self.on_update(status)
+        self._finish(status, added, final, error, t0)
 
     def wait(self, job_id: str, timeout: float | None = None) -> JobStatus:
         with self._lock:
@@ -291,11 +284,16 @@ class JobManager:
             final, error = "failed", f"{type(e).__name__}: {e}"
             traceback.print_exc()
         with status.lock:
-            status.elapsed_s, status.eta_s = time.perf_counter() - t0, 0.0
-            status.checkpoint, status.error = checkpoint, error
-        # Hand over the policy before the job reads as finished: a client that sees "done" can sample.
+            status.checkpoint = checkpoint
+        self._finish(status, policy, final, error, t0)
+
+    def _finish(self, status: JobStatus, result: Any, final: str, error: str | None, t0: float) -> None:
+        """Record the end, hand the result over, then show the final state: the result is handed over
+        before the job reads as finished, so a client that sees "done" can use it."""
+        with status.lock:
+            status.elapsed_s, status.eta_s, status.error = time.perf_counter() - t0, 0.0, error
         if self.on_done is not None:
-            self.on_done(status, policy, final)
+            self.on_done(status, result, final)
         with status.lock:
             status.state = final
         if self.on_update is not None:

@@ -9,6 +9,7 @@ by ``make policy``), a trained one its validation loss.
 from __future__ import annotations
 
 import json
+import math
 import threading
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -61,6 +62,12 @@ def summary(e: PolicyEntry) -> str:
     if e.val is not None:
         parts.append(f"validation MSE {e.val:.4f}")
     return "; ".join(parts) or "not measured yet"
+
+
+def validation_score(policy: Any) -> float | None:
+    """The best validation MSE its training run recorded, if it is a finite number."""
+    val = policy.meta.get("best_val")
+    return float(val) if isinstance(val, (int, float)) and math.isfinite(val) else None
 
 
 def measured_record(checkpoint: Path) -> dict[str, Any] | None:

@@ -18,7 +18,7 @@ import numpy as np
 
 from app.jobs import BATCH_NICE, JobManager, JobStatus
 from app.live import LiveSim
-from app.policies import SHIPPED_ID, PolicyEntry, PolicyRegistry, measured_record
+from app.policies import SHIPPED_ID, PolicyEntry, PolicyRegistry, measured_record, validation_score
 from data import dataset
 from data.dataset import DEFAULT_DATASET, DatasetError
 from data.demo import RECORD_RATE_HZ, Demo
@@ -151,11 +151,9 @@ class AppState:
             return
         policy = result
         if policy is not None and final == "done":
-            val = policy.meta.get("best_val")
             entry = PolicyEntry(status.id, f"{status.id}: {status.settings.get('model', policy.kind)}, "
                                 f"{status.settings.get('iters', '?')} iterations", "trained", policy,
-                                status.checkpoint, float(val) if val is not None and math.isfinite(val) else None,
-                                settings={"job": status.id, **status.settings})
+                                status.checkpoint, validation_score(policy), settings={"job": status.id, **status.settings})
             self.policies.add(entry, use=self.policies.current is None)
             self._emit("on_policy")
 
@@ -332,16 +330,6 @@ class AppState:
         e = self.policies.current
         return {} if e is None else e.to_dict()
 
-    def set_policy(self, policy: Any, info: dict[str, Any]) -> None:
-        """List ``policy`` (as ``info['id']``, default "loaded") and put it in use."""
-        entry_id = str(info.get("id") or info.get("job") or "loaded")
-        self.policies.add(PolicyEntry(entry_id, str(info.get("label", entry_id)), str(info.get("source", "loaded")),
-                                      policy, info.get("checkpoint"), info.get("val"), info.get("measured"),
-                                      settings={k: v for k, v in info.items()
-                                                if k not in ("id", "label", "source", "checkpoint", "val", "measured")}),
-                          use=True)
-        self._emit("on_policy")
-
     def load_policy(self, path: Path, entry_id: str = "loaded", label: str | None = None,
                     source: str = "loaded", use: bool = True) -> PolicyEntry:
         """Load a checkpoint into the list (and into use, by default)."""
@@ -349,9 +337,8 @@ class AppState:
 
         path = Path(path)
         pol = load(path)
-        val = pol.meta.get("best_val")
         entry = PolicyEntry(entry_id, label or f"{path.name} ({pol.kind})", source, pol, str(path),
-                            float(val) if val is not None and math.isfinite(val) else None, measured_record(path),
+                            validation_score(pol), measured_record(path),
                             settings={"model": pol.meta.get("train_config", {}).get("model", pol.kind)})
         self.policies.add(entry, use=use)
         self._emit("on_policy")

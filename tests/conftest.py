@@ -23,3 +23,12 @@ def pw():
     sync_api = pytest.importorskip("playwright.sync_api")
     with sync_api.sync_playwright() as p:
         yield p
+
+
+@pytest.fixture()
+def http(app):
+    """An HTTP client for the module's own running server (its ``app`` fixture)."""
+    import httpx
+
+    with httpx.Client(base_url=app.url, timeout=120) as c:
+        yield c

@@ -19,12 +19,6 @@ def app(tmp_path_factory):
     running.stop()
 
 
-@pytest.fixture()
-def http(app):
-    with httpx.Client(base_url=app.url, timeout=120) as c:
-        yield c
-
-
 def wait_job(http, job_id, timeout=300):
     t0 = time.time()
     while time.time() - t0 < timeout:

@@ -2,7 +2,6 @@
 
 import time
 
-import httpx
 import pytest
 
 from app.server import start
@@ -23,12 +22,6 @@ def app(tmp_path_factory):
     running = start(port=0, workdir=work / "run", shipped_policy=shipped)
     yield running
     running.stop()
-
-
-@pytest.fixture()
-def http(app):
-    with httpx.Client(base_url=app.url, timeout=120) as c:
-        yield c
 
 
 def test_the_shipped_policy_is_in_use_with_its_measured_rate(http):
