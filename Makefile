@@ -51,7 +51,7 @@ studies: $(STAMP)
 	$(BIN)/spiroflow report $(STUDIES_OUT) -o $(STUDIES_OUT)/report
 
 # The shipped default policy (policy/assets/default.pt + default.json) from the shipped grown dataset:
-# train, evaluate (1000 R_val, 200 band, best of 32 over 200 R_val), copy. About 40 min on 2 cores.
+# train, evaluate (1000 R_val, 200 band, best of 32 over 200 R_val), copy. About 15 min on 2 cores.
 policy: $(STAMP)
 	$(BIN)/python -m policy.ship
 
