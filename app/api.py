@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import functools
 import hmac
 import logging
 from pathlib import Path
@@ -19,7 +20,7 @@ from typing import Annotated, Any
 import viser
 from fastapi import Depends, FastAPI, HTTPException, Request, WebSocket
 from fastapi.exceptions import RequestValidationError
-from fastapi.responses import FileResponse, JSONResponse, Response
+from fastapi.responses import FileResponse, HTMLResponse, JSONResponse, Response
 from fastapi.staticfiles import StaticFiles
 from fastapi_offline import FastAPIOffline
 from pydantic import BaseModel, Field
@@ -32,6 +33,9 @@ from sim.limits import MAX_VERIFY
 
 STATIC = Path(__file__).resolve().parent.parent / "static"
 VIEWER_HTML = Path(viser.__file__).parent / "client" / "build" / "index.html"
+VIEWER_BOOT = STATIC / "viewer_boot.html"
+"""Injected into viser's client page: a "connecting" cover until the app's panel has arrived, and no
+client-side "File uploaded successfully." before the app's own verdict on an upload."""
 COOKIE = "spiroflow_token"
 log = logging.getLogger("spiroflow.api")
 
@@ -157,7 +161,7 @@ def create_app(state: AppState, viser_port: int, token: str | None = None) -> Fa
     @app.get("/viewer", include_in_schema=False)
     @app.get("/viewer/", include_in_schema=False)
     def viewer(request: Request, _: None = Depends(auth)) -> Response:
-        return _remember(FileResponse(VIEWER_HTML, media_type="text/html"), request)
+        return _remember(HTMLResponse(viewer_html()), request)
 
     app.mount("/static", StaticFiles(directory=STATIC), name="static")
 
@@ -284,6 +288,12 @@ def create_app(state: AppState, viser_port: int, token: str | None = None) -> Fa
                 **results[0].to_dict()}
 
     return app
+
+
+@functools.cache
+def viewer_html() -> str:
+    """viser's single-file client with the app's boot snippet at the end of its <head>."""
+    return VIEWER_HTML.read_text(encoding="utf-8").replace("</head>", VIEWER_BOOT.read_text(encoding="utf-8") + "</head>", 1)
 
 
 async def _proxy(ws: WebSocket, port: int) -> None:

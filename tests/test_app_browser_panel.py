@@ -197,3 +197,72 @@ def test_api_docs_work_with_the_internet_blocked(app, pw):
         assert np.frombuffer(favicon.body()[:4], np.uint8).tolist() == [0, 0, 1, 0]  # an ICO header
     finally:
         ctx.close()
+
+
+# Records, at every painted frame, what a person would see: the app's cover, the app's tabs, and whether
+# viser's own panel (its server URL box) is the topmost thing at its place on the screen.
+BOOT_RECORDER = """
+window.__boot = [];
+const rec = () => {
+  const cover = document.getElementById('spiroflow-loading');
+  const tabs = !!document.querySelector('[role="tab"]');
+  let viserPanel = false;
+  for (const i of document.querySelectorAll('input')) {
+    if (!/^wss?:\\/\\//.test(i.value)) continue;
+    const r = i.getBoundingClientRect();
+    const hit = r.width >= 2 && r.height >= 2 && document.elementFromPoint(r.x + r.width / 2, r.y + r.height / 2);
+    if (hit && (hit === i || i.contains(hit))) viserPanel = true;
+  }
+  window.__boot.push({cover: !!cover, tabs, viserPanel});
+  if (window.__boot.length < 5000) requestAnimationFrame(rec);
+};
+requestAnimationFrame(rec);
+"""
+
+
+def test_the_viewer_never_shows_visers_own_panel_while_it_connects(app, ctx):
+    page = ctx.new_page()
+    try:
+        page.add_init_script(BOOT_RECORDER)
+        page.goto(app.url + "viewer")
+        page.wait_for_function("() => { const b = window.__boot; return b.length && b.at(-1).tabs && !b.at(-1).cover; }",
+                               timeout=60_000)
+        time.sleep(0.5)  # a few frames after the cover went: viser's panel must stay hidden behind the app's
+        frames = page.evaluate("() => window.__boot")
+        assert any(f["cover"] and not f["tabs"] for f in frames), "the connecting cover was never shown"
+        assert not [f for f in frames if f["viserPanel"]], "viser's own panel showed through"
+        assert page.get_by_role("tab", name="Teleop").is_visible()
+    finally:
+        page.close()
+
+
+def test_a_junk_upload_gets_one_message_without_a_server_path(app, page, tmp_path):
+    page.get_by_role("tab", name="Demos").click()
+    # Every painted frame: the visible notifications' text.
+    page.evaluate("""() => { window.__notes = new Set(); const rec = () => {
+        for (const n of document.querySelectorAll('.mantine-Notification-root'))
+          if (n.offsetParent !== null) window.__notes.add(n.innerText);
+        requestAnimationFrame(rec); }; requestAnimationFrame(rec); }""")
+    junk = tmp_path / "junk.h5"
+    junk.write_bytes(b"definitely not HDF5 " * 10)
+    n0 = app.state.num_demos()
+    page.locator('input[type="file"]').set_input_files(str(junk))
+    page.get_by_text("junk.h5 arrived but is not a valid spiroflow dataset").first.wait_for(timeout=20_000)
+    time.sleep(0.5)
+    seen = page.evaluate("() => [...window.__notes]")
+    assert not [t for t in seen if "uploaded successfully" in t], seen
+    refusals = [t for t in seen if "not a valid spiroflow dataset" in t]
+    assert refusals and not [t for t in refusals if "/" in t.split("junk.h5", 1)[1] or ".partial" in t], refusals
+    assert app.state.num_demos() == n0
+
+
+def test_after_a_replay_the_sliders_show_the_forces_the_arm_is_under(app, page):
+    page.get_by_role("tab", name="Demos").click()
+    demo = app.state.demo(app.ui.demo_pick.value)
+    page.get_by_role("button", name="Replay", exact=True).click()
+    page.get_by_text(re.compile(rf"Replay done.*{demo.name}")).first.wait_for(timeout=60_000)
+    end = np.round(np.round(demo.forces[-1] / 0.05) * 0.05, 2)  # the sequence's last forces on the sliders' grid
+    until(lambda: np.array_equal(app.state.sim.forces, end), what="the arm to hold the sequence's end forces")
+    page.get_by_role("tab", name="Teleop").click()
+    until(lambda: (box_value(page, "Left tendon"), box_value(page, "Right tendon")) == tuple(end.tolist()),
+          what="the sliders to show the forces the arm is under")
