@@ -26,10 +26,10 @@ from fastapi_offline import FastAPIOffline
 from pydantic import BaseModel, Field
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
-from app.jobs import JobError
-from app.state import MAX_DEMO_SAMPLES, MAX_EXTEND, MAX_NOISE_SCALE, MAX_UPLOAD_BYTES, AppState, RequestError
+from app.state import MAX_DEMO_SAMPLES, MAX_EXTEND, MAX_UPLOAD_BYTES, AppState, RequestError
 from data.demo import RECORD_RATE_HZ
-from sim.limits import MAX_VERIFY
+from sim.errors import SpiroflowError
+from sim.limits import APP_ITERS, MAX_ITERS, MAX_NOISE_SCALE, MAX_VERIFY
 
 STATIC = Path(__file__).resolve().parent.parent / "static"
 VIEWER_HTML = Path(viser.__file__).parent / "client" / "build" / "index.html"
@@ -89,7 +89,7 @@ class SelectRequest(BaseModel):
 
 class TrainRequest(BaseModel):
     model: str = Field("light", description="light | paper | mlp | cnn | transformer | nearest")
-    iters: int = Field(300, ge=1, le=1_000_000)
+    iters: int = Field(APP_ITERS, ge=1, le=MAX_ITERS)
     seed: int = Field(0, ge=0, le=2**31 - 1)
     lr: float | None = Field(None, gt=0, le=1.0, allow_inf_nan=False)
 
@@ -126,8 +126,9 @@ def create_app(state: AppState, viser_port: int, token: str | None = None) -> Fa
         if not _token_ok(_presented(request.headers, request.query_params, request.cookies), token):
             raise HTTPException(401, "missing or wrong token")
 
-    @app.exception_handler(RequestError)
-    async def _request_error(_: Request, e: RequestError) -> JSONResponse:
+    @app.exception_handler(SpiroflowError)
+    async def _refused(_: Request, e: SpiroflowError) -> JSONResponse:
+        # Every refusal of the project (bad input, unknown names, conflicts) carries its own status.
         return JSONResponse({"detail": e.detail}, status_code=e.status)
 
     @app.exception_handler(RequestValidationError)
@@ -253,11 +254,7 @@ def create_app(state: AppState, viser_port: int, token: str | None = None) -> Fa
 
     @app.post("/api/train", dependencies=[api], status_code=202)
     def train(req: TrainRequest) -> dict[str, Any]:
-        try:
-            return state.jobs.start_training(state.dataset_path, req.model, req.iters, req.seed, req.lr).to_dict()
-        except JobError as e:
-            code = 409 if "already running" in str(e) else 422
-            raise RequestError(str(e), code) from None
+        return state.jobs.start_training(state.dataset_path, req.model, req.iters, req.seed, req.lr).to_dict()
 
 
     @app.get("/api/policy", dependencies=[api])

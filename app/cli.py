@@ -18,15 +18,16 @@ import numpy as np
 
 from app import cli_data, cli_policy, cli_serve, cli_study
 from app.cli_args import finite
-from sim import DEFAULT_TARGET, Env, ObjectSpec, SimConfig, SimError, scripted_grasp
+from sim import DEFAULT_TARGET, Env, ObjectSpec, SimConfig, scripted_grasp
 from sim.controls import force_controls
+from sim.errors import SpiroflowError
+from sim.limits import DEFAULT_OBJECT
 from sim.render import render_grasp
 
 EXIT_BAD_INPUT = 2
-
-
-class UsageError(Exception):
-    """A bad argument: reported as one line on stderr with exit code 2."""
+EXIT_FAILED = 1
+BAD_PATH = (FileNotFoundError, IsADirectoryError, NotADirectoryError, PermissionError, FileExistsError)
+"""OSErrors that say a path the user gave is wrong: bad input."""
 
 
 class _Parser(argparse.ArgumentParser):
@@ -115,8 +116,8 @@ def build_parser() -> argparse.ArgumentParser:
     def common(sp: argparse.ArgumentParser) -> None:
         sp.add_argument("--target", nargs=2, type=finite, metavar=("X", "Z"),
                         help=f"object position in m, inside R_val (default {DEFAULT_TARGET[0]} {DEFAULT_TARGET[1]})")
-        sp.add_argument("--object", default="cylinder:0.03", metavar="SHAPE:SIZE",
-                        help="object shape and size in m: cylinder|triangle|square|hexagon|star, 0.01-0.08 (default cylinder:0.03)")
+        sp.add_argument("--object", default=DEFAULT_OBJECT, metavar="SHAPE:SIZE",
+                        help=f"object shape and size in m: cylinder|triangle|square|hexagon|star, 0.01-0.08 (default {DEFAULT_OBJECT})")
         sp.add_argument("--json", action="store_true", help="print one JSON object as the last line of stdout")
 
     g = sub.add_parser("grasp", help="run the hand-written grasp schedule and print the GraspResult",
@@ -137,15 +138,6 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
-def _policy_errors(command: str) -> tuple[type[Exception], ...]:
-    """Policy error types, only for policy commands (importing them loads torch)."""
-    if command == "serve":
-        return cli_serve.errors() + cli_policy.errors()
-    if command in {"study", "export", "report"}:
-        return cli_policy.errors() + cli_study.errors()
-    return cli_policy.errors() if command in {"train", "eval", "sample", "reproduce", "demos"} else ()
-
-
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point: parse, dispatch, and turn bad input into one stderr line and exit code 2."""
     parser = build_parser()
@@ -155,12 +147,15 @@ def main(argv: Sequence[str] | None = None) -> int:
         return e.code if isinstance(e.code, int) else EXIT_BAD_INPUT
     try:
         args.func(args)
-    except (SimError, UsageError, *cli_data.ERRORS, *_policy_errors(args.command)) as e:
+    except SpiroflowError as e:  # every refusal of every layer: one line, exit 2
         sys.stderr.write(f"spiroflow {args.command}: error: {e}\n")
         return EXIT_BAD_INPUT
-    except OSError as e:
+    except BAD_PATH as e:  # a path given on the command line that is missing, a folder, not allowed, ...
         sys.stderr.write(f"spiroflow {args.command}: error: {e.strerror or e}: {e.filename or ''}\n")
         return EXIT_BAD_INPUT
+    except OSError as e:  # disk full, I/O error: not the user's input, so not exit 2
+        sys.stderr.write(f"spiroflow {args.command}: failed: {e.strerror or e}: {e.filename or ''}\n")
+        return EXIT_FAILED
     return 0
 
 

@@ -12,16 +12,11 @@ from tqdm import tqdm
 from app.cli_args import float_in, int_in, policy_arg, seed_int
 from data import dataset
 from data.expert import ExpertConfig, ExpertResult
-from data.generate import DEMO_ROBUST_M, GenerateError, expert_coverage, generate_demos
-from data.region import REGIONS, TRAINING_BAND, RegionError, region
+from data.generate import DEMO_ROBUST_M, expert_coverage, generate_demos
+from data.region import REGIONS, TRAINING_BAND, region
 from sim import ObjectSpec
-
-
-class DataUsageError(Exception):
-    """Bad input to a data command: one stderr line, exit code 2 (caught in app.cli.main)."""
-
-
-ERRORS = (dataset.DatasetError, RegionError, GenerateError, DataUsageError)
+from sim.errors import UsageError
+from sim.limits import DEFAULT_OBJECT, MAX_TARGETS
 
 
 def _emit(payload: dict[str, Any], as_json: bool, lines: list[str]) -> None:
@@ -106,7 +101,7 @@ def _cmd_export(a: argparse.Namespace) -> None:
 
 def _cmd_merge(a: argparse.Namespace) -> None:
     if Path(a.output).resolve() in {Path(f).resolve() for f in a.files}:
-        raise DataUsageError("the merged file must be new; it may not be one of the inputs")
+        raise UsageError("the merged file must be new; it may not be one of the inputs")
     names = dataset.merge(a.files, a.output)
     _emit({"path": a.output, "num_demos": len(names)}, a.json, [f"wrote {a.output}: {len(names)} demos"])
 
@@ -121,12 +116,12 @@ def _cmd_delete(a: argparse.Namespace) -> None:
 def _expert_cfg(a: argparse.Namespace, stop_when_caged: bool) -> ExpertConfig:
     robust_mm = getattr(a, "robust_mm", 0.0)
     if not (0.0 <= robust_mm <= 30.0):
-        raise DataUsageError(f"--robust-mm must be in 0..30 mm, got {robust_mm}")
+        raise UsageError(f"--robust-mm must be in 0..30 mm, got {robust_mm}")
     try:
         return ExpertConfig(iterations=a.iters, population=a.population, seed=a.seed, stop_when_caged=stop_when_caged,
                             elites=min(8, a.population), restarts=a.restarts, robust_m=robust_mm / 1000.0)
     except ValueError as e:
-        raise DataUsageError(str(e)) from None
+        raise UsageError(str(e)) from None
 
 
 def _cmd_generate(a: argparse.Namespace) -> None:
@@ -152,7 +147,7 @@ def _cmd_extend(a: argparse.Namespace) -> None:
 
     source = Path(a.data) if a.data else dataset.DEFAULT_DATASET
     if Path(a.output).resolve() == source.resolve():
-        raise DataUsageError("the extended dataset must be a new file (-o), not the source dataset")
+        raise UsageError("the extended dataset must be a new file (-o), not the source dataset")
     src = dataset.validate(source)  # a damaged source fails here, in one line, before the policy runs
     pol = load(a.policy)
     check_compatible(pol, src)
@@ -236,7 +231,7 @@ def register(sub: argparse._SubParsersAction, parser_class: type[argparse.Argume
 
     def expert_args(sp: argparse.ArgumentParser, iters: int, pop: int, restarts: int) -> None:
         sp.add_argument("--seed", type=seed_int, default=0, help="seeds targets and search (default 0)")
-        sp.add_argument("--object", default="cylinder:0.03", metavar="SHAPE:SIZE", help="default cylinder:0.03")
+        sp.add_argument("--object", default=DEFAULT_OBJECT, metavar="SHAPE:SIZE", help=f"default {DEFAULT_OBJECT}")
         sp.add_argument("--iters", type=int_in(1, 1000), default=iters, help=f"CEM iterations per target (default {iters})")
         sp.add_argument("--population", type=int_in(2, 100_000), default=pop, help=f"rollouts per CEM iteration (default {pop})")
         sp.add_argument("--restarts", type=int_in(0, 100), default=restarts,
@@ -247,7 +242,7 @@ def register(sub: argparse._SubParsersAction, parser_class: type[argparse.Argume
     g = sub.add_parser("demos", help="make demonstrations with the expert demonstrator")
     gsub = g.add_subparsers(dest="action", required=True, parser_class=parser_class, metavar="ACTION")
     gen = gsub.add_parser("generate", help="n successful expert demos at spread targets in a region")
-    gen.add_argument("--n", type=int_in(1, 100_000), default=30, help="demos to make (default 30)")
+    gen.add_argument("--n", type=int_in(1, MAX_TARGETS), default=30, help="demos to make (default 30)")
     gen.add_argument("--region", default="train", choices=sorted(REGIONS), help="target region (default train)")
     gen.add_argument("-o", "--output", required=True, metavar="OUT.h5")
     expert_args(gen, ExpertConfig.iterations, ExpertConfig.population, 0)  # a failed target is skipped anyway
@@ -264,7 +259,7 @@ def register(sub: argparse._SubParsersAction, parser_class: type[argparse.Argume
     ext.add_argument("--policy", required=True, type=policy_arg, metavar="CKPT",
                      help="a checkpoint, or default (the shipped policy)")
     ext.add_argument("--data", help="source dataset .h5 (default: the shipped 30-demo dataset)")
-    ext.add_argument("--n", type=int_in(1, 100_000), required=True, help="demos to add (K)")
+    ext.add_argument("--n", type=int_in(1, MAX_TARGETS), required=True, help="demos to add (K)")
     ext.add_argument("--region", default="all", choices=sorted(REGIONS), help="where candidates are drawn (default all = R_val)")
     ext.add_argument("--candidates", type=int_in(0, 1_000_000), default=0,
                      help="uniform targets the policy is tried at (default max(200, 10·K))")
@@ -276,7 +271,7 @@ def register(sub: argparse._SubParsersAction, parser_class: type[argparse.Argume
     ext.set_defaults(func=_cmd_extend)
 
     c = sub.add_parser("coverage", help="share of uniform R_val targets the expert grasps (the policy's upper bound)")
-    c.add_argument("--n", type=int_in(1, 100_000), default=200, help="uniform targets (default 200)")
+    c.add_argument("--n", type=int_in(1, MAX_TARGETS), default=200, help="uniform targets (default 200)")
     c.add_argument("--region", default="all", choices=sorted(REGIONS),
                    help="where the targets are drawn (default all = R_val); the plans serve `study --expert`")
     c.add_argument("-o", "--output", required=True, metavar="DIR")

@@ -15,26 +15,24 @@ from data import dataset
 from data.curves import N_SAMPLES
 from data.region import REGIONS, region
 from sim import ObjectSpec
-from sim.limits import MAX_VERIFY
+from sim.errors import UsageError
+from sim.limits import (
+    DEFAULT_OBJECT,
+    MAX_ITERS,
+    MAX_TARGETS,
+    MAX_VERIFY,
+    MODELS,
+    TIME_SCALE_RANGE,
+    TRAIN_BATCH,
+    TRAIN_ITERS,
+    TRAIN_LR,
+    TRAIN_VAL_EVERY,
+)
 
 # torch and the policy package load only when a policy command runs, so every other subcommand
-# (and --help) starts fast. MODELS mirrors policy.train.MODELS (a test checks they agree).
-MODELS = ("light", "paper", "mlp", "cnn", "transformer", "nearest")
+# (and --help) starts fast.
 PATCHES = tuple(p for p in range(1, N_SAMPLES + 1) if N_SAMPLES % p == 0)
 """DiT temporal patches: timesteps per token, a divisor of the N action steps."""
-TRAIN_DEFAULTS = {"iters": 3000, "batch": 64, "lr": 1e-4, "val_every": 250}
-
-
-class PolicyUsageError(Exception):
-    """Bad input to a policy command: one stderr line, exit code 2."""
-
-
-def errors() -> tuple[type[Exception], ...]:
-    """The error types a policy command reports as one line (imports the policy package)."""
-    from policy.policy import PolicyError
-    from policy.train import TrainError
-
-    return (PolicyError, TrainError, PolicyUsageError)
 
 
 def _emit(payload: dict[str, Any], as_json: bool, lines: list[str]) -> None:
@@ -116,7 +114,7 @@ def _cmd_train(a: argparse.Namespace) -> None:
         cfg = TrainConfig(model=a.model, iters=a.iters, batch=a.batch, lr=a.lr, seed=a.seed, tau=a.tau, patch=a.patch,
                           val_every=a.val_every, mirror=not a.no_mirror, max_demos=a.max_demos)
     except ValueError as e:
-        raise PolicyUsageError(str(e)) from None
+        raise UsageError(str(e)) from None
     res = run_train(a.data, cfg, a.output, a.resume, show_progress=not a.json)
     _emit(res, a.json, [
         f"trained {res['model']} ({res['params']:,} parameters) for {res['iters']} iterations in {res['wall_s']:.0f} s "
@@ -200,13 +198,13 @@ def register(sub: argparse._SubParsersAction) -> None:
     t = sub.add_parser("train", help="train a flow policy or a baseline on a demo dataset")
     t.add_argument("--data", help="dataset .h5 (default: the shipped 30-demo dataset)")
     t.add_argument("--model", default="light", choices=MODELS, help="flow sizes light|paper, or a baseline (default light)")
-    t.add_argument("--iters", type=int_in(0, 10_000_000), default=TRAIN_DEFAULTS["iters"], help=f"optimiser steps (default {TRAIN_DEFAULTS['iters']})")
-    t.add_argument("--batch", type=int_in(1, 65_536), default=TRAIN_DEFAULTS["batch"])
-    t.add_argument("--lr", type=float_in(0.0, 1.0, lo_open=True), default=TRAIN_DEFAULTS["lr"], help="Adam learning rate (paper 1e-4)")
+    t.add_argument("--iters", type=int_in(0, 10_000_000), default=TRAIN_ITERS, help=f"optimiser steps (default {TRAIN_ITERS})")
+    t.add_argument("--batch", type=int_in(1, 65_536), default=TRAIN_BATCH)
+    t.add_argument("--lr", type=float_in(0.0, 1.0, lo_open=True), default=TRAIN_LR, help=f"Adam learning rate (default {TRAIN_LR:g}, the paper's)")
     t.add_argument("--seed", type=seed_int, default=0)
     t.add_argument("--tau", default="uniform", help="flow-time sampler: uniform|beta|logit_normal")
     t.add_argument("--patch", type=int, choices=PATCHES, default=1, help="timesteps per DiT token (1 = the paper)")
-    t.add_argument("--val-every", type=int_in(1, 10_000_000), default=TRAIN_DEFAULTS["val_every"])
+    t.add_argument("--val-every", type=int_in(1, 10_000_000), default=TRAIN_VAL_EVERY)
     t.add_argument("--max-demos", type=int_in(0, 1_000_000), default=0, help="use only the first K training demos (0 = all)")
     t.add_argument("--no-mirror", action="store_true", help="do not add mirrored demos")
     t.add_argument("--resume", metavar="LAST.pt", help="continue a run exactly from its last.pt")
@@ -216,13 +214,13 @@ def register(sub: argparse._SubParsersAction) -> None:
 
     e = sub.add_parser("eval", help="success rate over uniform targets, one open-loop execution each")
     e.add_argument("--policy", required=True, type=policy_arg, metavar="CKPT", help="a checkpoint, or default (the shipped policy)")
-    e.add_argument("--n", type=int_in(1, 100_000), default=1000)
+    e.add_argument("--n", type=int_in(1, MAX_TARGETS), default=1000)
     e.add_argument("--seed", type=seed_int, default=0)
     e.add_argument("--steps", type=int_in(1, 1000), default=30, help="Euler steps (default 30)")
     e.add_argument("--region", default="all", choices=sorted(REGIONS))
-    e.add_argument("--object", default="cylinder:0.03", metavar="SHAPE:SIZE")
-    e.add_argument("--time-scale", type=float_in(0.05, 20.0), default=1.0,
-                   help="play each sequence over s·T (0.05–20; default 1)")
+    e.add_argument("--object", default=DEFAULT_OBJECT, metavar="SHAPE:SIZE")
+    e.add_argument("--time-scale", type=float_in(*TIME_SCALE_RANGE), default=1.0,
+                   help="play each sequence over s·T ({:g}–{:g}; default 1)".format(*TIME_SCALE_RANGE))
     noise_flag(e)
     verify_flag(e, "execute at each target")
     e.add_argument("--cage", action="store_true",
@@ -252,7 +250,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                                    "R_val targets at 30/4/1 Euler steps; writes reproduce.md and reproduce.json. "
                                    "About an hour on 2 CPU cores with the defaults; --quick runs a smoke version.")
     r.add_argument("--data", help="dataset .h5 (default: the shipped 30-demo dataset)")
-    r.add_argument("--iters", type=int_in(1, 1_000_000), default=1500, help="optimiser steps per model (default 1500)")
+    r.add_argument("--iters", type=int_in(1, MAX_ITERS), default=1500, help="optimiser steps per model (default 1500)")
     r.add_argument("--lr", type=float_in(0.0, 1.0, lo_open=True), default=1e-3, help="Adam learning rate (default 1e-3 for short CPU runs)")
     r.add_argument("--table-demos", type=int_in(1, 1_000_000), default=10, help="training demos of the baseline table (default 10)")
     r.add_argument("--table-trials", type=int_in(1, 1_000_000), default=100, help="targets per model in the table (default 100)")

@@ -10,7 +10,6 @@ from pathlib import Path
 from typing import Any
 
 from app.cli_args import DEFAULT_POLICY_NAME, default_policy_path, int_in, policy_arg
-from data.dataset import DatasetError
 
 NO_POLICY = "none"
 
@@ -66,11 +65,3 @@ def register(sub: Any) -> None:
     s.set_defaults(func=_cmd_serve)
 
 
-ERRORS: tuple[type[Exception], ...] = (DatasetError,)
-
-
-def errors() -> tuple[type[Exception], ...]:
-    from app.server import ServeError
-    from app.state import RequestError
-
-    return (ServeError, RequestError)

@@ -10,22 +10,10 @@ from typing import Any
 from tqdm import tqdm
 
 from app.cli_args import finite, float_in, int_in, policy_arg, seed_int
-from app.cli_policy import PolicyUsageError
 from data.region import REGIONS
 from sim import ObjectSpec
-from sim.limits import MAX_VERIFY
-
-STUDY_NAMES = ("size", "shape", "timescale", "friction", "obstacles", "distribution")
-"""Mirrors policy.studies.STUDIES (a test checks they agree) so --help does not load torch."""
-BACKEND_NAMES = ("local", "ray")
-
-
-def errors() -> tuple[type[Exception], ...]:
-    """The error types these commands report as one line (imports the policy package)."""
-    from policy.report import ReportError
-    from policy.studies import StudyError
-
-    return (StudyError, ReportError)
+from sim.errors import UsageError
+from sim.limits import BACKENDS, DEFAULT_OBJECT, MAX_TARGETS, MAX_VERIFY, STUDIES, TIME_SCALE_RANGE
 
 
 def _emit(payload: dict[str, Any], as_json: bool, lines: list[str]) -> None:
@@ -41,11 +29,11 @@ def _cmd_study(a: argparse.Namespace) -> None:
                           backend=a.backend, address=a.address, dist_samples=a.samples, cage=a.cage,
                           **({"dist_target": tuple(a.target)} if a.target else {}))
     except StudyError as e:
-        raise PolicyUsageError(str(e)) from None
+        raise UsageError(str(e)) from None
     if a.address and a.backend != "ray":
-        raise PolicyUsageError("--address is for the ray backend; add --backend ray")
+        raise UsageError("--address is for the ray backend; add --backend ray")
     if a.expert and not Path(a.expert).is_file():
-        raise PolicyUsageError(f"--expert {a.expert}: no such file")
+        raise UsageError(f"--expert {a.expert}: no such file")
     pol = load(a.policy)
     nearest, data = nearest_baseline(pol, a.data)
     bars: list[tqdm] = []  # made at the first rollout, so an early error prints only its line
@@ -109,9 +97,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                        description="Run the policy, nearest-demo replay and the expert's nominal plans on the same "
                                    "uniform targets under each condition of the study; writes study.json, study.png "
                                    "and study.md.")
-    s.add_argument("name", choices=STUDY_NAMES)
+    s.add_argument("name", choices=STUDIES)
     s.add_argument("--policy", required=True, type=policy_arg, metavar="CKPT", help="a checkpoint, or default (the shipped policy)")
-    s.add_argument("--n", type=int_in(1, 100_000), default=200, help="uniform targets per condition (default 200)")
+    s.add_argument("--n", type=int_in(1, MAX_TARGETS), default=200, help="uniform targets per condition (default 200)")
     s.add_argument("--seed", type=seed_int, default=0, help="seeds the targets and the sampling (default 0)")
     s.add_argument("--steps", type=int_in(1, 1000), default=30, help="Euler steps of the flow policy (default 30)")
     s.add_argument("--region", default="train", choices=sorted(REGIONS),
@@ -125,7 +113,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     s.add_argument("--threads", type=int_in(1, 256), default=2, help="local rollout threads (default 2)")
     s.add_argument("--cage", action="store_true",
                    help="also run the caging pull test on every enclosed grasp and report caged rates (slower)")
-    s.add_argument("--backend", default="local", choices=BACKEND_NAMES, help="where rollouts run (default local)")
+    s.add_argument("--backend", default="local", choices=BACKENDS, help="where rollouts run (default local)")
     s.add_argument("--address", help="Ray cluster address (with --backend ray; default $RAY_ADDRESS or a local Ray)")
     s.add_argument("-o", "--output", required=True, metavar="DIR")
     jflag(s)
@@ -139,9 +127,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     e.add_argument("--target", nargs=2, type=finite, required=True, metavar=("X", "Z"), help="object position in m")
     e.add_argument("--steps", type=int_in(1, 1000), default=30, help="Euler steps (default 30)")
     e.add_argument("--seed", type=seed_int, default=0)
-    e.add_argument("--time-scale", type=float_in(0.05, 5.0), default=1.0, help="play over s·T (0.05–5; default 1)")
+    e.add_argument("--time-scale", type=float_in(*TIME_SCALE_RANGE), default=1.0,
+                   help="play over s·T ({:g}–{:g}; default 1)".format(*TIME_SCALE_RANGE))
     e.add_argument("--rate", type=float_in(0.0, 100_000.0, lo_open=True), help="resample the CSVs to this command rate in Hz (default: physics, 500)")
-    e.add_argument("--object", default="cylinder:0.03", metavar="SHAPE:SIZE")
+    e.add_argument("--object", default=DEFAULT_OBJECT, metavar="SHAPE:SIZE")
     e.add_argument("--verify", type=int_in(1, MAX_VERIFY), default=1, metavar="N",
                    help=f"export the best of N samples checked in simulation (1..{MAX_VERIFY}; default 1 = the sample as drawn)")
     e.add_argument("--onnx", action="store_true", help="also write velocity.onnx + sampler.json, with a parity check")

@@ -14,6 +14,8 @@ from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
+from sim.errors import SpiroflowError
+from sim.limits import APP_LR, APP_PATCH
 from sim.rollout import lower_thread_priority
 
 STATES = ("running", "cancelling", "done", "cancelled", "failed")
@@ -22,15 +24,9 @@ ACTIVE = ("running", "cancelling")
 BATCH_NICE = 10
 """Nice value added to the app's background threads (a training job, batch rollouts; Linux): the
 live simulation thread then keeps real time while they use the rest of the CPU."""
-APP_LR = 1e-3
-"""Adam step size for training from the page: runs there are short (hundreds to a few thousand
-steps on a CPU), and at the paper's 1e-4 a 1500-step light run had not yet learned (README, policy status)."""
-APP_PATCH = 4
-"""DiT temporal patch for page training: 4 timesteps per token is 3.4x faster per step on a CPU and
-reached a lower validation error in less time than per-timestep tokens (docs/bench_policy.md)."""
 
 
-class JobError(RuntimeError):
+class JobError(SpiroflowError):
     """A job request that cannot run now (another job is running, or bad settings)."""
 
 
@@ -118,7 +114,7 @@ class JobManager:
         busy = next((j for j in self._jobs.values() if j.state in ACTIVE), None)
         if busy is not None:
             what = "a training job" if busy.kind == "train" else "a dataset job"
-            raise JobError(f"{what} is already running ({busy.id}); cancel it or wait for it to finish")
+            raise JobError(f"{what} is already running ({busy.id}); cancel it or wait for it to finish", status=409)
 
     def get(self, job_id: str) -> JobStatus | None:
         with self._lock:

@@ -15,12 +15,13 @@ import viser
 from app.api import create_app
 from app.state import AppState
 from app.ui import AppUI
+from sim.errors import SpiroflowError
 
 DEFAULT_PORT = 8000
 DEFAULT_WORKDIR = Path("runs") / "app"
 
 
-class ServeError(ValueError):
+class ServeError(SpiroflowError):
     """A bad serve option (non-loopback host without a token, ...)."""
 
 

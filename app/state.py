@@ -24,8 +24,8 @@ from data.dataset import DEFAULT_DATASET, DatasetError
 from data.demo import RECORD_RATE_HZ, Demo
 from sim.config import ObjectSpec, SimConfig
 from sim.controls import validate_forces
-from sim.errors import SimError
-from sim.limits import MAX_VERIFY
+from sim.errors import SimError, SpiroflowError
+from sim.limits import MAX_NOISE_SCALE, MAX_VERIFY
 from sim.metrics import GraspResult
 from sim.rollout import BatchRunner
 
@@ -37,17 +37,12 @@ MAX_DEMO_SAMPLES = 3000
 """Longest demonstration POST /api/demos takes: 60 s at the teleop rate of 50 Hz."""
 MAX_EXTEND = 200
 """Most expert demos one page job adds (about 15 s each on 2 cores)."""
-MAX_NOISE_SCALE = 2.0
-"""Largest std of the flow's starting noise a request may ask for (Policy.sample allows the same)."""
 
 
-class RequestError(ValueError):
-    """Bad input from a client (HTTP 400/422, a UI notification); ``status`` is the HTTP code."""
+class RequestError(SpiroflowError):
+    """Bad input from a client (HTTP 400/404/409/413/422, a UI notification); ``status`` is the HTTP code."""
 
-    def __init__(self, detail: str, status: int = 400) -> None:
-        super().__init__(detail)
-        self.detail = detail
-        self.status = status
+    status = 400
 
 
 class Controls:
@@ -409,8 +404,6 @@ class AppState:
 
     def start_extend(self, n: Any = 10, seed: Any = 0, candidates: Any = None) -> JobStatus:
         """Background job: add ``n`` expert demos where the policy in use fails (see ``policy.extend``)."""
-        from app.jobs import JobError
-
         n = check_int(n, "n", 1, MAX_EXTEND)
         seed = check_int(seed, "seed", 0, 2**31 - 1)
         cand = None if candidates is None else check_int(candidates, "candidates", 10, 10_000)
@@ -418,10 +411,7 @@ class AppState:
         if pol.sim_config != self.cfg:
             raise RequestError("the policy in use was trained under another simulator configuration than the "
                                "dataset; pick or train another one", 409)
-        try:
-            return self.jobs.start_extend(self.dataset_path, pol, n, seed, cand)
-        except JobError as e:
-            raise RequestError(str(e), 409) from None
+        return self.jobs.start_extend(self.dataset_path, pol, n, seed, cand)
 
     def set_forces(self, forces: Any) -> np.ndarray:
         """Teleop: the live arm's tendon tensions (2,) [N], 0..F_max (as the sliders set them)."""

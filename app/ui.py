@@ -19,9 +19,10 @@ from viser import uplot
 from app.jobs import ACTIVE
 from app.live import Frame
 from app.scene import SceneView, table_point
-from app.state import MAX_EXTEND, MAX_NOISE_SCALE, AppState, RequestError
+from app.state import MAX_EXTEND, AppState, RequestError
 from sim.config import SHAPES
-from sim.limits import MAX_VERIFY, PAGE_VERIFY
+from sim.errors import SpiroflowError
+from sim.limits import APP_ITERS, MAX_ITERS, MAX_NOISE_SCALE, MAX_VERIFY, MODELS, PAGE_VERIFY
 
 STATUS_HZ = 5.0
 TABLE_ROWS = 12
@@ -36,7 +37,6 @@ HOWTO = """1. **Teleop**: move the two tendon sliders; the arm uncurls and curls
    sequences first and executes the best one live. **Sample 100** plots the policy's distribution."""
 SLIDER_STEP_N = 0.05
 """Resolution of the force sliders [N]."""
-MODELS = ("light", "paper", "mlp", "cnn", "transformer", "nearest")
 SAMPLE_N = 100
 SAMPLE_RGBA = ("rgba(200,40,40,0.25)", "rgba(40,90,200,0.25)")
 MISSED_RGBA = "rgba(120,120,120,0.18)"
@@ -185,7 +185,7 @@ class AppUI:
                 self.extend_md = gui.add_markdown("")
         with tabs.add_tab("Train", viser.Icon.BRAIN):
             self.model = gui.add_dropdown("Model", MODELS, initial_value="light")
-            self.iters = gui.add_number("Iterations", initial_value=300, min=1, max=100000, step=1)
+            self.iters = gui.add_number("Iterations", initial_value=APP_ITERS, min=1, max=MAX_ITERS, step=1)
             self.train_btn = gui.add_button("Train", icon=viser.Icon.PLAYER_PLAY)
             self.cancel_btn = gui.add_button("Cancel training", disabled=True)
             self.progress = gui.add_progress_bar(0.0, animated=False)
@@ -304,7 +304,7 @@ class AppUI:
                 return
             try:
                 fn(event)
-            except RequestError as e:
+            except SpiroflowError as e:
                 self._notify(event, "Refused", e.detail, color="red")
         return run
 
@@ -551,16 +551,14 @@ class AppUI:
             self._notify(event, "Policy in use", f"{info['label']}", color="green", seconds=3.0)
 
     def _train(self, event: Any) -> None:
-        from app.jobs import JobError
-
         self.train_btn.disabled = True  # at once: starting (a dataset snapshot, loading torch) takes seconds
         self.train_md.content = "starting…"
         try:
             job = self.state.jobs.start_training(self.state.dataset_path, self.model.value, int(self.iters.value))
-        except JobError as e:
+        except SpiroflowError:  # already running (409) or a bad setting: said as the refusal
             self.train_btn.disabled = False
             self.train_md.content = ""
-            raise RequestError(str(e), 409) from None
+            raise
         self.train_btn.disabled = True
         self.cancel_btn.disabled = False
         self.loss_plot.visible = True

@@ -18,7 +18,7 @@ import torch
 from torch.utils.flop_counter import FlopCounterMode
 
 from data import dataset
-from policy.data import Normalizer
+from policy.actions import Normalizer
 from policy.dit import SIZES, VelocityDiT
 from policy.policy import Policy
 from policy.train import TrainConfig, Trainer

@@ -16,6 +16,7 @@ import numpy.typing as npt
 from scipy.interpolate import BSpline, make_lsq_spline
 
 from sim.controls import ForceFn
+from sim.errors import SpiroflowError
 
 N_SAMPLES = 80
 """Fixed length N of a sampled action sequence (paper: 80 uniform steps over [0, T])."""
@@ -25,7 +26,7 @@ while smoothing sample noise; more knots than that chase noise in teleoperated r
 SPLINE_DEGREE = 3
 
 
-class CurveError(ValueError):
+class CurveError(SpiroflowError):
     """Bad input to a curve operator; the message says what is allowed."""
 
 

@@ -40,7 +40,7 @@ import numpy as np
 from data.curves import CurveError
 from data.demo import SOURCES, Demo, DemoError
 from sim.config import ObjectSpec, SimConfig
-from sim.errors import SimError
+from sim.errors import SimError, SpiroflowError
 
 SCHEMA_VERSION = 1
 ENV_NAME = "SpiRobGrasp"
@@ -57,7 +57,7 @@ DEFAULT_DATASET = Path(__file__).parent / "assets" / "default_demos.h5"
 """The shipped 30-demo expert dataset (``spiroflow demos generate --n 30 --region train --seed 0``)."""
 
 
-class DatasetError(ValueError):
+class DatasetError(SpiroflowError):
     """A file that is not a valid spiroflow dataset, or a bad edit; names the demo and field."""
 
 

@@ -13,6 +13,7 @@ from data.curves import N_SAMPLES, ForceCurve, fit, sample
 from sim.config import ObjectSpec, SimConfig
 from sim.controls import ForceFn, force_controls
 from sim.env import PHYSICS_STATE, Env
+from sim.errors import SpiroflowError
 from sim.metrics import GraspResult
 
 SOURCES = ("teleop", "expert", "policy")
@@ -22,7 +23,7 @@ RECORD_RATE_HZ = 50.0
 while keeping a 30-demo file with full states near 2 MB."""
 
 
-class DemoError(ValueError):
+class DemoError(SpiroflowError):
     """A demo whose fields disagree; the message names the field."""
 
 

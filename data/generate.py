@@ -20,6 +20,7 @@ from data.region import TRAINING_BAND, WHOLE, Region
 from data.stats import wilson_interval
 from sim.config import ObjectSpec, SimConfig
 from sim.env import Env
+from sim.errors import SpiroflowError
 from sim.rollout import BatchRunner
 
 OnTarget = Callable[[ExpertResult], None]
@@ -33,7 +34,7 @@ the spacing of 30 mirrored demos along the band. Measured at one target: a plain
 grasped 12 of 24 targets within 8 mm of its own, a robust one 24 of 24 (5× the rollouts)."""
 
 
-class GenerateError(RuntimeError):
+class GenerateError(SpiroflowError):
     """The expert could not produce the requested demos."""
 
 

@@ -9,10 +9,11 @@ import numpy as np
 import numpy.typing as npt
 from scipy.stats import qmc
 
+from sim.errors import SpiroflowError
 from sim.workspace import Workspace
 
 
-class RegionError(ValueError):
+class RegionError(SpiroflowError):
     """An unknown region name or a bad sample request."""
 
 

@@ -11,6 +11,9 @@ from dataclasses import asdict, dataclass
 import torch
 from torch import nn
 
+from data.curves import N_SAMPLES
+from policy.actions import CHANNELS
+
 REGRESSORS = ("mlp", "cnn", "transformer")
 
 
@@ -26,8 +29,8 @@ class RegressorConfig:
     """
 
     kind: str = "mlp"
-    n_steps: int = 80
-    channels: int = 3
+    n_steps: int = N_SAMPLES
+    channels: int = CHANNELS
     cond_dim: int = 2
     width: int = 256
     layers: int = 3

@@ -26,6 +26,9 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from data.curves import N_SAMPLES
+from policy.actions import CHANNELS
+
 TAU_SCALE = 1000.0
 """τ ∈ [0, 1] is embedded as τ·1000 (diffusion-step units), see the module docstring."""
 
@@ -47,8 +50,8 @@ class DiTConfig:
         decoder_kernel: Kernel size of the 1-D CNN decoder.
     """
 
-    n_steps: int = 80
-    channels: int = 3
+    n_steps: int = N_SAMPLES
+    channels: int = CHANNELS
     cond_dim: int = 2
     width: int = 256
     layers: int = 6

@@ -25,7 +25,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 import torch  # noqa: E402
 
-from policy.data import Normalizer  # noqa: E402
+from policy.actions import Normalizer  # noqa: E402
 from policy.flow import euler_grid, euler_sample  # noqa: E402
 from policy.policy import Policy, PolicyError  # noqa: E402
 from policy.verify import verify  # noqa: E402

@@ -15,11 +15,13 @@ import numpy as np
 import torch
 
 from data.curves import ForceCurve, fit
+from policy.actions import MIN_DURATION_S, Normalizer
 from policy.baselines import REGRESSORS, RegressorConfig, make_regressor
-from policy.data import MIN_DURATION_S, Normalizer
 from policy.dit import DiTConfig, VelocityDiT
 from policy.flow import euler_grid, euler_sample
 from sim.config import SimConfig
+from sim.errors import SpiroflowError
+from sim.limits import MAX_NOISE_SCALE
 
 KINDS = ("flow", *REGRESSORS, "nearest")
 CHECKPOINT_FORMAT = "spiroflow-policy"
@@ -28,7 +30,7 @@ SAMPLE_CHUNK = 256
 """Sequences per forward pass when sampling many (bounds memory for 1000-target evaluations)."""
 
 
-class PolicyError(ValueError):
+class PolicyError(SpiroflowError):
     """A checkpoint that is not a spiroflow policy, or of another model, or bad sampling input."""
 
 
@@ -120,7 +122,7 @@ class Policy:
         if self.kind == "flow":
             if not (isinstance(steps, int) and 1 <= steps <= 1000):
                 raise PolicyError(f"steps must be an integer in 1..1000, got {steps!r}")
-            if not (isinstance(noise_scale, (int, float)) and 0.0 <= noise_scale <= 2.0):
+            if not (isinstance(noise_scale, (int, float)) and 0.0 <= noise_scale <= MAX_NOISE_SCALE):
                 raise PolicyError(f"noise_scale must be a number in 0..2, got {noise_scale!r}")
         if self.kind != "flow" or noise_scale == 0:
             # Deterministic: one sequence per distinct target, repeated. The same input at another

@@ -11,7 +11,9 @@ from typing import Any
 
 import markdown as md
 
-from policy.studies import STUDIES, hardware
+from policy.studies import hardware
+from sim.errors import SpiroflowError
+from sim.limits import STUDIES
 
 HTML_STYLE = """
 body { font-family: system-ui, sans-serif; max-width: 60rem; margin: 2rem auto; padding: 0 1rem; color: #222; }
@@ -20,7 +22,7 @@ th { background: #f3f3f3; } img { max-width: 100%; border: 1px solid #eee; } cod
 """
 
 
-class ReportError(ValueError):
+class ReportError(SpiroflowError):
     """Nothing to report, or an unreadable result file."""
 
 

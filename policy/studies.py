@@ -29,6 +29,8 @@ from typing import Any
 
 import matplotlib
 
+from sim.errors import SpiroflowError
+
 matplotlib.use("Agg")  # headless
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
@@ -43,10 +45,10 @@ from policy.policy import Policy  # noqa: E402
 from sim.backends import make_runner  # noqa: E402
 from sim.config import ObjectSpec, Obstacle, SimConfig  # noqa: E402
 from sim.env import Env  # noqa: E402
+from sim.limits import MAX_TARGETS, STUDIES
 from sim.metrics import GraspResult  # noqa: E402
 from sim.rollout import Trial, make_trial  # noqa: E402
 
-STUDIES = ("size", "shape", "timescale", "friction", "obstacles", "distribution")
 METHODS = ("policy", "nearest", "expert")
 METHOD_LABELS = {"policy": "flow policy", "nearest": "nearest demo", "expert": "expert (nominal plan)"}
 PLACEMENTS = ("none", "behind", "left", "right")
@@ -57,7 +59,7 @@ Log = Callable[[str], None]
 Progress = Callable[[int], None]
 
 
-class StudyError(ValueError):
+class StudyError(SpiroflowError):
     """Bad study input: unknown study, mismatched expert plans, invalid values."""
 
 
@@ -109,8 +111,8 @@ class StudyConfig:
     address: str | None = None
 
     def __post_init__(self) -> None:
-        if not (isinstance(self.n, int) and 1 <= self.n <= 100_000):
-            raise StudyError(f"n must be an integer in 1..100000, got {self.n!r}")
+        if not (isinstance(self.n, int) and 1 <= self.n <= MAX_TARGETS):
+            raise StudyError(f"n must be an integer in 1..{MAX_TARGETS}, got {self.n!r}")
         if not (isinstance(self.dist_samples, int) and 1 <= self.dist_samples <= 10_000):
             raise StudyError(f"the distribution needs 1..10000 samples, got {self.dist_samples!r}")
         if any(not (0.05 <= s <= 5.0) for s in self.time_scales):

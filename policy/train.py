@@ -22,18 +22,18 @@ import torch
 from data import dataset
 from data.curves import N_SAMPLES
 from data.dataset import DatasetError
+from policy.actions import Normalizer, build_set, demo_actions, mirror
 from policy.baselines import REGRESSORS, RegressorConfig
-from policy.data import Normalizer, build_set, demo_actions, mirror
 from policy.dit import SIZES
 from policy.flow import TAU_SAMPLERS, flow_loss
 from policy.policy import KINDS, Policy, build_net
+from sim.errors import SpiroflowError
+from sim.limits import MODELS, TRAIN_BATCH, TRAIN_ITERS, TRAIN_LR, TRAIN_VAL_EVERY
 
-MODELS = (*SIZES, *REGRESSORS, "nearest")
-"""What ``spiroflow train --model`` accepts: the flow sizes, the regressors, nearest-demo replay."""
 MIN_DEMOS = 2
 
 
-class TrainError(ValueError):
+class TrainError(SpiroflowError):
     """Bad training input: unusable dataset, too few demos, an incompatible checkpoint."""
 
 
@@ -60,15 +60,15 @@ class TrainConfig:
     """
 
     model: str = "light"
-    iters: int = 3000
-    batch: int = 64
-    lr: float = 1e-4
+    iters: int = TRAIN_ITERS
+    batch: int = TRAIN_BATCH
+    lr: float = TRAIN_LR
     seed: int = 0
     tau: str = "uniform"
     ema: float = 0.995
     mirror: bool = True
     patch: int = 1
-    val_every: int = 250
+    val_every: int = TRAIN_VAL_EVERY
     val_samples: int = 4
     val_steps: int = 10
     grad_clip: float = 1.0

@@ -25,10 +25,10 @@ from typing import Any, Protocol
 
 from sim.config import Obstacle, SimConfig
 from sim.errors import SimError
+from sim.limits import BACKENDS
 from sim.metrics import GraspResult
 from sim.rollout import BatchRunner, Trial
 
-BACKENDS = ("local", "ray")
 RAY_CHUNK = 32
 """Trials per Ray task: enough that a task outweighs Ray's per-task overhead (~ms)."""
 

@@ -10,6 +10,7 @@ import numpy.typing as npt
 
 from sim.config import SimConfig
 from sim.errors import SimError
+from sim.limits import TIME_SCALE_RANGE
 
 ForceFn = Callable[[np.ndarray], np.ndarray]
 """A continuous force function: times (n,) [s] → tendon tensions (n, 2) [N] (left, right)."""
@@ -35,8 +36,9 @@ def step_counts(duration_s: float, time_scale: float, cfg: SimConfig) -> tuple[i
     """Steps of the (time-scaled) force function and of the hold that follows it."""
     if not (isinstance(duration_s, (int, float)) and math.isfinite(duration_s) and 0 < duration_s <= 120):
         raise SimError(f"duration must be in (0, 120] s, got {duration_s!r}")
-    if not (isinstance(time_scale, (int, float)) and math.isfinite(time_scale) and 0.05 <= time_scale <= 20):
-        raise SimError(f"time_scale must be in [0.05, 20], got {time_scale!r}")
+    lo, hi = TIME_SCALE_RANGE
+    if not (isinstance(time_scale, (int, float)) and math.isfinite(time_scale) and lo <= time_scale <= hi):
+        raise SimError(f"time_scale must be in [{lo:g}, {hi:g}], got {time_scale!r}")
     n_run = max(1, round(duration_s * time_scale / cfg.timestep_s))
     return n_run, round(cfg.hold_s / cfg.timestep_s)
 

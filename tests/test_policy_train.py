@@ -159,13 +159,6 @@ def test_cli_train_eval_sample(tmp_path, capsys):
     assert "--noise-scale: must be a number in [0, 2]" in capsys.readouterr().err
 
 
-def test_cli_lists_the_same_models_and_defaults_as_training():
-    from app import cli_policy
-    from policy.train import MODELS
-
-    assert set(cli_policy.MODELS) == set(MODELS)
-    d = TrainConfig()
-    assert cli_policy.TRAIN_DEFAULTS == {"iters": d.iters, "batch": d.batch, "lr": d.lr, "val_every": d.val_every}
 
 
 def test_reproduce_pipeline_writes_consistent_tables(tmp_path):

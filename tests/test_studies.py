@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from app import cli, cli_study
+from app import cli
 from data import dataset as D
 from data.expert import ExpertConfig
 from data.generate import expert_coverage
@@ -22,7 +22,6 @@ from data.region import TRAINING_BAND
 from policy.policy import load
 from policy.studies import (
     METHODS,
-    STUDIES,
     StudyConfig,
     nearest_baseline,
     obstacle_for,
@@ -71,10 +70,6 @@ def _study(name, ckpt, expert_file, out, *extra) -> dict:
 
 def _by_target(rows, method):
     return {tuple(r["target"]): r["success"] for r in rows if r["method"] == method and "success" in r}
-
-
-def test_cli_lists_the_studies_of_the_library():
-    assert cli_study.STUDY_NAMES == STUDIES
 
 
 def test_size_study_tables_match_the_trials_and_the_expert_file(nearest_ckpt, expert_file, work):
