@@ -53,7 +53,7 @@ studies: $(STAMP)
 # The shipped default policy (policy/assets/default.pt + default.json) from the shipped grown dataset:
 # train, evaluate (1000 R_val, 200 band, best of 32 over 200 R_val), copy. About 15 min on 2 cores.
 policy: $(STAMP)
-	$(BIN)/python -m policy.ship
+	$(BIN)/python -m experiments.ship
 
 clean:
 	rm -rf $(VENV) .pytest_cache .ruff_cache

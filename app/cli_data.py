@@ -12,7 +12,7 @@ from tqdm import tqdm
 from app.cli_args import float_in, int_in, policy_arg, seed_int
 from data import dataset
 from data.expert import ExpertConfig, ExpertResult
-from data.generate import DEMO_ROBUST_M, expert_coverage, generate_demos
+from data.generate import DEMO_ROBUST_M, generate_demos
 from data.region import REGIONS, TRAINING_BAND, region
 from sim import ObjectSpec
 from sim.errors import UsageError
@@ -142,7 +142,7 @@ def _cmd_generate(a: argparse.Namespace) -> None:
 
 
 def _cmd_extend(a: argparse.Namespace) -> None:
-    from policy.extend import Failures, check_compatible, extend
+    from experiments.extend import Failures, check_compatible, extend
     from policy.policy import load
 
     source = Path(a.data) if a.data else dataset.DEFAULT_DATASET
@@ -184,6 +184,8 @@ def _cmd_coverage(a: argparse.Namespace) -> None:
     ecfg = _expert_cfg(a, True)
     bar, cb = _expert_bar(a.n, "expert coverage", "target")
     with bar:
+        from experiments.coverage import expert_coverage
+
         s = expert_coverage(a.output, a.n, a.seed, obj, expert_cfg=ecfg, n_threads=a.threads, on_target=cb,
                             region=region(a.region))
     lo, hi = s["ci95"]

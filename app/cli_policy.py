@@ -166,7 +166,7 @@ def _cmd_sample(a: argparse.Namespace) -> None:
 
 
 def _cmd_reproduce(a: argparse.Namespace) -> None:
-    from policy.reproduce import ReproduceConfig, quick, reproduce
+    from experiments.reproduce import ReproduceConfig, quick, reproduce
 
     data = Path(a.data) if a.data else dataset.DEFAULT_DATASET
     cfg = ReproduceConfig(data=data, iters=a.iters, lr=a.lr, table_demos=a.table_demos, table_trials=a.table_trials,

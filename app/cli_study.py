@@ -21,8 +21,10 @@ def _emit(payload: dict[str, Any], as_json: bool, lines: list[str]) -> None:
 
 
 def _cmd_study(a: argparse.Namespace) -> None:
+    from experiments.conditions import StudyConfig, StudyError
+    from experiments.plans import nearest_baseline
+    from experiments.running import run_study
     from policy.policy import load
-    from policy.studies import StudyConfig, StudyError, nearest_baseline, run_study
 
     try:
         cfg = StudyConfig(n=a.n, seed=a.seed, steps=a.steps, region=a.region, n_threads=a.threads,
@@ -57,7 +59,7 @@ def _cmd_study(a: argparse.Namespace) -> None:
 
 
 def _cmd_export(a: argparse.Namespace) -> None:
-    from policy.export import export_onnx, export_plan, sampler_parity
+    from experiments.export import export_onnx, export_plan, sampler_parity
     from policy.policy import load
 
     pol = load(a.policy)
@@ -79,7 +81,7 @@ def _cmd_export(a: argparse.Namespace) -> None:
 
 
 def _cmd_report(a: argparse.Namespace) -> None:
-    from policy.report import build_report
+    from experiments.report import build_report
 
     r = build_report(a.runs, a.output)
     _emit(r, a.json, [f"{len(r['results'])} results: " + ", ".join(x.get("study", x["kind"]) for x in r["results"]),

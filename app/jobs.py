@@ -162,7 +162,7 @@ class JobManager:
 
     def start_extend(self, data_path: Path, policy: Any, n: int, seed: int = 0,
                      candidates: int | None = None) -> JobStatus:
-        """Add ``n`` expert demos where ``policy`` fails (``policy.extend``), computed on a snapshot of
+        """Add ``n`` expert demos where ``policy`` fails (``experiments.extend``), computed on a snapshot of
         the dataset; when the job ends (done or cancelled) the demos made so far are handed to ``on_done``."""
         with self._lock:
             self._check_free()
@@ -195,7 +195,7 @@ class JobManager:
     def _run_extend(self, status: JobStatus, policy: Any, snap: Path, out: Path, cancel: threading.Event) -> None:
         from data import dataset
         from data.expert import ExpertConfig
-        from policy.extend import extend
+        from experiments.extend import extend
 
         lower_thread_priority(BATCH_NICE)  # the rollout threads it starts inherit this
         t0 = time.perf_counter()

@@ -403,7 +403,7 @@ class AppState:
                              obj=self.sim.obj, runner=runner, check_cage=bool(cage))
 
     def start_extend(self, n: Any = 10, seed: Any = 0, candidates: Any = None) -> JobStatus:
-        """Background job: add ``n`` expert demos where the policy in use fails (see ``policy.extend``)."""
+        """Background job: add ``n`` expert demos where the policy in use fails (see ``experiments.extend``)."""
         n = check_int(n, "n", 1, MAX_EXTEND)
         seed = check_int(seed, "seed", 0, 2**31 - 1)
         cand = None if candidates is None else check_int(candidates, "candidates", 10, 10_000)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Collection, Iterator
 from dataclasses import asdict, dataclass
 from typing import Any
 
@@ -83,6 +84,7 @@ class ModelIndex:
     object_body: int
     tip_site: int
     n_units: int
+    object_geoms: frozenset[int] = frozenset()
 
     @classmethod
     def of(cls, model: mujoco.MjModel) -> ModelIndex:
@@ -97,23 +99,27 @@ class ModelIndex:
             obj = model.body("object").id
         except KeyError:
             obj = -1
-        return cls(np.array(units), obj, model.site("tip").id, len(units))
+        geoms = frozenset(int(g) for g in np.flatnonzero(model.geom_bodyid == obj)) if obj >= 0 else frozenset()
+        return cls(np.array(units), obj, model.site("tip").id, len(units), geoms)
+
+
+def touching(model: mujoco.MjModel, data: mujoco.MjData, geoms: Collection[int], dist_m: float = 1e-4
+             ) -> Iterator[tuple[int, Any]]:
+    """The contacts between one of ``geoms`` and a geom that is not, closer than ``dist_m`` [m]:
+    (the other geom's id, the MjContact). The one contact filter of the package."""
+    for c in data.contact[: data.ncon]:
+        a, b = c.geom1 in geoms, c.geom2 in geoms
+        if a != b and c.dist <= dist_m:
+            yield (int(c.geom2) if a else int(c.geom1)), c
 
 
 def object_contacts(model: mujoco.MjModel, data: mujoco.MjData, idx: ModelIndex) -> tuple[np.ndarray, np.ndarray]:
     """Robot–object contacts: (link index per contact (k,), contact point (k, 3) [m])."""
     links, points = [], []
     first = int(idx.unit_bodies[0]) if idx.n_units else 0
-    for c in data.contact[: data.ncon]:
-        b1, b2 = model.geom_bodyid[c.geom1], model.geom_bodyid[c.geom2]
-        if b1 == idx.object_body and b2 != idx.object_body:
-            other = b2
-        elif b2 == idx.object_body and b1 != idx.object_body:
-            other = b1
-        else:
-            continue
-        link = other - first
-        if 0 <= link < idx.n_units and c.dist <= 1e-4:
+    for other, c in touching(model, data, idx.object_geoms, dist_m=1e-4):
+        link = int(model.geom_bodyid[other]) - first
+        if 0 <= link < idx.n_units:
             links.append(link)
             points.append(np.array(c.pos))
     return np.array(links, dtype=int), np.array(points).reshape(-1, 3)

@@ -26,8 +26,9 @@ import numpy as np
 from data import dataset as D
 from data.expert import Expert, ExpertConfig
 from data.region import TRAINING_BAND, WHOLE
+from experiments.conditions import StudyConfig
+from experiments.running import run_study
 from policy.evaluate import evaluate
-from policy.studies import StudyConfig, run_study
 from policy.train import TrainConfig, Trainer
 from sim import SimConfig
 
@@ -92,7 +93,7 @@ def golden_expert() -> dict[str, list[dict]]:
 
 def study_expert_file(work: Path) -> Path:
     """The expert's plans for the study targets (a small search; the same every run)."""
-    from data.generate import expert_coverage
+    from experiments.coverage import expert_coverage
 
     ecfg = ExpertConfig(iterations=1, population=8, elites=2, restarts=0)
     expert_coverage(work / "expert", STUDY.n, STUDY.seed, expert_cfg=ecfg, region=TRAINING_BAND)

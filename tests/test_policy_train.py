@@ -164,7 +164,7 @@ def test_cli_train_eval_sample(tmp_path, capsys):
 def test_reproduce_pipeline_writes_consistent_tables(tmp_path):
     import json
 
-    from policy.reproduce import ReproduceConfig, markdown, reproduce
+    from experiments.reproduce import ReproduceConfig, markdown, reproduce
 
     cfg = ReproduceConfig(iters=3, table_demos=4, table_trials=3, eval_n=4, size_iters=2, step_counts=(2, 1),
                           table_models=("mlp", "nearest"), sizes=("light",),

@@ -17,17 +17,12 @@ import pytest
 from app import cli
 from data import dataset as D
 from data.expert import ExpertConfig
-from data.generate import expert_coverage
 from data.region import TRAINING_BAND
+from experiments.conditions import METHODS, StudyConfig, obstacle_for, obstacle_touches_arm
+from experiments.coverage import expert_coverage
+from experiments.plans import nearest_baseline
+from experiments.running import run_study
 from policy.policy import load
-from policy.studies import (
-    METHODS,
-    StudyConfig,
-    nearest_baseline,
-    obstacle_for,
-    obstacle_touches_arm,
-    run_study,
-)
 from policy.train import TrainConfig, Trainer
 from sim import ObjectSpec, SimConfig
 from sim.config import Obstacle
@@ -209,7 +204,7 @@ def test_export_writes_motor_profiles(nearest_ckpt, tmp_path, capsys):
 
 def test_onnx_export_parity_and_sampler(flow_ckpt, tmp_path, capsys):
     pytest.importorskip("onnxruntime")
-    from policy.export import OnnxSampler, sampler_parity
+    from experiments.export import OnnxSampler, sampler_parity
 
     out = tmp_path / "onnx"
     argv = ["export", "--policy", str(flow_ckpt), "--target", "-0.16", "0.265", "--steps", "4", "--onnx",

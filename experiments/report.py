@@ -11,7 +11,7 @@ from typing import Any
 
 import markdown as md
 
-from policy.studies import hardware
+from experiments.reporting import hardware
 from sim.errors import SpiroflowError
 from sim.limits import STUDIES
 

@@ -18,21 +18,18 @@ import warnings
 from pathlib import Path
 from typing import Any
 
-import matplotlib
+import numpy as np
+import torch
 
-matplotlib.use("Agg")  # headless
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-import torch  # noqa: E402
-
-from policy.actions import Normalizer  # noqa: E402
-from policy.flow import euler_grid, euler_sample  # noqa: E402
-from policy.policy import Policy, PolicyError  # noqa: E402
-from policy.verify import verify  # noqa: E402
-from sim.config import ObjectSpec  # noqa: E402
-from sim.controls import force_controls  # noqa: E402
-from sim.displacement import tendon_displacement, write_displacement_csv  # noqa: E402
-from sim.env import Env  # noqa: E402
+from experiments.reporting import plt
+from policy.actions import Normalizer
+from policy.flow import euler_grid, euler_sample
+from policy.policy import Policy, PolicyError
+from policy.verify import verify
+from sim.config import ObjectSpec
+from sim.controls import force_controls
+from sim.displacement import tendon_displacement, write_displacement_csv
+from sim.env import Env
 
 ONNX_OPSET = 17
 ONNX_FILE = "velocity.onnx"

@@ -19,7 +19,6 @@ from __future__ import annotations
 import json
 import platform
 import time
-from collections.abc import Callable
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import Any
@@ -28,11 +27,10 @@ import torch
 
 from data.dataset import DEFAULT_DATASET
 from data.region import TRAINING_BAND, WHOLE
+from experiments.reporting import Log, pct
 from policy.evaluate import evaluate
 from policy.policy import Policy
 from policy.train import TrainConfig, Trainer
-
-Log = Callable[[str], None]
 
 
 @dataclass(frozen=True)
@@ -146,13 +144,6 @@ def reproduce(out_dir: str | Path, cfg: ReproduceConfig = ReproduceConfig(), log
     return report
 
 
-def _pct(ev: dict[str, Any]) -> str:
-    if not ev.get("n"):
-        return "–"
-    lo, hi = ev["ci95"]
-    return f"{100 * ev['success_rate']:.1f} % ({100 * lo:.1f}–{100 * hi:.1f})"
-
-
 def markdown(r: dict[str, Any]) -> str:
     """The report as Markdown tables (success with Wilson 95 % intervals)."""
     c = r["config"]
@@ -164,24 +155,24 @@ def markdown(r: dict[str, Any]) -> str:
               f"{c['steps']} Euler steps)", "",
               "| model | parameters | success | training region | train s |", "|---|---|---|---|---|"]
     for row in r["table"]:
-        lines.append(f"| {row['model']} | {row['params']:,} | {_pct(row)} | {_pct(row['training_region'])} "
+        lines.append(f"| {row['model']} | {row['params']:,} | {pct(row)} | {pct(row['training_region'])} "
                      f"of {row['training_region']['n']} | {row['train_s']:.0f} |")
     lines += ["", f"## DiT size (all demos, {c['size_iters']} steps each, {c['table_trials']} targets)", "",
               "| size | parameters | success | train s | best validation MSE |", "|---|---|---|---|---|"]
     for row in r["sizes"]:
-        lines.append(f"| {row['model']} | {row['params']:,} | {_pct(row)} | {row['train_s']:.0f} | {row['best_val']:.4f} |")
+        lines.append(f"| {row['model']} | {row['params']:,} | {pct(row)} | {row['train_s']:.0f} | {row['best_val']:.4f} |")
     m = r["main"]
     lines += ["", f"## Main result (light, all demos, {m['iters']} steps, {c['eval_n']} uniform R_val targets)", "",
               "| policy | Euler steps | success over R_val | training-region targets among them |", "|---|---|---|---|"]
     for ev in m["by_steps"]:
-        lines.append(f"| flow light | {ev['steps']} | {_pct(ev)} | {_pct(ev['training_region'])} of {ev['training_region']['n']} |")
+        lines.append(f"| flow light | {ev['steps']} | {pct(ev)} | {pct(ev['training_region'])} of {ev['training_region']['n']} |")
     nn = m["nearest"]
-    lines.append(f"| nearest demo | – | {_pct(nn)} | {_pct(nn['training_region'])} of {nn['training_region']['n']} |")
+    lines.append(f"| nearest demo | – | {pct(nn)} | {pct(nn['training_region'])} of {nn['training_region']['n']} |")
     if "expert" in r:
         e = r["expert"]
-        lines.append(f"| expert (upper bound; {e['source']}) | – | {_pct(e)} | – |")
+        lines.append(f"| expert (upper bound; {e['source']}) | – | {pct(e)} | – |")
     tb = m["training_region_only"]
-    lines += ["", f"Flow light on {tb['n']} uniform targets of the training region alone: {_pct(tb)}.", ""]
+    lines += ["", f"Flow light on {tb['n']} uniform targets of the training region alone: {pct(tb)}.", ""]
     return "\n".join(lines)
 
 

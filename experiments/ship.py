@@ -7,7 +7,7 @@ checkpoint the way the README reports it (one open-loop sample over 1000 uniform
 measured rates, which the app shows next to the policy). Every step is a ``spiroflow`` command
 whose output stays in ``--work``, so an interrupted run goes on where it stopped.
 
-    .venv/bin/python -m policy.ship [--data FILE] [--iters 6000] [--work runs/ship]
+    .venv/bin/python -m experiments.ship [--data FILE] [--iters 6000] [--work runs/ship]
 """
 
 from __future__ import annotations
@@ -19,7 +19,7 @@ import subprocess
 import sys
 from pathlib import Path
 
-ASSETS = Path(__file__).resolve().parent / "assets"
+ASSETS = Path(__file__).resolve().parent.parent / "policy" / "assets"
 SHIPPED = ASSETS / "default.pt"
 TRAIN = {"model": "light", "patch": "4", "lr": "1e-3", "iters": "6000", "seed": "0"}
 """The shipped recipe (the comparison behind it is in docs/policy.md)."""

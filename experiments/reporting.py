@@ -1,0 +1,48 @@
+"""What every experiment's output shares: success as a percentage with its interval, the machine
+that ran it, JSON-safe copies, headless figures, and the log callback type."""
+
+from __future__ import annotations
+
+import json
+import os
+import platform
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import matplotlib
+
+matplotlib.use("Agg")  # headless: experiments write PNG files, never open windows
+import matplotlib.pyplot as plt  # noqa: E402,F401  (re-exported: ``from experiments.reporting import plt``)
+
+Log = Callable[[str], None]
+"""Where an experiment reports its progress in words (``print`` by default)."""
+Progress = Callable[[int], None]
+"""Called with the number of rollouts finished since the last call."""
+
+
+def pct(r: dict[str, Any]) -> str:
+    """A success-rate record (``rate``: n, success_rate, ci95) as "12.3 % (10.1–14.8)"; "–" when empty."""
+    if not r.get("n"):
+        return "–"
+    lo, hi = r["ci95"]
+    return f"{100 * r['success_rate']:.1f} % ({100 * lo:.1f}–{100 * hi:.1f})"
+
+
+def jsonable(x: Any) -> Any:
+    """A copy of ``x`` that ``json.dumps`` accepts (paths, numpy scalars and the like as strings)."""
+    return json.loads(json.dumps(x, default=str))
+
+
+def hardware() -> dict[str, Any]:
+    """What ran it: CPU model and count, OS, Python (stated beside every timing)."""
+    cpu = platform.processor() or ""
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                cpu = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    return {"cpu": cpu, "cores": os.cpu_count(), "system": f"{platform.system()} {platform.release()}",
+            "python": platform.python_version()}

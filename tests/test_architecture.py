@@ -1,0 +1,32 @@
+"""The layers import only downward: app -> experiments -> policy -> data -> sim (docs/architecture.md)."""
+
+import ast
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parent.parent
+LAYERS = ("sim", "data", "policy", "experiments", "app")  # each may import only the ones before it
+
+
+def project_imports(path: Path) -> set[str]:
+    """Top-level project packages a module imports, at module level or inside functions."""
+    found = set()
+    for node in ast.walk(ast.parse(path.read_text())):
+        names = [a.name for a in node.names] if isinstance(node, ast.Import) else \
+            [node.module] if isinstance(node, ast.ImportFrom) and node.module and node.level == 0 else []
+        found |= {n.split(".")[0] for n in names if n.split(".")[0] in LAYERS}
+    return found
+
+
+@pytest.mark.parametrize("layer", LAYERS)
+def test_a_layer_imports_only_the_layers_below_it(layer):
+    allowed = set(LAYERS[: LAYERS.index(layer) + 1])
+    bad = {str(p.relative_to(ROOT)): sorted(project_imports(p) - allowed) for p in (ROOT / layer).rglob("*.py")}
+    assert not {k: v for k, v in bad.items() if v}, f"{layer} may import only {sorted(allowed)}"
+
+
+def test_the_check_sees_an_upward_import(tmp_path):
+    f = tmp_path / "m.py"
+    f.write_text("def f():\n    from app.cli import main\n    import policy.flow\n")
+    assert project_imports(f) == {"app", "policy"}
