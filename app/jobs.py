@@ -246,12 +246,12 @@ class JobManager:
         return self._jobs[job_id]
 
     def _run(self, status: JobStatus, trainer: Any, out: Path, cancel: threading.Event) -> None:
-        import torch
 
         from policy.policy import load
 
-        torch.set_num_threads(1)  # leave the other core to the live simulation
-        lower_thread_priority(BATCH_NICE)  # and yield to it
+        # torch runs on one intra-op thread in the app (set once at start, app.server.start): this thread,
+        # niced, does all the training work and so leaves the live simulation its core.
+        lower_thread_priority(BATCH_NICE)
         t0 = time.perf_counter()
         every = max(1, status.total // HISTORY_POINTS)
 

@@ -22,8 +22,9 @@ import numpy as np
 from data.demo import RECORD_RATE_HZ, Demo, now_iso
 from sim.config import ObjectSpec, SimConfig
 from sim.controls import ForceFn, force_controls, validate_forces
-from sim.env import PHYSICS_STATE, Env
+from sim.env import Env
 from sim.metrics import GraspResult, enclosure, is_enclosed
+from sim.model import PHYSICS_STATE
 
 FRAME_HZ = 30.0
 """Scene updates per second (about 30 Hz is smooth in a browser); physics runs at its own timestep between them."""

@@ -8,6 +8,8 @@ new object shape or obstacle needs no code here.
 
 from __future__ import annotations
 
+from typing import Any
+
 import contourpy
 import mujoco
 import numpy as np
@@ -86,6 +88,7 @@ class SceneView:
         self._shown: np.ndarray | None = None
         self.sent = 0  # pose updates pushed to the browsers (benchmarks/app.py reads it)
         self._units = np.asarray(env.index.unit_bodies)
+        self._static_geoms: list[tuple[int, Any]] = []  # (MuJoCo geom id, scene handle) of the fixed parts
         self.scene.set_up_direction("+y")
         self.scene.world_axes.visible = False
         self._static(env)
@@ -153,7 +156,7 @@ class SceneView:
         """Push one frame (poses of the moving parts; static parts only when the model changed)."""
         with self.server.atomic():
             if frame.version != self._version:
-                for _, h in getattr(self, "_static_geoms", []):
+                for _, h in self._static_geoms:
                     h.remove()
                 self._rebuild(frame)
                 self._version, self._target, self._shown = frame.version, frame.target, None

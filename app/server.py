@@ -65,6 +65,18 @@ class Running:
         self.viser.stop()
 
 
+APP_TORCH_THREADS = 1
+"""torch's intra-op threads in the app process (process-wide): a training job then runs entirely on its
+own niced thread and leaves the other core to the live simulation; sampling 32 candidates costs
+~0.14 s either way, the rollouts (MuJoCo threads, not torch) are what a click waits for."""
+
+
+def _one_torch_thread() -> None:
+    import torch
+
+    torch.set_num_threads(APP_TORCH_THREADS)
+
+
 def start(port: int = DEFAULT_PORT, host: str = "127.0.0.1", token: str | None = None,
           dataset: Path | None = None, workdir: Path = DEFAULT_WORKDIR, policy: Path | None = None,
           shipped_policy: Path | None = None) -> Running:
@@ -84,6 +96,7 @@ def start(port: int = DEFAULT_PORT, host: str = "127.0.0.1", token: str | None =
         raise ServeError(f"--host {host} exposes the app beyond this machine; it needs --token as well")
     if token is not None and len(token) < 8:
         raise ServeError("--token must be at least 8 characters")
+    _one_torch_thread()
     state = AppState(dataset, workdir)
     if shipped_policy is not None:
         state.load_shipped_policy(shipped_policy)

@@ -15,7 +15,7 @@ Layout::
         t                  (n,)   float64  [s]
         obs/target         (n, 2) float64  [m]
         obs/qpos           (n, j) float32  [rad]
-        states             (n, s) float64  Env.get_state(PHYSICS_STATE) at each sample
+        states             (n, s) float64  Env.get_state(sim.model.PHYSICS_STATE) at each sample
         rewards, dones     (n,)            zeros; dones[-1] = 1
     /mask/train, /mask/valid               byte strings of demo names
 """

@@ -12,9 +12,10 @@ import numpy as np
 from data.curves import N_SAMPLES, ForceCurve, fit, sample
 from sim.config import ObjectSpec, SimConfig
 from sim.controls import ForceFn, force_controls
-from sim.env import PHYSICS_STATE, Env
+from sim.env import Env
 from sim.errors import SpiroflowError
 from sim.metrics import GraspResult
+from sim.model import PHYSICS_STATE
 
 SOURCES = ("teleop", "expert", "policy")
 """Where a demo came from: a person at the sliders, the expert demonstrator, or a policy sample."""

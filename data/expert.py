@@ -24,7 +24,7 @@ from data.curves import ForceCurve, fit, sample
 from sim.config import ObjectSpec, SimConfig
 from sim.metrics import GraspResult
 from sim.rollout import BatchRunner, Trial, make_trial
-from sim.schedule import RampSchedule
+from sim.schedule import SCRIPTED_PHASES, RampSchedule
 
 N_PARAMS = 8
 """(P1, t1, Bn, Bf, t2, A3, ρ, t3): see :func:`decode`."""
@@ -81,6 +81,13 @@ def encode(params: Sequence[float], f_max_n: float) -> np.ndarray:
     return np.clip(np.array(u), 0.0, 1.0)
 
 
+def scripted_params() -> tuple[float, ...]:
+    """The scripted grasp's phases (pack, approach, wrap) as this family's physical parameters
+    (P1, t1, Bn, Bf, t2, A3, ρ, t3): its pack is the signed near/far pull P1, its wrap ρ = far / Bf."""
+    (t1, n1, f1), (t2, bn, bf), (t3, a3, far3), _ = SCRIPTED_PHASES
+    return (f1 - n1, t1, bn, bf, t2, a3, far3 / bf, t3)
+
+
 def hand_seeds(f_max_n: float) -> np.ndarray:
     """Hand-made starting schedules (the prototype study's hook wraps plus the scripted grasp), shape (6, 8)."""
     f = f_max_n
@@ -89,8 +96,8 @@ def hand_seeds(f_max_n: float) -> np.ndarray:
         (f / 3, 1.0, f / 2.5, f / 3, 1.2, f, 0.0, 1.2),  # pack, reach, relax, grasp
         (-0.3, 0.6, 0.1, 0.0, 0.8, f / 2, 0.0, 1.0),  # toward-first
         (0.0, 0.3, 2.0, 1.5, 1.0, 0.4 * f, 0.5, 1.0),  # co-contraction
-        (-0.33, 0.75, 9.6, 9.4, 0.7, 1.0, 6.0 / 9.4, 1.2),  # the scripted hook grasp
-        (-0.63, 0.52, 4.69, 5.03, 0.44, 0.0, 0.59, 1.01),  # a far-rim hook (coverage.md §7)
+        scripted_params(),  # the scripted hook grasp (sim.schedule.SCRIPTED_PHASES)
+        (-0.63, 0.52, 4.69, 5.03, 0.44, 0.0, 0.59, 1.01),  # a far-rim hook: reaches the rim targets the others miss
     ]
     return np.array([encode(p, f) for p in phys])
 

@@ -17,12 +17,10 @@ from sim.metrics import (
     object_in_link_frame,
     pull_directions,
 )
-
-STATE_SPEC = mujoco.mjtState.mjSTATE_FULLPHYSICS
-"""The state that batched rollouts take and return (time, qpos, qvel, mocap, …)."""
+from sim.model import PHYSICS_STATE
 
 
-def state_of(model: mujoco.MjModel, data: mujoco.MjData, spec: int = STATE_SPEC) -> np.ndarray:
+def state_of(model: mujoco.MjModel, data: mujoco.MjData, spec: int = PHYSICS_STATE) -> np.ndarray:
     """Copy of the data's state in ``spec`` [mixed units], shape (nstate,)."""
     out = np.empty(mujoco.mj_stateSize(model, spec))
     mujoco.mj_getState(model, data, out, spec)
@@ -83,7 +81,7 @@ def cage_outcome(
             return False, float("inf")
         rel = []
         for s in (start, end):
-            mujoco.mj_setState(release_model, scratch, s, STATE_SPEC)
+            mujoco.mj_setState(release_model, scratch, s, PHYSICS_STATE)
             mujoco.mj_kinematics(release_model, scratch)
             rel.append(object_in_link_frame(scratch, body, idx.object_body))
         slips.append(float(np.linalg.norm(rel[1] - rel[0])))

@@ -18,9 +18,6 @@ from sim.model import TENDONS, build_model
 INTEGRATION_STATE = mujoco.mjtState.mjSTATE_INTEGRATION
 """The full state for get/set: physics, controls, applied forces and the solver warm start, so a
 restored simulation continues bit for bit."""
-PHYSICS_STATE = mujoco.mjtState.mjSTATE_FULLPHYSICS
-"""Time, joint positions and velocities and the mocap pose: a quarter of the integration state,
-enough to show any recorded instant exactly (datasets store this per sample)."""
 
 
 @dataclass(frozen=True)

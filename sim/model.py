@@ -24,6 +24,7 @@ drag of a tightly curled arm.
 
 from __future__ import annotations
 
+import copy
 import functools
 import math
 from dataclasses import dataclass
@@ -36,6 +37,10 @@ from sim.geometry import UnitGeometry, unit_geometry
 from sim.objects import object_assets, object_geoms
 
 GRAVITY_M_S2 = 9.81
+PHYSICS_STATE = mujoco.mjtState.mjSTATE_FULLPHYSICS
+"""Time, joint positions and velocities and the mocap pose: a quarter of the integration state,
+enough to show any recorded instant exactly (datasets store this per sample), and the state batched
+rollouts take and return. The package's one name for it."""
 TENDONS = ("tL", "tR")
 """Tendon names: index 0 is the left (−x) tendon, index 1 the right (+x) one."""
 PULL_ACTUATORS = ("pull_x", "pull_z")
@@ -253,16 +258,25 @@ def joint_params(cfg: SimConfig) -> JointParams:
     dist = np.linalg.norm(com[None, :, :] - anchor[:, None, :], axis=-1)  # (hinge, unit)
     distal = np.triu(np.ones((n, n)))
     frictionloss = cfg.friction * GRAVITY_M_S2 * (distal * dist * mass[None, :]).sum(axis=1)
-    return JointParams(stiffness, armature, damping, frictionloss, inertia)
+    params = JointParams(stiffness, armature, damping, frictionloss, inertia)
+    for a in (stiffness, armature, damping, frictionloss, inertia):
+        a.setflags(write=False)  # cached and shared by every model of this config: read-only
+    return params
 
 
 @functools.lru_cache(maxsize=64)
+def _compiled(cfg: SimConfig, obj: ObjectSpec | None, obstacles: tuple[Obstacle, ...], release: bool) -> mujoco.MjModel:
+    """The compiled task model, cached (compiling costs ~6 ms; only copies of it leave this module)."""
+    xml = model_xml(cfg, obj, obstacles, release=release, joint_params=joint_params(cfg))
+    return mujoco.MjModel.from_xml_string(xml)
+
+
 def build_model(
     cfg: SimConfig,
     obj: ObjectSpec | None = ObjectSpec(),
     obstacles: tuple[Obstacle, ...] = (),
     release: bool = False,
 ) -> mujoco.MjModel:
-    """Compile (and cache) the task model. The returned model is shared: do not modify it."""
-    xml = model_xml(cfg, obj, obstacles, release=release, joint_params=joint_params(cfg))
-    return mujoco.MjModel.from_xml_string(xml)
+    """The task model: a private copy of the cached compile (~0.3 ms), so a caller that changes its
+    options or parameters changes no other Env's model."""
+    return copy.copy(_compiled(cfg, obj, tuple(obstacles), release))

@@ -25,12 +25,12 @@ import mujoco
 import numpy as np
 from mujoco import rollout as mj_rollout
 
-from sim.cage import STATE_SPEC, cage_test
+from sim.cage import cage_test
 from sim.config import ObjectSpec, Obstacle, SimConfig
 from sim.controls import ForceFn, force_controls
 from sim.env import Env
 from sim.metrics import GraspResult, ModelIndex, judge
-from sim.model import build_model
+from sim.model import PHYSICS_STATE, build_model
 
 CONTROL_SPEC = mujoco.mjtState.mjSTATE_CTRL | mujoco.mjtState.mjSTATE_MOCAP_POS
 """Rollout controls carry the two tensions and the object's mocap position (the target)."""
@@ -162,8 +162,8 @@ class BatchRunner:
         """(initial state (nstate,), controls (n, 5): tensions and the object's mocap position)."""
         env = sc.env
         env.reset(target=tr.target, seed=tr.seed)
-        init = np.empty(mujoco.mj_stateSize(env.model, STATE_SPEC))
-        mujoco.mj_getState(env.model, env.data, init, STATE_SPEC)
+        init = np.empty(mujoco.mj_stateSize(env.model, PHYSICS_STATE))
+        mujoco.mj_getState(env.model, env.data, init, PHYSICS_STATE)
         ctrl = np.empty((len(tr.controls), 5))
         ctrl[:, :2] = tr.controls
         ctrl[:, 2:] = (tr.target[0], 0.0, tr.target[1])
@@ -176,7 +176,7 @@ class BatchRunner:
         t0 = time.perf_counter()
         # Judge on a freshly reset MjData: only the final state (and no warning of the rollout's) counts.
         mujoco.mj_resetData(model, scratch)
-        mujoco.mj_setState(model, scratch, final, STATE_SPEC)
+        mujoco.mj_setState(model, scratch, final, PHYSICS_STATE)
         result, ref = judge(model, scratch, index, tr.target)
         t1 = time.perf_counter()
         worker.busy["judge_s"] += t1 - t0

@@ -65,7 +65,7 @@ class RampSchedule:
 DEFAULT_TARGET = (-0.144, 0.317)
 """Target (x, z) [m] the scripted grasp was tuned for: the outer band of R_val, left of the base."""
 
-_SCRIPTED_PHASES = (
+SCRIPTED_PHASES = (
     # (duration s, F_near N, F_far N)
     (0.75, 0.33, 0.0),  # pack: a light near-side curl so the tip spiral starts to coil
     (0.70, 9.6, 9.4),  # approach: co-contract hard; the small near bias swings the arm past the object
@@ -81,7 +81,7 @@ def scripted_grasp(target: tuple[float, float] = DEFAULT_TARGET) -> RampSchedule
     Tuned for DEFAULT_TARGET (it also encloses targets within ±5 mm of it); elsewhere it is only
     a starting point — the expert demonstrator optimises a schedule per target.
     """
-    rows = np.array(_SCRIPTED_PHASES)
+    rows = np.array(SCRIPTED_PHASES)
     if target[0] > 0:
         rows = rows[:, [0, 2, 1]]
     return RampSchedule.of(rows)

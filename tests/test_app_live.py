@@ -10,7 +10,7 @@ from app.ui import SAMPLE_N, band_data
 from data import dataset
 from data.dataset import DEFAULT_DATASET
 from sim import Workspace, scripted_grasp
-from sim.env import PHYSICS_STATE
+from sim.model import PHYSICS_STATE
 
 
 def test_teleop_forces_move_the_arm_and_bad_forces_are_refused():

@@ -70,7 +70,7 @@ def test_round_trip_keeps_every_field(h5, demos):
 
 def test_recorded_states_replay_the_demo(demos):
     from sim import Env
-    from sim.env import PHYSICS_STATE
+    from sim.model import PHYSICS_STATE
 
     d = demos[0]
     env = Env()
