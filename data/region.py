@@ -10,7 +10,7 @@ import numpy.typing as npt
 from scipy.stats import qmc
 
 from sim.errors import SpiroflowError
-from sim.workspace import Workspace
+from sim.workspace import Workspace, area_of, sample_where
 
 
 class RegionError(SpiroflowError):
@@ -45,12 +45,7 @@ class Region:
 
     def area(self, n_grid: int = 2001) -> float:
         """Area [m²] by midpoint quadrature over R_val's bounding box."""
-        w = self.workspace
-        xs = np.linspace(w.x_min, w.x_max, n_grid + 1)
-        zs = np.linspace(w.z_min, w.r_out, n_grid + 1)
-        xc, zc = 0.5 * (xs[1:] + xs[:-1]), 0.5 * (zs[1:] + zs[:-1])
-        cell = (xs[1] - xs[0]) * (zs[1] - zs[0])
-        return float(self.contains(xc[None, :], zc[:, None]).sum() * cell)
+        return area_of(self.contains, self.workspace.box(), n_grid)
 
     def share(self) -> float:
         """Area share of R_val, computed (not asserted)."""
@@ -67,18 +62,11 @@ class Region:
         """
         if n < 1:
             raise RegionError(f"need at least one target, got {n}")
-        w = self.workspace
-        lo = np.array([w.x_min, w.z_min])
-        hi = np.array([w.x_max, w.r_out])
         rng = np.random.default_rng(seed)
-        halton = qmc.Halton(d=2, scramble=True, seed=rng) if spread else None
-        out = np.empty((0, 2))
-        while len(out) < n:
-            m = 8 * max(n, 16)
-            u = halton.random(m) if halton is not None else rng.random((m, 2))
-            cand = lo + u * (hi - lo)
-            out = np.vstack([out, cand[self.contains(cand[:, 0], cand[:, 1])]])
-        return out[:n]
+        if spread:
+            halton = qmc.Halton(d=2, scramble=True, seed=rng)
+            return sample_where(self.contains, self.workspace.box(), n, lambda shape: halton.random(shape[0]))
+        return sample_where(self.contains, self.workspace.box(), n, rng.random)
 
 
 TRAINING_BAND = Region("train", r_min=0.30, r_max=0.325, max_angle_deg=42.0)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -70,20 +71,42 @@ class Workspace:
             raise SimError(f"target ({x:.4f}, {z:.4f}) m is outside the workspace; {self.describe()}")
         return x, z
 
+    def box(self) -> tuple[np.ndarray, np.ndarray]:
+        """R_val's bounding box: lower (x, z) and upper (x, z) corners [m]."""
+        return np.array([self.x_min, self.z_min]), np.array([self.x_max, self.r_out])
+
     def area(self, n_grid: int = 2001) -> float:
         """Area of R_val [m²] by midpoint quadrature on an n_grid² lattice (error < 1e-5 m²)."""
-        xs = np.linspace(self.x_min, self.x_max, n_grid + 1)
-        zs = np.linspace(self.z_min, self.r_out, n_grid + 1)
-        xc, zc = 0.5 * (xs[1:] + xs[:-1]), 0.5 * (zs[1:] + zs[:-1])
-        cell = (xs[1] - xs[0]) * (zs[1] - zs[0])
-        return float(self.contains(xc[None, :], zc[:, None]).sum() * cell)
+        return area_of(self.contains, self.box(), n_grid)
 
     def sample_uniform(self, n: int, rng: np.random.Generator) -> np.ndarray:
         """n targets uniform by area over R_val, shape (n, 2) [m], by rejection from the bounding box."""
-        out = np.empty((0, 2))
-        while len(out) < n:
-            cand = np.column_stack(
-                [rng.uniform(self.x_min, self.x_max, 4 * n), rng.uniform(self.z_min, self.r_out, 4 * n)]
-            )
-            out = np.vstack([out, cand[self.contains(cand[:, 0], cand[:, 1])]])
-        return out[:n]
+        return sample_where(self.contains, self.box(), n, rng.random)
+
+
+Mask = Callable[[np.ndarray, np.ndarray], np.ndarray]
+"""contains(x, z) -> bool mask, for arrays of points [m]."""
+
+
+def area_of(contains: Mask, box: tuple[np.ndarray, np.ndarray], n_grid: int = 2001) -> float:
+    """Area [m²] of the set ``contains`` marks inside ``box``, by midpoint quadrature on an n_grid² lattice."""
+    (x0, z0), (x1, z1) = box
+    xs, zs = np.linspace(x0, x1, n_grid + 1), np.linspace(z0, z1, n_grid + 1)
+    xc, zc = 0.5 * (xs[1:] + xs[:-1]), 0.5 * (zs[1:] + zs[:-1])
+    cell = (xs[1] - xs[0]) * (zs[1] - zs[0])
+    return float(contains(xc[None, :], zc[:, None]).sum() * cell)
+
+
+def sample_where(contains: Mask, box: tuple[np.ndarray, np.ndarray], n: int,
+                 draw: Callable[[tuple[int, int]], np.ndarray]) -> np.ndarray:
+    """n points of the set ``contains`` marks, shape (n, 2) [m], by rejection from ``box``.
+
+    ``draw((m, 2))`` gives m points of the unit square: i.i.d. uniform for a uniform draw, or a
+    low-discrepancy sequence; batches of 8·max(n, 16) are drawn until n are inside.
+    """
+    lo, hi = box
+    out = np.empty((0, 2))
+    while len(out) < n:
+        cand = lo + draw((8 * max(n, 16), 2)) * (hi - lo)
+        out = np.vstack([out, cand[contains(cand[:, 0], cand[:, 1])]])
+    return out[:n]
