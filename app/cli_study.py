@@ -4,9 +4,11 @@ from __future__ import annotations
 
 import argparse
 import json
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 from tqdm import tqdm
 
 from app.cli_args import finite, float_in, int_in, policy_arg, seed_int
@@ -28,8 +30,9 @@ def _cmd_study(a: argparse.Namespace) -> None:
 
     try:
         cfg = StudyConfig(n=a.n, seed=a.seed, steps=a.steps, region=a.region, n_threads=a.threads,
-                          backend=a.backend, address=a.address, dist_samples=a.samples, cage=a.cage,
-                          **({"dist_target": tuple(a.target)} if a.target else {}))
+                          backend=a.backend, address=a.address, dist_samples=a.samples, cage=a.cage)
+        if a.target:
+            cfg = replace(cfg, dist_target=(float(a.target[0]), float(a.target[1])))
     except StudyError as e:
         raise UsageError(str(e)) from None
     if a.address and a.backend != "ray":
@@ -72,7 +75,7 @@ def _cmd_export(a: argparse.Namespace) -> None:
              f"wrote {a.output}/forces.csv, displacement.csv, export.json, export.png"]
     if a.onnx:
         o = export_onnx(pol, a.output, a.seed)
-        par = sampler_parity(pol, a.output, [s["target"]], a.steps, a.seed)
+        par = sampler_parity(pol, a.output, np.array([s["target"]]), a.steps, a.seed)
         s["onnx"] = {**o, **par}
         lines.append(f"wrote {o['onnx']} ({o['bytes'] / 1e6:.1f} MB, opset {o['opset']}) and {Path(o['sampler']).name}; "
                      f"parity: velocity {o['velocity_max_abs_err']:.1e}, sampled forces "

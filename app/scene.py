@@ -56,7 +56,8 @@ def outline_segments(mask_fn, x_range: tuple[float, float], z_range: tuple[float
     mask = mask_fn(xs[None, :], zs[:, None]).astype(float)
     segs = []
     for line in contourpy.contour_generator(xs, zs, mask).lines(0.5):
-        p = np.column_stack([line[:, 0], np.full(len(line), LINE_Y_M), line[:, 1]])
+        pts = np.asarray(line)  # (k, 2): x, z
+        p = np.column_stack([pts[:, 0], np.full(len(pts), LINE_Y_M), pts[:, 1]])
         segs.append(np.stack([p[:-1], p[1:]], axis=1))
     return np.concatenate(segs) if segs else np.zeros((0, 2, 3))
 

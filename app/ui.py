@@ -308,7 +308,7 @@ class AppUI:
                 self._notify(event, "Refused", e.detail, color="red")
         return run
 
-    def _notify(self, event: Any, title: str, body: str, color: str | None = None, seconds: float = 6.0) -> None:
+    def _notify(self, event: Any, title: str, body: str, color: Any = None, seconds: float = 6.0) -> None:
         clients = [event.client] if event is not None and event.client is not None else list(
             self.server.get_clients().values())
         body = body.replace("**", "").replace("`", "")  # notifications show text as it is, not Markdown
@@ -475,7 +475,8 @@ class AppUI:
         self._syncing_demo = True
         try:
             self.demo_pick.options = names
-            self.demo_pick.value = pick
+            if pick is not None:
+                self.demo_pick.value = pick
         finally:
             self._syncing_demo = False
         self._shown_demo = pick

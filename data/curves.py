@@ -91,9 +91,12 @@ def fit(
     u = np.asarray(forces, dtype=float)
     if u.ndim != 2 or u.shape[1] != 2:
         raise CurveError(f"forces must have shape (n, 2), got {u.shape}")
-    if duration_s is None and t is None:
+    if t is not None:
+        tt = np.asarray(t, dtype=float).reshape(-1)
+    elif duration_s is not None:
+        tt = sample_times(float(duration_s), len(u))
+    else:
         raise CurveError("give time stamps or a duration")
-    tt = sample_times(float(duration_s), len(u)) if t is None else np.asarray(t, dtype=float).reshape(-1)
     if tt.shape != (len(u),):
         raise CurveError(f"{len(tt)} time stamps for {len(u)} force samples")
     if not (np.all(np.isfinite(tt)) and np.all(np.isfinite(u))):

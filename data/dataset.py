@@ -29,7 +29,7 @@ import json
 import math
 import os
 import re
-from collections.abc import Iterable, Iterator, Sequence
+from collections.abc import Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
@@ -133,7 +133,7 @@ def _fsync(path: Path) -> None:
         os.close(fd)
 
 
-def _commit(path: Path, cfg: SimConfig, demos: Sequence[Demo], masks: dict[str, Sequence[str]],
+def _commit(path: Path, cfg: SimConfig, demos: Sequence[Demo], masks: Mapping[str, Sequence[str]],
             sources: dict[str, h5py.Group] | None = None) -> None:
     """Write a whole dataset to a temporary file, fsync it, and rename it over ``path``.
 
@@ -386,7 +386,7 @@ def append(path: str | Path, demos: Sequence[Demo], cfg: SimConfig | None = None
             cfg = cfg or SimConfig()
             named = _named(demos, 0)
             _check_cfg(named, cfg)
-            masks = {"train": [], "valid": []}
+            masks: dict[str, list[str]] = {"train": [], "valid": []}
             masks[mask] = [d.name for d in named]
             _commit(path, cfg, named, masks)
             return [d.name for d in named]

@@ -41,7 +41,7 @@ def _signed_sq(u: float) -> float:
     return math.copysign(s * s, s)
 
 
-def decode(u: Sequence[float], near_is_left: bool, f_max_n: float) -> RampSchedule:
+def decode(u: Sequence[float] | np.ndarray, near_is_left: bool, f_max_n: float) -> RampSchedule:
     """Map a parameter vector u ∈ [0, 1]^8 to a schedule.
 
     Forces use F = F_max·u² (fine resolution at low force: the arm already curls 275° at 0.2 N).

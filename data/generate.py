@@ -185,7 +185,7 @@ def extend_demos(
     work, record = out.with_name(out.name + ".partial"), out.with_name(out.name + ".partial.json")
     plan = {"source": str(source.resolve()), "source_bytes": source.stat().st_size, "n": n, "seed": seed,
             "object": obj.to_dict(), "targets": np.round(targets, 9).tolist()}
-    state = {"next": 0, "names": [], "failed": [], "rollouts": 0, "solved": []}
+    state: dict[str, Any] = {"next": 0, "names": [], "failed": [], "rollouts": 0, "solved": []}
     resumed = 0
     if work.exists() and record.exists():
         old = json.loads(record.read_text())

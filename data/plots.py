@@ -29,7 +29,7 @@ def draw_region(ax: plt.Axes, region: Region, color: str = "#1a9850") -> None:
 
 def target_map(
     targets: np.ndarray,
-    success: Sequence[bool],
+    success: Sequence[bool] | np.ndarray,
     out: str | Path,
     title: str,
     region: Region | None = None,

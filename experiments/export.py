@@ -157,7 +157,8 @@ def export_onnx(policy: Policy, out_dir: str | Path, seed: int = 0) -> dict[str,
     _, ort = _onnx_modules()
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    net, cfg = policy.net.eval(), policy.net.cfg
+    net = policy.dit.eval()
+    cfg = net.cfg
     gen = torch.Generator().manual_seed(seed)
     example = (torch.randn(2, cfg.n_steps, cfg.channels, generator=gen), torch.rand(2, generator=gen),
                torch.randn(2, 2, generator=gen))
@@ -229,7 +230,7 @@ class OnnxSampler:
 def sampler_parity(policy: Policy, export_dir: str | Path, targets: np.ndarray, steps: int = 30,
                    seed: int = 0) -> dict[str, float]:
     """Max |ONNX sampler − Policy.sample| over forces [N] and durations [s], from the same noise."""
-    cfg = policy.net.cfg  # type: ignore[union-attr]
+    cfg = policy.dit.cfg
     o = np.asarray(targets, dtype=float).reshape(-1, 2)
     noise = torch.randn((len(o), cfg.n_steps, cfg.channels), generator=torch.Generator().manual_seed(int(seed)))
     ref = policy.sample(o, steps=steps, seed=seed)  # draws exactly this noise

@@ -83,7 +83,7 @@ def build_report(roots: list[str | Path], out_dir: str | Path) -> dict[str, Any]
         entries.append({"kind": "reproduce", "path": p, "data": _read(p)})
     order = {s: i for i, s in enumerate(STUDIES)}
     loaded = [(p, _read(p)) for p in studies]
-    loaded.sort(key=lambda x: (order.get(x[1].get("study"), 99), str(x[0])))
+    loaded.sort(key=lambda x: (order.get(str(x[1].get("study")), 99), str(x[0])))
     for p, d in loaded:
         entries.append({"kind": "study", "path": p, "data": d})
     for e in entries:

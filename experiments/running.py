@@ -41,7 +41,8 @@ from sim.rollout import Trial, make_trial
 
 
 def _trials(cond: Condition, plans: Plans, cfg: StudyConfig, sim_cfg: SimConfig) -> tuple[list[Trial], list[dict]]:
-    trials, meta = [], []
+    trials: list[Trial] = []
+    meta: list[dict[str, Any]] = []
     for i, tgt in enumerate(plans.targets):
         target = (float(tgt[0]), float(tgt[1]))
         obst = obstacle_for(target, cond.placement, cond.gap_m, cfg.obstacle_size_m, cond.obj)

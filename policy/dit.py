@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import asdict, dataclass
+from typing import cast
 
 import torch
 import torch.nn.functional as F
@@ -119,6 +120,13 @@ class Attention(nn.Module):
         return self.out(y.transpose(1, 2).reshape(b, n, d))
 
 
+def _zero_init(layer: nn.Module) -> None:
+    """Zero a linear or convolution layer's weight and bias: the branch it ends starts as a no-op."""
+    assert isinstance(layer, (nn.Linear, nn.Conv1d)) and layer.bias is not None
+    nn.init.zeros_(layer.weight)
+    nn.init.zeros_(layer.bias)
+
+
 class DiTBlock(nn.Module):
     """Self-attention over time, cross-attention to the state tokens and an MLP, each adaLN-modulated by τ."""
 
@@ -133,8 +141,7 @@ class DiTBlock(nn.Module):
         self.mlp = nn.Sequential(nn.Linear(d, hidden), nn.GELU(approximate="tanh"), nn.Linear(hidden, d))
         # 9 modulations: (shift, scale, gate) for each of the three sub-layers; zero-init → identity block.
         self.ada = nn.Sequential(nn.SiLU(), nn.Linear(d, 9 * d))
-        nn.init.zeros_(self.ada[1].weight)
-        nn.init.zeros_(self.ada[1].bias)
+        _zero_init(self.ada[1])
 
     def modulations(self, c: torch.Tensor) -> torch.Tensor:
         """τ-embedding (B, d) → stacked modulations (B, 9, d)."""
@@ -186,17 +193,20 @@ class VelocityDiT(nn.Module):
         )
         self._init_weights()
 
+    def _blocks(self) -> list[DiTBlock]:
+        """The transformer blocks, typed (``nn.ModuleList`` iterates as plain modules)."""
+        return cast(list[DiTBlock], list(self.blocks))
+
     def _init_weights(self) -> None:
         for mod in self.modules():
             if isinstance(mod, nn.Linear) and mod.weight.shape[0] != 9 * self.cfg.width:
                 nn.init.xavier_uniform_(mod.weight)
                 nn.init.zeros_(mod.bias)
         for lin in (self.tau_mlp[0], self.tau_mlp[2]):
+            assert isinstance(lin, nn.Linear)
             nn.init.normal_(lin.weight, std=0.02)
-        nn.init.zeros_(self.final_ada[1].weight)
-        nn.init.zeros_(self.final_ada[1].bias)
-        nn.init.zeros_(self.decoder[2].weight)
-        nn.init.zeros_(self.decoder[2].bias)
+        _zero_init(self.final_ada[1])
+        _zero_init(self.decoder[2])
 
     def num_params(self) -> int:
         return sum(p.numel() for p in self.parameters())
@@ -228,7 +238,7 @@ class VelocityDiT(nn.Module):
         c = self.tau_embed(tau)  # (B, d)
         ctx = self.state_tokens(cond)  # (B, M, d)
         x = self._encode(u)
-        for blk in self.blocks:
+        for blk in self._blocks():
             x = blk(x, blk.modulations(c), blk.cross_attn.keys_values(ctx))
         return self._decode(x, self.final_ada(c).view(c.shape[0], 2, -1))
 
@@ -238,12 +248,12 @@ class VelocityDiT(nn.Module):
         """Precompute cross K/V for the condition (B, 2) and modulations for the τ grid (K,)."""
         b = cond.shape[0]
         ctx = self.state_tokens(cond)
-        cross = [blk.cross_attn.keys_values(ctx) for blk in self.blocks]
+        cross = [blk.cross_attn.keys_values(ctx) for blk in self._blocks()]
         c_all = self.tau_embed(taus)  # (K, d): the same for every sample
         mods, final = [], []
         for k in range(len(taus)):
             ck = c_all[k : k + 1]
-            mods.append([blk.modulations(ck).expand(b, -1, -1) for blk in self.blocks])
+            mods.append([blk.modulations(ck).expand(b, -1, -1) for blk in self._blocks()])
             final.append(self.final_ada(ck).view(1, 2, -1).expand(b, -1, -1))
         return Prepared(cross, mods, final)
 
@@ -251,6 +261,6 @@ class VelocityDiT(nn.Module):
     def velocity_at(self, u: torch.Tensor, k: int, prep: Prepared) -> torch.Tensor:
         """Velocity at grid step k with precomputed context; equals ``forward`` at τ_k."""
         x = self._encode(u)
-        for blk, mods, kv in zip(self.blocks, prep.mods[k], prep.cross_kv, strict=True):
+        for blk, mods, kv in zip(self._blocks(), prep.mods[k], prep.cross_kv, strict=True):
             x = blk(x, mods, kv)
         return self._decode(x, prep.final[k])

@@ -9,8 +9,13 @@ LeRobot/openpi use the opposite direction (t = 1 is noise, target noise − acti
 from __future__ import annotations
 
 from collections.abc import Callable
+from typing import TypeVar
 
+import numpy as np
 import torch
+
+U = TypeVar("U", torch.Tensor, np.ndarray)
+"""An action batch (B, N, C): a torch tensor in the policy, a numpy array in the ONNX sampler."""
 
 TAU_SAMPLERS = ("uniform", "beta", "logit_normal")
 """How training draws τ: uniform (the paper), Beta(1.5, 1) mapped to put more mass at the noisy
@@ -59,8 +64,9 @@ def euler_grid(steps: int) -> torch.Tensor:
 
 
 @torch.no_grad()
-def euler_sample(velocity_at_step: Callable[[torch.Tensor, int], torch.Tensor], u0: torch.Tensor, steps: int) -> torch.Tensor:
-    """Integrate dU/dτ = v from τ = 0 (U0) to τ = 1 with ``steps`` equal Euler steps.
+def euler_sample(velocity_at_step: Callable[[U, int], U], u0: U, steps: int) -> U:
+    """Integrate dU/dτ = v from τ = 0 (U0) to τ = 1 with ``steps`` equal Euler steps (torch or numpy
+    arrays alike: the exported ONNX sampler integrates numpy arrays with the same loop).
 
     Args:
         velocity_at_step: v(U (B, N, C), k) at τ = k/steps; taking the step index lets a model

@@ -8,6 +8,7 @@ so evaluation, the CLI and the app treat them alike.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import partial
 from pathlib import Path
 from typing import Any
 
@@ -92,6 +93,13 @@ class Policy:
     def f_max_n(self) -> float:
         return self.sim_config.f_max_n
 
+    @property
+    def dit(self) -> VelocityDiT:
+        """The flow's velocity network (only for kind 'flow')."""
+        if not isinstance(self.net, VelocityDiT):
+            raise PolicyError(f"a {self.kind} policy has no flow network")
+        return self.net
+
     def num_params(self) -> int:
         return 0 if self.net is None else sum(p.numel() for p in self.net.parameters())
 
@@ -135,15 +143,16 @@ class Policy:
                 return Samples(one.forces[inverse], one.durations[inverse], one.seed, one.steps)
         cond = torch.as_tensor(self.norm.targets(o), dtype=torch.float32)  # (M, 2)
         if self.kind == "flow":
-            cfg = self.net.cfg
+            net = self.dit
+            cfg = net.cfg
             gen = torch.Generator().manual_seed(int(seed))
             noise = noise_scale * torch.randn((len(o), cfg.n_steps, cfg.channels), generator=gen)  # (M, N, C)
             taus = euler_grid(steps)
             out = []
             for c0 in range(0, len(o), SAMPLE_CHUNK):
                 c, u0 = cond[c0 : c0 + SAMPLE_CHUNK], noise[c0 : c0 + SAMPLE_CHUNK]
-                prep = self.net.prepare(c, taus)
-                out.append(euler_sample(lambda u, k, prep=prep: self.net.velocity_at(u, k, prep), u0, steps))
+                prep = net.prepare(c, taus)
+                out.append(euler_sample(partial(net.velocity_at, prep=prep), u0, steps))
             a = torch.cat(out).numpy()
         else:
             with torch.no_grad():
@@ -200,9 +209,9 @@ class Policy:
 def build_net(kind: str, model_config: dict | None) -> torch.nn.Module | None:
     """A fresh network of ``kind`` from its config dict."""
     if kind == "flow":
-        return VelocityDiT(DiTConfig(**model_config))
+        return VelocityDiT(DiTConfig(**(model_config or {})))
     if kind in REGRESSORS:
-        return make_regressor(RegressorConfig(**model_config))
+        return make_regressor(RegressorConfig(**(model_config or {})))
     if kind == "nearest":
         return None
     raise PolicyError(f"unknown policy kind {kind!r}; choose one of {', '.join(KINDS)}")

@@ -180,23 +180,30 @@ class Trainer:
                       self.norm, self.ds.cfg, memory, meta)
 
     # -- one step ----------------------------------------------------------------------------------
-    def _loss(self, batch_idx: torch.Tensor) -> torch.Tensor:
+    def _trained(self) -> tuple[torch.nn.Module, torch.nn.Module, torch.optim.Optimizer]:
+        """(network, its EMA copy, optimiser); nearest-demo replay has none of them."""
+        if self.net is None or self.ema is None or self.opt is None:
+            raise TrainError(f"a {self.cfg.model} model has no parameters to train")
+        return self.net, self.ema, self.opt
+
+    def _loss(self, net: torch.nn.Module, batch_idx: torch.Tensor) -> torch.Tensor:
         u1 = self.train_set.actions[batch_idx]  # (B, N, 3)
         cond = self.train_set.targets[batch_idx]  # (B, 2)
         if self.cfg.kind == "flow":
-            return flow_loss(lambda u, tau: self.net(u, tau, cond), u1, self.cfg.tau, self.gen)
-        return torch.mean((self.net(cond) - u1) ** 2)
+            return flow_loss(lambda u, tau: net(u, tau, cond), u1, self.cfg.tau, self.gen)
+        return torch.mean((net(cond) - u1) ** 2)
 
     def step(self) -> float:
+        net, ema, opt = self._trained()
         idx = torch.randint(len(self.train_set), (self.cfg.batch,), generator=self.gen)
-        self.net.train()
-        loss = self._loss(idx)
-        self.opt.zero_grad(set_to_none=True)
+        net.train()
+        loss = self._loss(net, idx)
+        opt.zero_grad(set_to_none=True)
         loss.backward()
-        torch.nn.utils.clip_grad_norm_(self.net.parameters(), self.cfg.grad_clip)
-        self.opt.step()
+        torch.nn.utils.clip_grad_norm_(net.parameters(), self.cfg.grad_clip)
+        opt.step()
         with torch.no_grad():
-            for pe, p in zip(self.ema.parameters(), self.net.parameters(), strict=True):
+            for pe, p in zip(ema.parameters(), net.parameters(), strict=True):
                 pe.lerp_(p, 1.0 - self.cfg.ema)
         self.state.step += 1
         v = float(loss.detach())
@@ -220,9 +227,10 @@ class Trainer:
     def _train_state(self) -> dict[str, Any]:
         if self.net is None:
             return {}
+        net, _, opt = self._trained()
         return {
-            "model": {k: v.clone() for k, v in self.net.state_dict().items()},
-            "optimizer": self.opt.state_dict(),
+            "model": {k: v.clone() for k, v in net.state_dict().items()},
+            "optimizer": opt.state_dict(),
             "rng": self.gen.get_state(),
             "torch_rng": torch.get_rng_state(),
             "state": {**asdict(self.state), "smooth_loss": self.smooth_loss},
@@ -245,9 +253,10 @@ class Trainer:
         ts = ck.get("train_state") or {}
         if self.net is None or not ts:
             raise TrainError(f"{path} holds no training state to resume (use a last.pt)")
-        self.net.load_state_dict(ts["model"])
-        self.ema.load_state_dict(ck["state_dict"])
-        self.opt.load_state_dict(ts["optimizer"])
+        net, ema, opt = self._trained()
+        net.load_state_dict(ts["model"])
+        ema.load_state_dict(ck["state_dict"])
+        opt.load_state_dict(ts["optimizer"])
         self.gen.set_state(ts["rng"])
         torch.set_rng_state(ts["torch_rng"])
         st = dict(ts["state"])

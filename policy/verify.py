@@ -46,7 +46,7 @@ def trials_of(policy: Policy, targets: np.ndarray, samples: Samples, obj: Object
     """One Trial per sampled sequence at its target: I(Û1) sampled at every physics step, then the hold."""
     cfg = policy.sim_config
     return [
-        make_trial(samples.curve(i, cfg.f_max_n), float(samples.durations[i]), tuple(map(float, targets[i])), cfg, obj,
+        make_trial(samples.curve(i, cfg.f_max_n), float(samples.durations[i]), (float(targets[i][0]), float(targets[i][1])), cfg, obj,
                    time_scale)
         for i in range(len(targets))
     ]

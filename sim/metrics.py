@@ -89,7 +89,7 @@ class ModelIndex:
     @classmethod
     def of(cls, model: mujoco.MjModel) -> ModelIndex:
         """Look up the unit bodies ``u0..`` , the ``object`` body and the ``tip`` site."""
-        units = []
+        units: list[int] = []
         while True:
             try:
                 units.append(model.body(f"u{len(units)}").id)
