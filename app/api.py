@@ -14,11 +14,12 @@ import contextlib
 import functools
 import hmac
 import logging
+from collections.abc import Callable
 from pathlib import Path
 from typing import Annotated, Any
 
 import viser
-from fastapi import Depends, FastAPI, HTTPException, Request, WebSocket
+from fastapi import APIRouter, Depends, FastAPI, HTTPException, Request, WebSocket
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import FileResponse, HTMLResponse, JSONResponse, Response
 from fastapi.staticfiles import StaticFiles
@@ -26,7 +27,8 @@ from fastapi_offline import FastAPIOffline
 from pydantic import BaseModel, Field
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
-from app.state import MAX_DEMO_SAMPLES, MAX_EXTEND, MAX_UPLOAD_BYTES, AppState, RequestError
+from app.checks import MAX_DEMO_SAMPLES, MAX_EXTEND, MAX_UPLOAD_BYTES, RequestError
+from app.state import AppState
 from data.demo import RECORD_RATE_HZ
 from sim.errors import SpiroflowError
 from sim.limits import APP_ITERS, MAX_ITERS, MAX_NOISE_SCALE, MAX_VERIFY
@@ -126,6 +128,15 @@ def create_app(state: AppState, viser_port: int, token: str | None = None) -> Fa
         if not _token_ok(_presented(request.headers, request.query_params, request.cookies), token):
             raise HTTPException(401, "missing or wrong token")
 
+    _error_handlers(app)
+    _pages(app, auth, token, viser_port)
+    for routes in (_data_routes(state), _job_routes(state), _policy_routes(state)):
+        app.include_router(routes, dependencies=[Depends(auth)])
+    return app
+
+
+def _error_handlers(app: FastAPI) -> None:
+    """Every error answers JSON with a ``detail``: refusals with their status, the rest as 500 and a log line."""
     @app.exception_handler(SpiroflowError)
     async def _refused(_: Request, e: SpiroflowError) -> JSONResponse:
         # Every refusal of the project (bad input, unknown names, conflicts) carries its own status.
@@ -145,12 +156,15 @@ def create_app(state: AppState, viser_port: int, token: str | None = None) -> Fa
         return JSONResponse({"detail": f"internal error ({type(e).__name__}); the server log has the details"},
                             status_code=500)
 
+
+def _pages(app: FastAPI, auth: Callable[[Request], None], token: str | None, viser_port: int) -> None:
+    """The landing page, the viewer (viser's client) and its websocket proxy, the favicon, static files."""
+
     def _remember(resp: Response, request: Request) -> Response:
         if token is not None and _token_ok(request.query_params.get("token"), token):
             resp.set_cookie(COOKIE, token, httponly=True, samesite="strict")
         return resp
 
-    # -- pages -------------------------------------------------------------------------------------
     @app.get("/", include_in_schema=False)
     def index(request: Request, _: None = Depends(auth)) -> Response:
         return _remember(FileResponse(STATIC / "index.html"), request)
@@ -173,23 +187,25 @@ def create_app(state: AppState, viser_port: int, token: str | None = None) -> Fa
             return
         await _proxy(ws, viser_port)
 
-    # -- API ---------------------------------------------------------------------------------------
-    api = Depends(auth)
 
-    @app.get("/api/health", dependencies=[api])
+def _data_routes(state: AppState) -> APIRouter:
+    """Health, the dataset (download, upload), demos (list, record, delete) and teleoperation."""
+    r = APIRouter()
+
+    @r.get("/api/health")
     def health() -> dict[str, Any]:
         return {"status": "ok", "demos": state.num_demos(), "policy": state.policy is not None,
                 "sim_time_s": state.sim.frame().time_s, "realtime_factor": state.sim.rtf,
                 "training": state.jobs.running() is not None}
 
-    @app.get("/api/dataset.h5", dependencies=[api], response_class=Response,
+    @r.get("/api/dataset.h5", response_class=Response,
              responses={200: {"content": {"application/x-hdf5": {"schema": {"type": "string", "format": "binary"}}},
                               "description": "the current dataset (HDF5)"}})
     def download() -> Response:
         return Response(state.dataset_bytes(), media_type="application/x-hdf5",
                         headers={"Content-Disposition": f'attachment; filename="{state.dataset_path.name}"'})
 
-    @app.post("/api/dataset", dependencies=[api], openapi_extra={"requestBody": {
+    @r.post("/api/dataset", openapi_extra={"requestBody": {
         "required": True, "description": "a spiroflow HDF5 dataset, as the raw request body",
         "content": {"application/octet-stream": {"schema": {"type": "string", "format": "binary"}}}}})
     async def upload(request: Request) -> dict[str, Any]:
@@ -205,30 +221,44 @@ def create_app(state: AppState, viser_port: int, token: str | None = None) -> Fa
         count = await asyncio.to_thread(state.upload, bytes(body))
         return {"demos": count, "dataset": state.dataset_path.name}
 
-    @app.get("/api/demos", dependencies=[api])
+    @r.get("/api/demos")
     def demos() -> dict[str, Any]:
         rows = state.demo_summaries()
         return {"num_demos": len(rows), "dataset": state.dataset_path.name, "demos": rows}
 
-    @app.post("/api/forces", dependencies=[api])
+    @r.post("/api/forces")
     def forces(req: ForcesRequest) -> dict[str, Any]:
         """Teleoperate the live arm: set both tendon tensions, as the two sliders do."""
         f = state.set_forces(req.forces)
         return {"forces": f.tolist(), "sim_time_s": state.sim.frame().time_s}
 
-    @app.post("/api/demos", dependencies=[api], status_code=201)
+    @r.post("/api/demos", status_code=201)
     def add_demo(req: DemoRequest) -> dict[str, Any]:
         """Execute the forces from rest at the target, record them as a demonstration and save it."""
         name, count, result = state.record_demo(req.target, req.forces, req.rate_hz)
         return {"name": name, "num_demos": count, **result.to_dict()}
 
-    @app.post("/api/demos/extend", dependencies=[api], status_code=202)
+    @r.delete("/api/demos/{name}")
+    def delete(name: str) -> dict[str, Any]:
+        return {"deleted": name, "num_demos": state.delete_demo(name)}
+    return r
+
+
+def _job_routes(state: AppState) -> APIRouter:
+    """Background jobs: training and growing the data, their status and cancel (``/api/train`` kept as an alias)."""
+    r = APIRouter()
+
+    @r.post("/api/train", status_code=202)
+    def train(req: TrainRequest) -> dict[str, Any]:
+        return state.jobs.start_training(state.dataset_path, req.model, req.iters, req.seed, req.lr).to_dict()
+
+    @r.post("/api/demos/extend", status_code=202)
     def extend_demos(req: ExtendRequest) -> dict[str, Any]:
         """Background job: the expert adds ``n`` demos where the policy in use fails (poll /api/jobs/{id})."""
         return state.start_extend(req.n, req.seed, req.candidates).to_dict()
 
-    @app.get("/api/jobs", dependencies=[api])
-    @app.get("/api/train", dependencies=[api])
+    @r.get("/api/jobs")
+    @r.get("/api/train")
     def all_jobs() -> dict[str, Any]:
         return {"jobs": [j.to_dict() for j in state.jobs.list()]}
 
@@ -238,44 +268,41 @@ def create_app(state: AppState, viser_port: int, token: str | None = None) -> Fa
             raise RequestError(f"no job {job_id[:40]!r}", 404)
         return j
 
-    @app.get("/api/jobs/{job_id}", dependencies=[api])
-    @app.get("/api/train/{job_id}", dependencies=[api])
+    @r.get("/api/jobs/{job_id}")
+    @r.get("/api/train/{job_id}")
     def one_job(job_id: str) -> dict[str, Any]:
         return known_job(job_id).to_dict()
 
-    @app.post("/api/jobs/{job_id}/cancel", dependencies=[api])
-    @app.post("/api/train/{job_id}/cancel", dependencies=[api])
+    @r.post("/api/jobs/{job_id}/cancel")
+    @r.post("/api/train/{job_id}/cancel")
     def cancel_job(job_id: str) -> dict[str, Any]:
         return state.jobs.cancel(known_job(job_id).id).to_dict()
-
-    @app.delete("/api/demos/{name}", dependencies=[api])
-    def delete(name: str) -> dict[str, Any]:
-        return {"deleted": name, "num_demos": state.delete_demo(name)}
-
-    @app.post("/api/train", dependencies=[api], status_code=202)
-    def train(req: TrainRequest) -> dict[str, Any]:
-        return state.jobs.start_training(state.dataset_path, req.model, req.iters, req.seed, req.lr).to_dict()
+    return r
 
 
-    @app.get("/api/policy", dependencies=[api])
+def _policy_routes(state: AppState) -> APIRouter:
+    """The policies (list, select, the one in use), sampling and verified grasps."""
+    r = APIRouter()
+
+    @r.get("/api/policy")
     def policy() -> dict[str, Any]:
         return {"trained": state.policy is not None, **state.policy_info}
 
-    @app.post("/api/sample", dependencies=[api])
+    @r.post("/api/sample")
     def sample(req: SampleRequest) -> dict[str, Any]:
         o, s = state.sample(req.target, req.n, req.steps, req.seed, req.noise_scale)
         return {"target": list(o), "n": req.n, "steps": req.steps, "seed": req.seed, "noise_scale": req.noise_scale,
                 "forces": s.forces.tolist(), "durations": s.durations.tolist()}
 
-    @app.get("/api/policies", dependencies=[api])
+    @r.get("/api/policies")
     def policies() -> dict[str, Any]:
         return state.policy_list()
 
-    @app.post("/api/policies/select", dependencies=[api])
+    @r.post("/api/policies/select")
     def select_policy(req: SelectRequest) -> dict[str, Any]:
         return state.select_policy(req.id)
 
-    @app.post("/api/grasp", dependencies=[api])
+    @r.post("/api/grasp")
     def grasp(req: GraspRequest) -> dict[str, Any]:
         o, v = state.verified(req.target, req.n, req.verify, req.steps, req.seed, req.noise_scale, req.cage)
         results = v.results
@@ -283,8 +310,7 @@ def create_app(state: AppState, viser_port: int, token: str | None = None) -> Fa
                 "candidates_grasped": v.grasped.tolist(), "chosen": v.chosen.tolist(),
                 "results": [r.to_dict() for r in results], "durations": v.samples.durations.tolist(),
                 **results[0].to_dict()}
-
-    return app
+    return r
 
 
 @functools.cache

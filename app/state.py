@@ -7,7 +7,6 @@ R_val, counts, step numbers, uploads), so the two front ends cannot disagree on 
 
 from __future__ import annotations
 
-import math
 import os
 import shutil
 import threading
@@ -16,6 +15,17 @@ from typing import Any
 
 import numpy as np
 
+from app.checks import (
+    MAX_DEMO_SAMPLES,
+    MAX_EXTEND,
+    MAX_SAMPLES,
+    MAX_STEPS,
+    MAX_UPLOAD_BYTES,
+    Controls,
+    RequestError,
+    check_float,
+    check_int,
+)
 from app.jobs import BATCH_NICE, JobManager, JobStatus
 from app.live import LiveSim
 from app.policies import SHIPPED_ID, PolicyEntry, PolicyRegistry, measured_record, validation_score
@@ -24,72 +34,10 @@ from data.dataset import DEFAULT_DATASET, DatasetError
 from data.demo import RECORD_RATE_HZ, Demo
 from sim.config import ObjectSpec, SimConfig
 from sim.controls import validate_forces
-from sim.errors import SimError, SpiroflowError
+from sim.errors import SimError
 from sim.limits import MAX_NOISE_SCALE, MAX_VERIFY
 from sim.metrics import GraspResult
 from sim.rollout import BatchRunner
-
-MAX_UPLOAD_BYTES = 64 * 1024 * 1024
-"""Largest dataset accepted by upload: ~900 demos with full states; bigger files go through the CLI."""
-MAX_SAMPLES = 1000
-MAX_STEPS = 1000
-MAX_DEMO_SAMPLES = 3000
-"""Longest demonstration POST /api/demos takes: 60 s at the teleop rate of 50 Hz."""
-MAX_EXTEND = 200
-"""Most expert demos one page job adds (about 15 s each on 2 cores)."""
-
-
-class RequestError(SpiroflowError):
-    """Bad input from a client (HTTP 400/404/409/413/422, a UI notification); ``status`` is the HTTP code."""
-
-    status = 400
-
-
-class Controls:
-    """Which browser (viser client id) holds the teleoperation controls; None when free.
-
-    viser calls the handlers of different browsers on different threads: claim and release are
-    atomic, so two browsers that click at once never both hold the controls.
-    """
-
-    def __init__(self) -> None:
-        self._lock = threading.Lock()
-        self._holder: int | None = None
-
-    @property
-    def holder(self) -> int | None:
-        with self._lock:
-            return self._holder
-
-    def claim(self, client_id: int) -> bool:
-        """Take the controls if they are free or already ours; False if another browser holds them."""
-        with self._lock:
-            if self._holder is None:
-                self._holder = client_id
-            return self._holder == client_id
-
-    def release(self, client_id: int) -> None:
-        with self._lock:
-            if self._holder == client_id:
-                self._holder = None
-
-
-def check_int(value: Any, name: str, lo: int, hi: int) -> int:
-    """An integer in [lo, hi] from a request, or RequestError naming it."""
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or value != int(value):
-        raise RequestError(f"{name} must be an integer in {lo}..{hi}, got {value!r}", 422)
-    if not lo <= int(value) <= hi:
-        raise RequestError(f"{name} must be in {lo}..{hi}, got {int(value)}", 422)
-    return int(value)
-
-
-def check_float(value: Any, name: str, lo: float, hi: float) -> float:
-    """A finite number in [lo, hi] from a request, or RequestError naming it."""
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-        raise RequestError(f"{name} must be a number in {lo}..{hi}, got {value!r}", 422)
-    if not lo <= float(value) <= hi:
-        raise RequestError(f"{name} must be in {lo}..{hi}, got {value}", 422)
-    return float(value)
 
 
 class AppState:

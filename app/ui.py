@@ -16,10 +16,12 @@ import numpy as np
 import viser
 from viser import uplot
 
+from app.checks import MAX_EXTEND, RequestError
 from app.jobs import ACTIVE
 from app.live import Frame
+from app.plots import SAMPLE_N, band_data, band_fills, band_series, loss_data, policy_label, sample_legend
 from app.scene import SceneView, table_point
-from app.state import MAX_EXTEND, AppState, RequestError
+from app.state import AppState
 from sim.config import SHAPES
 from sim.errors import SpiroflowError
 from sim.limits import APP_ITERS, MAX_ITERS, MAX_NOISE_SCALE, MAX_VERIFY, MODELS, PAGE_VERIFY
@@ -37,78 +39,6 @@ HOWTO = """1. **Teleop**: move the two tendon sliders; the arm uncurls and curls
    sequences first and executes the best one live. **Sample 100** plots the policy's distribution."""
 SLIDER_STEP_N = 0.05
 """Resolution of the force sliders [N]."""
-SAMPLE_N = 100
-SAMPLE_RGBA = ("rgba(200,40,40,0.25)", "rgba(40,90,200,0.25)")
-MISSED_RGBA = "rgba(120,120,120,0.18)"
-BAND_FILL = ("rgba(150,0,0,0.10)", "rgba(0,40,150,0.10)")
-MEAN_RGB = ("rgb(150,0,0)", "rgb(0,40,150)")
-
-
-def _band_series(grasped: np.ndarray | None = None) -> tuple[uplot.Series, ...]:
-    """x, then every sample (L, R interleaved; coloured when it grasped, grey when it did not,
-    coloured while not yet run), then each tendon's mean, p10 and p90."""
-    x = uplot.Series(label="t / T")
-    samples = [uplot.Series(label=f"{'L' if i % 2 == 0 else 'R'} {i // 2}", width=1,
-                            stroke=SAMPLE_RGBA[i % 2] if grasped is None or grasped[i // 2] else MISSED_RGBA)
-               for i in range(2 * SAMPLE_N)]
-    summary = []
-    for k, side in enumerate(("left", "right")):
-        summary += [
-            uplot.Series(label=f"{side} mean", stroke=MEAN_RGB[k], width=3),
-            uplot.Series(label=f"{side} p10", stroke=MEAN_RGB[k], width=1.5, dash=(4, 4)),
-            uplot.Series(label=f"{side} p90", stroke=MEAN_RGB[k], width=1.5, dash=(4, 4)),
-        ]
-    return (x, *samples, *summary)
-
-
-def _band_fills() -> tuple[uplot.Band, ...]:
-    """The p10–p90 band of each tendon filled, so it reads as a band among 200 thin lines."""
-    first = 1 + 2 * SAMPLE_N
-    return tuple(uplot.Band(series=(first + 3 * k + 2, first + 3 * k + 1), fill=BAND_FILL[k]) for k in range(2))
-
-
-def sample_legend(k: int | None) -> str:
-    """The Sample 100 plot's legend, in words."""
-    runs = ("coloured thin lines: the sampled sequences (not run yet)" if k is None else
-            f"coloured thin lines: the **{k} of {SAMPLE_N}** sequences that grasped in simulation; grey: the "
-            f"{SAMPLE_N - k} that did not")
-    return (f"**Legend** — red: left tendon, blue: right; thick line: mean; shaded band between dashed lines: "
-            f"10th–90th percentile; {runs}.")
-
-
-def band_data(forces: np.ndarray) -> tuple[np.ndarray, ...]:
-    """uPlot columns for sampled forces (M, N, 2) [N]: x = t/T, then every sample (L, R interleaved),
-    then mean, p10 and p90 of each tendon."""
-    m, n, _ = forces.shape
-    x = np.linspace(0.0, 1.0, n)
-    cols = [x] + [forces[i, :, k] for i in range(m) for k in range(2)]
-    for k in range(2):
-        f = forces[:, :, k]
-        cols += [f.mean(0), np.percentile(f, 10, axis=0), np.percentile(f, 90, axis=0)]
-    return tuple(np.asarray(c, dtype=np.float64) for c in cols)
-
-
-def _policy_label(e: dict[str, Any]) -> str:
-    """The dropdown's text for a policy entry: its name and the number that says how good it is."""
-    m = e.get("measured") or {}
-    if "r_val_verify" in m:
-        score = f"{100 * m['r_val_verify']['success_rate']:.0f} % of R_val verified"
-    elif e.get("val") is not None:
-        score = f"val {e['val']:.4f}"
-    else:
-        score = "not measured"
-    return f"{e['label']} ({score})"
-
-
-def loss_data(history: np.ndarray, val: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """uPlot columns of the training plot: steps, the loss at them, and the validation MSE joined
-    between its measurements (every ``val_every`` steps) onto the same steps; floored at 1e-6 for
-    the log scale. Before the first validation the first measurement is shown."""
-    steps, loss = history[:, 0], np.maximum(history[:, 1], 1e-6)
-    v = np.interp(steps, val[:, 0], val[:, 1]) if len(val) else loss
-    return steps, loss, np.maximum(v, 1e-6)
-
-
 class AppUI:
     """Builds the panel on a viser server and keeps it in sync with the app state."""
 
@@ -139,7 +69,7 @@ class AppUI:
 
     # -- layout ------------------------------------------------------------------------------------
     def _build(self) -> None:
-        gui, fmax = self.gui, self.state.cfg.f_max_n
+        gui = self.gui
         gui.configure_theme(titlebar_content=None, dark_mode=False)
         self.status = gui.add_markdown("starting…")
         self.holder_md = gui.add_markdown("**Controls:** free")
@@ -148,86 +78,103 @@ class AppUI:
             self.release_btn = gui.add_button("Release controls")
         tabs = gui.add_tab_group()
         with tabs.add_tab("Teleop", viser.Icon.HAND_FINGER):
-            self.f_left = gui.add_slider("Left tendon [N]", min=0.0, max=fmax, step=SLIDER_STEP_N, initial_value=0.0,
-                                         hint="tension of tL, on the -x side: curls the arm toward -x")
-            self.f_right = gui.add_slider("Right tendon [N]", min=0.0, max=fmax, step=SLIDER_STEP_N, initial_value=0.0,
-                                          hint="tension of tR, on the +x side: curls the arm toward +x")
-            self.reset_btn = gui.add_button("Reset", icon=viser.Icon.REFRESH, hint="arm back to rest, forces to 0")
-            self.record_btn = gui.add_button("Record", icon=viser.Icon.PLAYER_RECORD, color="red",
-                                             hint="reset the arm to rest and record the forces from now")
-            self.stop_btn = gui.add_button("Stop", icon=viser.Icon.PLAYER_STOP, disabled=True)
-            self.save_btn = gui.add_button("Save", icon=viser.Icon.DEVICE_FLOPPY, disabled=True, color="green")
-            self.discard_btn = gui.add_button("Discard", icon=viser.Icon.TRASH, disabled=True)
-            self.record_md = gui.add_markdown("")
-            with gui.add_folder("Target and object"):
-                x, z = self.sim.target
-                self.target_x = gui.add_number("Target x [m]", initial_value=round(x, 4), step=0.001)
-                self.target_z = gui.add_number("Target z [m]", initial_value=round(z, 4), step=0.001)
-                self.place_btn = gui.add_button("Place target", hint="or click on the table")
-                self.shape = gui.add_dropdown("Object shape", SHAPES, initial_value=self.sim.obj.shape)
-                self.size_mm = gui.add_number("Object size [mm]", initial_value=self.sim.obj.size_m * 1000,
-                                              min=10.0, max=80.0, step=1.0)
+            self._build_teleop(gui)
         with tabs.add_tab("Demos", viser.Icon.DATABASE):
-            self.demos_md = gui.add_markdown("")
-            self.demo_page = gui.add_number("Table page", initial_value=1, min=1, max=1, step=1)
-            self.demo_pick = gui.add_dropdown("Demo", ("-",))
-            self.replay_btn = gui.add_button("Replay", icon=viser.Icon.PLAYER_PLAY)
-            self.delete_btn = gui.add_button("Delete", icon=viser.Icon.TRASH, color="red")
-            self.download_btn = gui.add_button("Download dataset", icon=viser.Icon.DOWNLOAD)
-            self.upload_btn = gui.add_upload_button("Upload dataset", icon=viser.Icon.UPLOAD, mime_type=".h5")
-            with gui.add_folder("Grow the data where the policy fails"):
-                self.extend_n = gui.add_number("Expert demos to add", initial_value=10, min=1, max=MAX_EXTEND, step=1)
-                self.extend_btn = gui.add_button("Add demos where it fails", icon=viser.Icon.PLUS,
-                                                 hint="try the policy in use over the workspace; the expert "
-                                                      "demonstrator solves K of the targets it missed (~15 s each)")
-                self.extend_cancel_btn = gui.add_button("Cancel adding", disabled=True)
-                self.extend_progress = gui.add_progress_bar(0.0, animated=False)
-                self.extend_md = gui.add_markdown("")
+            self._build_demos(gui)
         with tabs.add_tab("Train", viser.Icon.BRAIN):
-            self.model = gui.add_dropdown("Model", MODELS, initial_value="light")
-            self.iters = gui.add_number("Iterations", initial_value=APP_ITERS, min=1, max=MAX_ITERS, step=1)
-            self.train_btn = gui.add_button("Train", icon=viser.Icon.PLAYER_PLAY)
-            self.cancel_btn = gui.add_button("Cancel training", disabled=True)
-            self.progress = gui.add_progress_bar(0.0, animated=False)
-            self.train_md = gui.add_markdown("")
-            self.loss_plot = gui.add_uplot(
-                (np.zeros(1), np.ones(1), np.ones(1)),
-                (uplot.Series(label="step"), uplot.Series(label="training loss", stroke="black", width=1.5),
-                 uplot.Series(label="validation MSE", stroke="rgb(200,90,0)", width=2.0, dash=(6, 3))),
-                title="training: flow-matching loss and validation MSE (log scale)",
-                scales={"x": uplot.Scale(time=False, auto=True), "y": uplot.Scale(distr=3)},
-                axes=(uplot.Axis(label="optimiser step"), uplot.Axis(label="loss / MSE", size=60)),
-                legend=uplot.Legend(show=True), padding=(18, 12, 0, 0), aspect=1.4, visible=False,
-            )
+            self._build_train(gui)
         with tabs.add_tab("Grasp", viser.Icon.HAND_GRAB):
-            self.policy_pick = gui.add_dropdown("Policy in use", ("-",), hint="the shipped default and every policy "
-                                                "trained here; a new run is listed, never put in use by itself")
-            self.policy_md = gui.add_markdown("")
-            self.verify_on = gui.add_checkbox("Verify in simulation", initial_value=True,
-                                              hint="sample N sequences, run them all in batch and execute the best "
-                                                   "live; off = the paper's single open-loop sample")
-            self.verify_n = gui.add_number("Candidates N", initial_value=PAGE_VERIFY, min=1, max=MAX_VERIFY, step=1)
-            self.steps = gui.add_number("Euler steps", initial_value=30, min=1, max=1000, step=1)
-            self.noise = gui.add_number("Noise scale", initial_value=1.0, min=0.0, max=MAX_NOISE_SCALE, step=0.05,
-                                        hint="std of the starting noise: 1 = the trained prior, "
-                                             "0 = one deterministic sequence (grasps more often, docs/policy.md)")
-            self.grasp_btn = gui.add_button("Grasp", icon=viser.Icon.HAND_GRAB,
-                                            hint="sample one force sequence for the target and run it live")
-            self.sample_btn = gui.add_button(f"Sample {SAMPLE_N}", icon=viser.Icon.CHART_LINE,
-                                             hint="sample 100 sequences, plot them and run them all in batch")
-            self.sample_md = gui.add_markdown("")
-            x0 = np.linspace(0, 1, 80)
-            self.sample_plot = gui.add_uplot(
-                tuple([x0] + [np.zeros(80)] * (2 * SAMPLE_N + 6)), _band_series(),
-                title=f"{SAMPLE_N} sampled tendon force sequences",
-                scales={"x": uplot.Scale(time=False, auto=True)}, legend=uplot.Legend(show=False),
-                axes=(uplot.Axis(label="t / T"), uplot.Axis(label="force [N]", size=50)), bands=_band_fills(),
-                padding=(14, 12, 0, 0), aspect=1.4, visible=False,
-            )
-            self.sample_legend = gui.add_markdown("", visible=False)
+            self._build_grasp(gui)
         self._wire()
         self._refresh_demos()
         self._refresh_policy()
+
+    def _build_teleop(self, gui: Any) -> None:
+        """The Teleop tab's widgets."""
+        fmax = self.state.cfg.f_max_n
+        self.f_left = gui.add_slider("Left tendon [N]", min=0.0, max=fmax, step=SLIDER_STEP_N, initial_value=0.0,
+                                     hint="tension of tL, on the -x side: curls the arm toward -x")
+        self.f_right = gui.add_slider("Right tendon [N]", min=0.0, max=fmax, step=SLIDER_STEP_N, initial_value=0.0,
+                                      hint="tension of tR, on the +x side: curls the arm toward +x")
+        self.reset_btn = gui.add_button("Reset", icon=viser.Icon.REFRESH, hint="arm back to rest, forces to 0")
+        self.record_btn = gui.add_button("Record", icon=viser.Icon.PLAYER_RECORD, color="red",
+                                         hint="reset the arm to rest and record the forces from now")
+        self.stop_btn = gui.add_button("Stop", icon=viser.Icon.PLAYER_STOP, disabled=True)
+        self.save_btn = gui.add_button("Save", icon=viser.Icon.DEVICE_FLOPPY, disabled=True, color="green")
+        self.discard_btn = gui.add_button("Discard", icon=viser.Icon.TRASH, disabled=True)
+        self.record_md = gui.add_markdown("")
+        with gui.add_folder("Target and object"):
+            x, z = self.sim.target
+            self.target_x = gui.add_number("Target x [m]", initial_value=round(x, 4), step=0.001)
+            self.target_z = gui.add_number("Target z [m]", initial_value=round(z, 4), step=0.001)
+            self.place_btn = gui.add_button("Place target", hint="or click on the table")
+            self.shape = gui.add_dropdown("Object shape", SHAPES, initial_value=self.sim.obj.shape)
+            self.size_mm = gui.add_number("Object size [mm]", initial_value=self.sim.obj.size_m * 1000,
+                                          min=10.0, max=80.0, step=1.0)
+
+    def _build_demos(self, gui: Any) -> None:
+        """The Demos tab's widgets."""
+        self.demos_md = gui.add_markdown("")
+        self.demo_page = gui.add_number("Table page", initial_value=1, min=1, max=1, step=1)
+        self.demo_pick = gui.add_dropdown("Demo", ("-",))
+        self.replay_btn = gui.add_button("Replay", icon=viser.Icon.PLAYER_PLAY)
+        self.delete_btn = gui.add_button("Delete", icon=viser.Icon.TRASH, color="red")
+        self.download_btn = gui.add_button("Download dataset", icon=viser.Icon.DOWNLOAD)
+        self.upload_btn = gui.add_upload_button("Upload dataset", icon=viser.Icon.UPLOAD, mime_type=".h5")
+        with gui.add_folder("Grow the data where the policy fails"):
+            self.extend_n = gui.add_number("Expert demos to add", initial_value=10, min=1, max=MAX_EXTEND, step=1)
+            self.extend_btn = gui.add_button("Add demos where it fails", icon=viser.Icon.PLUS,
+                                             hint="try the policy in use over the workspace; the expert "
+                                                  "demonstrator solves K of the targets it missed (~15 s each)")
+            self.extend_cancel_btn = gui.add_button("Cancel adding", disabled=True)
+            self.extend_progress = gui.add_progress_bar(0.0, animated=False)
+            self.extend_md = gui.add_markdown("")
+
+    def _build_train(self, gui: Any) -> None:
+        """The Train tab's widgets."""
+        self.model = gui.add_dropdown("Model", MODELS, initial_value="light")
+        self.iters = gui.add_number("Iterations", initial_value=APP_ITERS, min=1, max=MAX_ITERS, step=1)
+        self.train_btn = gui.add_button("Train", icon=viser.Icon.PLAYER_PLAY)
+        self.cancel_btn = gui.add_button("Cancel training", disabled=True)
+        self.progress = gui.add_progress_bar(0.0, animated=False)
+        self.train_md = gui.add_markdown("")
+        self.loss_plot = gui.add_uplot(
+            (np.zeros(1), np.ones(1), np.ones(1)),
+            (uplot.Series(label="step"), uplot.Series(label="training loss", stroke="black", width=1.5),
+             uplot.Series(label="validation MSE", stroke="rgb(200,90,0)", width=2.0, dash=(6, 3))),
+            title="training: flow-matching loss and validation MSE (log scale)",
+            scales={"x": uplot.Scale(time=False, auto=True), "y": uplot.Scale(distr=3)},
+            axes=(uplot.Axis(label="optimiser step"), uplot.Axis(label="loss / MSE", size=60)),
+            legend=uplot.Legend(show=True), padding=(18, 12, 0, 0), aspect=1.4, visible=False,
+        )
+
+    def _build_grasp(self, gui: Any) -> None:
+        """The Grasp tab's widgets."""
+        self.policy_pick = gui.add_dropdown("Policy in use", ("-",), hint="the shipped default and every policy "
+                                            "trained here; a new run is listed, never put in use by itself")
+        self.policy_md = gui.add_markdown("")
+        self.verify_on = gui.add_checkbox("Verify in simulation", initial_value=True,
+                                          hint="sample N sequences, run them all in batch and execute the best "
+                                               "live; off = the paper's single open-loop sample")
+        self.verify_n = gui.add_number("Candidates N", initial_value=PAGE_VERIFY, min=1, max=MAX_VERIFY, step=1)
+        self.steps = gui.add_number("Euler steps", initial_value=30, min=1, max=1000, step=1)
+        self.noise = gui.add_number("Noise scale", initial_value=1.0, min=0.0, max=MAX_NOISE_SCALE, step=0.05,
+                                    hint="std of the starting noise: 1 = the trained prior, "
+                                         "0 = one deterministic sequence (grasps more often, docs/policy.md)")
+        self.grasp_btn = gui.add_button("Grasp", icon=viser.Icon.HAND_GRAB,
+                                        hint="sample one force sequence for the target and run it live")
+        self.sample_btn = gui.add_button(f"Sample {SAMPLE_N}", icon=viser.Icon.CHART_LINE,
+                                         hint="sample 100 sequences, plot them and run them all in batch")
+        self.sample_md = gui.add_markdown("")
+        x0 = np.linspace(0, 1, 80)
+        self.sample_plot = gui.add_uplot(
+            tuple([x0] + [np.zeros(80)] * (2 * SAMPLE_N + 6)), band_series(),
+            title=f"{SAMPLE_N} sampled tendon force sequences",
+            scales={"x": uplot.Scale(time=False, auto=True)}, legend=uplot.Legend(show=False),
+            axes=(uplot.Axis(label="t / T"), uplot.Axis(label="force [N]", size=50)), bands=band_fills(),
+            padding=(14, 12, 0, 0), aspect=1.4, visible=False,
+        )
+        self.sample_legend = gui.add_markdown("", visible=False)
 
     def _wire(self) -> None:
         self.f_left.on_update(self._force_changed)
@@ -527,7 +474,7 @@ class AppUI:
 
     def _refresh_policy(self) -> None:
         listed = self.state.policy_list()
-        labels = {e["id"]: _policy_label(e) for e in listed["policies"]}
+        labels = {e["id"]: policy_label(e) for e in listed["policies"]}
         self._policy_ids = {v: k for k, v in labels.items()}
         in_use = listed["in_use"]
         self._syncing_pick = True
@@ -647,7 +594,7 @@ class AppUI:
         try:
             o, s = self.state.sample(self.sim.target, SAMPLE_N, int(self.steps.value), seed=0,
                                      noise_scale=float(self.noise.value))
-            self.sample_plot.series = _band_series()
+            self.sample_plot.series = band_series()
             self.sample_plot.data = band_data(s.forces)
             self.sample_plot.visible = True
             self.sample_legend.content, self.sample_legend.visible = sample_legend(None), True
@@ -656,7 +603,7 @@ class AppUI:
             results = self.state.execute(o, s, check_cage=False)
             grasped = np.array([r.enclosed for r in results])
             k = int(grasped.sum())
-            self.sample_plot.series = _band_series(grasped)
+            self.sample_plot.series = band_series(grasped)
             self.sample_plot.title = f"{SAMPLE_N} sampled tendon force sequences: {k} of {SAMPLE_N} grasp"
             self.sample_legend.content = sample_legend(k)
             t = s.durations

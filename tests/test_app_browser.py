@@ -14,9 +14,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from app.plots import SAMPLE_N
 from app.scene import CAMERA_FOV_RAD, CAMERA_LOOK_AT, CAMERA_POSITION
 from app.server import start
-from app.ui import SAMPLE_N
 from data import dataset
 
 pytest.importorskip("playwright.sync_api")

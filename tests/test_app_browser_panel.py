@@ -7,8 +7,8 @@ import time
 import numpy as np
 import pytest
 
+from app.plots import SAMPLE_N
 from app.server import start
-from app.ui import SAMPLE_N
 from data import dataset
 from tests.test_app_browser import CHROMIUM, SHOTS, close_webgl_notice, launch, open_viewer, set_number, until
 

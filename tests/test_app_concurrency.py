@@ -11,8 +11,8 @@ from concurrent.futures import ThreadPoolExecutor
 import httpx
 import pytest
 
+from app.checks import Controls
 from app.server import start
-from app.state import Controls
 from data import dataset
 
 

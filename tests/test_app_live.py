@@ -3,10 +3,11 @@
 import numpy as np
 import pytest
 
+from app.checks import Controls, RequestError, check_int
 from app.live import LiveSim
+from app.plots import SAMPLE_N, band_data
 from app.scene import outline_segments, table_point
-from app.state import AppState, Controls, RequestError, check_int
-from app.ui import SAMPLE_N, band_data
+from app.state import AppState
 from data import dataset
 from data.dataset import DEFAULT_DATASET
 from sim import Workspace, scripted_grasp

@@ -1,0 +1,80 @@
+"""What the page's plots and lists show, as pure functions of the data: the Sample 100 force band
+(uPlot series, fills, columns, legend), the training plot's columns, a policy's dropdown label."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+from viser import uplot
+
+SAMPLE_N = 100
+SAMPLE_RGBA = ("rgba(200,40,40,0.25)", "rgba(40,90,200,0.25)")
+MISSED_RGBA = "rgba(120,120,120,0.18)"
+BAND_FILL = ("rgba(150,0,0,0.10)", "rgba(0,40,150,0.10)")
+MEAN_RGB = ("rgb(150,0,0)", "rgb(0,40,150)")
+
+
+def band_series(grasped: np.ndarray | None = None) -> tuple[uplot.Series, ...]:
+    """x, then every sample (L, R interleaved; coloured when it grasped, grey when it did not,
+    coloured while not yet run), then each tendon's mean, p10 and p90."""
+    x = uplot.Series(label="t / T")
+    samples = [uplot.Series(label=f"{'L' if i % 2 == 0 else 'R'} {i // 2}", width=1,
+                            stroke=SAMPLE_RGBA[i % 2] if grasped is None or grasped[i // 2] else MISSED_RGBA)
+               for i in range(2 * SAMPLE_N)]
+    summary = []
+    for k, side in enumerate(("left", "right")):
+        summary += [
+            uplot.Series(label=f"{side} mean", stroke=MEAN_RGB[k], width=3),
+            uplot.Series(label=f"{side} p10", stroke=MEAN_RGB[k], width=1.5, dash=(4, 4)),
+            uplot.Series(label=f"{side} p90", stroke=MEAN_RGB[k], width=1.5, dash=(4, 4)),
+        ]
+    return (x, *samples, *summary)
+
+
+def band_fills() -> tuple[uplot.Band, ...]:
+    """The p10–p90 band of each tendon filled, so it reads as a band among 200 thin lines."""
+    first = 1 + 2 * SAMPLE_N
+    return tuple(uplot.Band(series=(first + 3 * k + 2, first + 3 * k + 1), fill=BAND_FILL[k]) for k in range(2))
+
+
+def sample_legend(k: int | None) -> str:
+    """The Sample 100 plot's legend, in words."""
+    runs = ("coloured thin lines: the sampled sequences (not run yet)" if k is None else
+            f"coloured thin lines: the **{k} of {SAMPLE_N}** sequences that grasped in simulation; grey: the "
+            f"{SAMPLE_N - k} that did not")
+    return (f"**Legend** — red: left tendon, blue: right; thick line: mean; shaded band between dashed lines: "
+            f"10th–90th percentile; {runs}.")
+
+
+def band_data(forces: np.ndarray) -> tuple[np.ndarray, ...]:
+    """uPlot columns for sampled forces (M, N, 2) [N]: x = t/T, then every sample (L, R interleaved),
+    then mean, p10 and p90 of each tendon."""
+    m, n, _ = forces.shape
+    x = np.linspace(0.0, 1.0, n)
+    cols = [x] + [forces[i, :, k] for i in range(m) for k in range(2)]
+    for k in range(2):
+        f = forces[:, :, k]
+        cols += [f.mean(0), np.percentile(f, 10, axis=0), np.percentile(f, 90, axis=0)]
+    return tuple(np.asarray(c, dtype=np.float64) for c in cols)
+
+
+def policy_label(e: dict[str, Any]) -> str:
+    """The dropdown's text for a policy entry: its name and the number that says how good it is."""
+    m = e.get("measured") or {}
+    if "r_val_verify" in m:
+        score = f"{100 * m['r_val_verify']['success_rate']:.0f} % of R_val verified"
+    elif e.get("val") is not None:
+        score = f"val {e['val']:.4f}"
+    else:
+        score = "not measured"
+    return f"{e['label']} ({score})"
+
+
+def loss_data(history: np.ndarray, val: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """uPlot columns of the training plot: steps, the loss at them, and the validation MSE joined
+    between its measurements (every ``val_every`` steps) onto the same steps; floored at 1e-6 for
+    the log scale. Before the first validation the first measurement is shown."""
+    steps, loss = history[:, 0], np.maximum(history[:, 1], 1e-6)
+    v = np.interp(steps, val[:, 0], val[:, 1]) if len(val) else loss
+    return steps, loss, np.maximum(v, 1e-6)
