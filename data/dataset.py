@@ -1,23 +1,10 @@
-"""The HDF5 demonstration dataset (robomimic-compatible; the schema is below and in docs/data.md).
+"""The HDF5 demonstration dataset (robomimic-compatible; docs/data.md): read, validate and edit it.
 
 Every change writes a complete new file beside the old one and atomically renames it into place
 (after an fsync), under an exclusive lock. A process killed at any moment therefore leaves either the
 old file or the new one, never a half-written dataset: earlier demos are never lost.
 
-Layout::
-
-    /data                attrs: total, env_args (JSON), schema_version, created_by, f_max_n,
-                                action_map, num_demos
-    /data/demo_<i>       attrs: num_samples, target, duration_s, object (JSON), source, success,
-                                seed, created_at, grasp (JSON)
-        actions            (n, 2) float32  forces mapped from [0, F_max] N to [-1, 1]
-        action_dict/forces (n, 2) float32  forces [N]
-        t                  (n,)   float64  [s]
-        obs/target         (n, 2) float64  [m]
-        obs/qpos           (n, j) float32  [rad]
-        states             (n, s) float64  Env.get_state(sim.model.PHYSICS_STATE) at each sample
-        rewards, dones     (n,)            zeros; dones[-1] = 1
-    /mask/train, /mask/valid               byte strings of demo names
+The file layout (robomimic's, with spiroflow's attributes) is in :mod:`data.schema`.
 """
 
 from __future__ import annotations
@@ -26,39 +13,35 @@ import contextlib
 import csv
 import fcntl
 import json
-import math
 import os
-import re
 from collections.abc import Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Any
 
 import h5py
 import numpy as np
 
 from data.curves import CurveError
-from data.demo import SOURCES, Demo, DemoError
-from sim.config import ObjectSpec, SimConfig
-from sim.errors import SimError, SpiroflowError
-
-SCHEMA_VERSION = 1
-ENV_NAME = "SpiRobGrasp"
-ENV_TYPE = 2
-"""robomimic's EnvType for gym-like environments (not robosuite)."""
-CREATED_BY = "spiroflow 0.1.0"
-DEMO_RE = re.compile(r"^demo_(\d+)$")
-MASKS = ("train", "valid")
-FORCE_TOLERANCE_N = 1e-4
-"""Float32 rounding of stored forces."""
-
+from data.demo import Demo
+from data.schema import (
+    CREATED_BY,
+    ENV_NAME,
+    ENV_TYPE,
+    FORCE_TOLERANCE_N,
+    MASKS,
+    SCHEMA_VERSION,
+    DatasetError,
+    attr,
+    demo_index,
+    read_config,
+    read_demo,
+    write_demo,
+)
+from sim.config import SimConfig
+from sim.errors import SimError
 
 DEFAULT_DATASET = Path(__file__).parent / "assets" / "default_demos.h5"
 """The shipped 30-demo expert dataset (``spiroflow demos generate --n 30 --region train --seed 0``)."""
-
-
-class DatasetError(SpiroflowError):
-    """A file that is not a valid spiroflow dataset, or a bad edit; names the demo and field."""
 
 
 @dataclass(frozen=True)
@@ -92,24 +75,6 @@ class Dataset:
             raise DatasetError(f"no mask {mask!r} in {self.path}; masks: {', '.join(self.masks) or 'none'}")
         keep = set(self.masks[mask])
         return [d for d in self.demos if d.name in keep]
-
-
-# -- names and the action map ------------------------------------------------------------------
-def demo_index(name: str) -> int:
-    m = DEMO_RE.match(name)
-    if not m:
-        raise DatasetError(f"{name}: demo groups must be named demo_<int>")
-    return int(m.group(1))
-
-
-def to_actions(forces: np.ndarray, f_max_n: float) -> np.ndarray:
-    """Forces [0, F_max] N → robomimic actions in [-1, 1]."""
-    return (2.0 * np.asarray(forces) / f_max_n - 1.0).astype(np.float32)
-
-
-def from_actions(actions: np.ndarray, f_max_n: float) -> np.ndarray:
-    """Inverse of :func:`to_actions`: actions in [-1, 1] → forces [N]."""
-    return (np.asarray(actions, dtype=float) + 1.0) * 0.5 * f_max_n
 
 
 # -- atomic, locked commits --------------------------------------------------------------------
@@ -149,7 +114,7 @@ def _commit(path: Path, cfg: SimConfig, demos: Sequence[Demo], masks: Mapping[st
             if src is not None:
                 f.copy(src, data, name=d.name)
             else:
-                _write_demo(data, d, cfg.f_max_n)
+                write_demo(data, d, cfg.f_max_n)
             total += d.num_samples
         data.attrs["total"] = total
         data.attrs["num_demos"] = len(demos)
@@ -164,131 +129,6 @@ def _commit(path: Path, cfg: SimConfig, demos: Sequence[Demo], masks: Mapping[st
     _fsync(tmp)
     os.replace(tmp, path)
     _fsync(path.parent)
-
-
-def _write_demo(parent: h5py.Group, d: Demo, f_max_n: float) -> None:
-    g = parent.create_group(d.name)
-    n = d.num_samples
-    forces = np.asarray(d.forces, dtype=np.float32)
-    g.create_dataset("actions", data=to_actions(forces, f_max_n))
-    g.create_dataset("action_dict/forces", data=forces)
-    g.create_dataset("t", data=np.asarray(d.t, dtype=np.float64))
-    g.create_dataset("obs/target", data=np.repeat(np.array([d.target], dtype=np.float64), n, axis=0))
-    g.create_dataset("obs/qpos", data=np.asarray(d.qpos, dtype=np.float32))
-    g.create_dataset("states", data=np.asarray(d.states, dtype=np.float64))
-    g.create_dataset("rewards", data=np.zeros(n))
-    dones = np.zeros(n, dtype=np.int64)
-    dones[-1] = 1
-    g.create_dataset("dones", data=dones)
-    g.attrs["num_samples"] = n
-    g.attrs["target"] = np.array(d.target, dtype=np.float64)
-    g.attrs["duration_s"] = float(d.duration_s)
-    g.attrs["object"] = json.dumps(d.obj.to_dict())
-    g.attrs["source"] = d.source
-    g.attrs["success"] = bool(d.success)
-    g.attrs["seed"] = int(d.seed)
-    g.attrs["created_at"] = d.created_at
-    g.attrs["grasp"] = json.dumps(d.grasp)
-
-
-# -- reading and validation ----------------------------------------------------------------------
-def _attr(g: h5py.Group, key: str, where: str) -> Any:
-    if key not in g.attrs:
-        raise DatasetError(f"{where}: missing attribute {key!r}")
-    v = g.attrs[key]
-    return v.decode() if isinstance(v, bytes) else v
-
-
-def _array(g: h5py.Group, key: str, where: str, shape: tuple[int | None, ...]) -> np.ndarray:
-    if key not in g or not isinstance(g[key], h5py.Dataset):
-        raise DatasetError(f"{where}/{key}: missing dataset")
-    try:
-        arr = g[key][()]
-    except (OSError, RuntimeError) as e:  # truncated or corrupt chunk
-        raise DatasetError(f"{where}/{key}: unreadable ({e})") from None
-    if arr.ndim != len(shape) or any(s is not None and a != s for a, s in zip(arr.shape, shape, strict=True)):
-        want = "(" + ", ".join("any" if s is None else str(s) for s in shape) + ")"
-        raise DatasetError(f"{where}/{key}: expected shape {want}, got {arr.shape}")
-    if not np.issubdtype(arr.dtype, np.number) and arr.dtype != np.bool_:
-        raise DatasetError(f"{where}/{key}: expected numbers, got dtype {arr.dtype}")
-    if not np.all(np.isfinite(arr)):
-        raise DatasetError(f"{where}/{key}: contains NaN or inf")
-    return arr
-
-
-def _read_config(f: h5py.File, path: Path) -> SimConfig:
-    if "data" not in f or not isinstance(f["data"], h5py.Group):
-        raise DatasetError(f"{path}: not a spiroflow dataset (no /data group)")
-    raw = _attr(f["data"], "env_args", "/data")
-    try:
-        env_args = json.loads(raw)
-    except (TypeError, json.JSONDecodeError):
-        raise DatasetError("/data attribute env_args: not valid JSON") from None
-    if not isinstance(env_args, dict) or env_args.get("env_name") != ENV_NAME:
-        name = env_args.get("env_name") if isinstance(env_args, dict) else None
-        raise DatasetError(f"{path}: not a spiroflow dataset (env_args.env_name is {name!r}, expected {ENV_NAME!r})")
-    version = _attr(f["data"], "schema_version", "/data")
-    if int(version) > SCHEMA_VERSION:
-        raise DatasetError(f"/data schema_version {version} is newer than this spiroflow ({SCHEMA_VERSION})")
-    try:
-        return SimConfig.from_dict(env_args.get("env_kwargs", {}))
-    except (SimError, TypeError, ValueError) as e:
-        raise DatasetError(f"/data attribute env_args.env_kwargs: {e}") from None
-
-
-def _read_demo(g: h5py.Group, name: str, cfg: SimConfig) -> Demo:
-    w = f"/data/{name}"
-    n = int(_attr(g, "num_samples", w))
-    t = _array(g, "t", w, (n,))
-    forces = _array(g, "action_dict/forces", w, (n, 2)).astype(np.float64)
-    actions = _array(g, "actions", w, (n, 2))
-    target_obs = _array(g, "obs/target", w, (n, 2))
-    qpos = _array(g, "obs/qpos", w, (n, None)).astype(np.float64)
-    states = _array(g, "states", w, (n, None))
-    _array(g, "rewards", w, (n,))
-    dones = _array(g, "dones", w, (n,))
-    lo, hi = float(forces.min(initial=0)), float(forces.max(initial=0))
-    if lo < -FORCE_TOLERANCE_N or hi > cfg.f_max_n + FORCE_TOLERANCE_N:
-        raise DatasetError(f"{w}/action_dict/forces: must be in 0..{cfg.f_max_n} N, got {lo:.4g}..{hi:.4g}")
-    if np.max(np.abs(from_actions(actions, cfg.f_max_n) - forces), initial=0) > 1e-3:
-        raise DatasetError(f"{w}/actions: do not match action_dict/forces under the stored action map")
-    if n and dones[-1] != 1:
-        raise DatasetError(f"{w}/dones: the last step must be 1")
-    target = np.asarray(_attr(g, "target", w), dtype=float).reshape(-1)
-    if target.shape != (2,):
-        raise DatasetError(f"{w} attribute target: expected (x, z), got shape {target.shape}")
-    try:
-        target_t = cfg.workspace.validate(target)
-    except SimError as e:
-        raise DatasetError(f"{w} attribute target: {e}") from None
-    if np.max(np.abs(target_obs - target), initial=0) > 1e-9:
-        raise DatasetError(f"{w}/obs/target: differs from the target attribute")
-    duration = float(_attr(g, "duration_s", w))
-    if not (math.isfinite(duration) and duration > 0):
-        raise DatasetError(f"{w} attribute duration_s: must be a positive number, got {duration}")
-    if np.any(np.diff(t) < 0) or (n and (t[0] < -1e-9 or t[-1] > duration + 1e-6)):
-        raise DatasetError(f"{w}/t: time stamps must be non-decreasing and within [0, duration_s = {duration}]")
-    try:
-        od = json.loads(_attr(g, "object", w))
-        obj = ObjectSpec(shape=od["shape"], size_m=float(od["size"]))
-    except (json.JSONDecodeError, KeyError, TypeError, SimError, ValueError) as e:
-        raise DatasetError(f"{w} attribute object: expected JSON {{shape, size}} of a valid object ({e})") from None
-    source = str(_attr(g, "source", w))
-    if source not in SOURCES:
-        raise DatasetError(f"{w} attribute source: must be one of {', '.join(SOURCES)}, got {source!r}")
-    grasp_raw = g.attrs.get("grasp", "null")
-    try:
-        grasp = json.loads(grasp_raw.decode() if isinstance(grasp_raw, bytes) else grasp_raw)
-    except (TypeError, json.JSONDecodeError):
-        raise DatasetError(f"{w} attribute grasp: not valid JSON") from None
-    try:
-        return Demo(
-            t=t, forces=forces, target=target_t, duration_s=duration, obj=obj, qpos=qpos, states=states,
-            source=source, success=bool(_attr(g, "success", w)), seed=int(_attr(g, "seed", w)),
-            created_at=str(_attr(g, "created_at", w)), grasp=grasp, name=name,
-        )
-    except DemoError as e:
-        raise DatasetError(f"{w}/{e}") from None
 
 
 def _open(path: Path) -> h5py.File:
@@ -313,10 +153,10 @@ def read(path: str | Path) -> Dataset:
 
 
 def _read(f: h5py.File, path: Path) -> Dataset:
-    cfg = _read_config(f, path)
+    cfg = read_config(f, path)
     names = sorted(f["data"].keys(), key=demo_index)
-    demos = tuple(_read_demo(f["data"][n], n, cfg) for n in names)
-    total = int(_attr(f["data"], "total", "/data"))
+    demos = tuple(read_demo(f["data"][n], n, cfg) for n in names)
+    total = int(attr(f["data"], "total", "/data"))
     if total != sum(d.num_samples for d in demos):
         raise DatasetError(f"/data attribute total: {total} != {sum(d.num_samples for d in demos)} samples in the demos")
     masks: dict[str, tuple[str, ...]] = {}

@@ -25,6 +25,17 @@ def pw():
         yield p
 
 
+@pytest.fixture(scope="module")
+def app(tmp_path_factory):
+    """One running app (live sim, viser, HTTP on a free port) per test module that asks for it; a
+    module that needs another setup defines its own ``app``."""
+    from app.server import start
+
+    running = start(port=0, workdir=tmp_path_factory.mktemp("app"))
+    yield running
+    running.stop()
+
+
 @pytest.fixture()
 def http(app):
     """An HTTP client for the module's own running server (its ``app`` fixture)."""

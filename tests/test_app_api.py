@@ -12,13 +12,6 @@ from app.server import ServeError, start
 from data import dataset
 
 
-@pytest.fixture(scope="module")
-def app(tmp_path_factory):
-    running = start(port=0, workdir=tmp_path_factory.mktemp("app"))
-    yield running
-    running.stop()
-
-
 def wait_job(http, job_id, timeout=300):
     t0 = time.time()
     while time.time() - t0 < timeout:

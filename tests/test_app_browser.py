@@ -16,7 +16,6 @@ import pytest
 
 from app.plots import SAMPLE_N
 from app.scene import CAMERA_FOV_RAD, CAMERA_LOOK_AT, CAMERA_POSITION
-from app.server import start
 from data import dataset
 
 pytest.importorskip("playwright.sync_api")
@@ -67,13 +66,6 @@ def until(pred, timeout=30.0, what="condition"):
             return
         time.sleep(0.1)
     raise AssertionError(f"timed out after {timeout} s waiting for {what}")
-
-
-@pytest.fixture(scope="module")
-def app(tmp_path_factory):
-    running = start(port=0, workdir=tmp_path_factory.mktemp("app"))
-    yield running
-    running.stop()
 
 
 @pytest.fixture(scope="module")

@@ -8,20 +8,12 @@ import numpy as np
 import pytest
 
 from app.plots import SAMPLE_N
-from app.server import start
 from data import dataset
 from tests.test_app_browser import CHROMIUM, SHOTS, close_webgl_notice, launch, open_viewer, set_number, until
 
 pytest.importorskip("playwright.sync_api")
 pytestmark = pytest.mark.skipif(not CHROMIUM.exists() and not __import__("os").environ.get("CI"),
                                 reason="needs Debian's chromium (apt-get install chromium)")
-
-
-@pytest.fixture(scope="module")
-def app(tmp_path_factory):
-    running = start(port=0, workdir=tmp_path_factory.mktemp("app"))
-    yield running
-    running.stop()
 
 
 @pytest.fixture(scope="module")

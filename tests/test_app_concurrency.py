@@ -12,15 +12,7 @@ import httpx
 import pytest
 
 from app.checks import Controls
-from app.server import start
 from data import dataset
-
-
-@pytest.fixture(scope="module")
-def app(tmp_path_factory):
-    running = start(port=0, workdir=tmp_path_factory.mktemp("many"))
-    yield running
-    running.stop()
 
 
 def _at_once(n: int, fn):

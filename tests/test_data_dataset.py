@@ -17,6 +17,7 @@ import numpy as np
 import pytest
 
 from data import dataset as D
+from data import schema
 from data.demo import Demo, DemoError, record_demo
 from sim import RampSchedule, SimConfig
 
@@ -63,7 +64,7 @@ def test_round_trip_keeps_every_field(h5, demos):
         n = g.attrs["num_samples"]
         assert g["actions"].shape == (n, 2) and g["actions"].dtype == np.float32
         assert -1 <= g["actions"][()].min() and g["actions"][()].max() <= 1
-        np.testing.assert_allclose(D.from_actions(g["actions"][()], 15.0), g["action_dict/forces"][()], atol=1e-5)
+        np.testing.assert_allclose(schema.from_actions(g["actions"][()], 15.0), g["action_dict/forces"][()], atol=1e-5)
         assert g["obs/target"].shape == (n, 2) and g["dones"][-1] == 1 and g["dones"][()].sum() == 1
         assert f["data"].attrs["total"] == sum(d.num_samples for d in demos)
 
