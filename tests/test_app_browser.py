@@ -153,7 +153,7 @@ def test_download_gives_a_valid_dataset(app, page, tmp_path):
 def test_delete_asks_first_and_upload_is_validated(app, page, tmp_path):
     page.get_by_role("tab", name="Demos").click()
     n0 = app.state.num_demos()
-    last = app.ui.demo_pick.value  # the demo selected in the dropdown
+    last = app.ui.demos.demo_pick.value  # the demo selected in the dropdown
     assert last in {d["name"] for d in app.state.demo_summaries()}
     page.get_by_role("button", name="Delete", exact=True).first.click()
     page.get_by_text(f"Delete {last}?").first.wait_for(timeout=20_000)
@@ -177,16 +177,16 @@ def test_tiny_training_run_then_sample_100_shows_200_force_series(app, page):
     until(lambda: app.state.jobs.running() is not None or app.state.policy is not None, what="the job to start")
     until(lambda: app.state.policy is not None, timeout=240, what="training to finish")
     page.get_by_text(re.compile(r"train-\d+ done")).first.wait_for(timeout=20_000)
-    loss_uuid = app.ui.loss_plot._impl.uuid
+    loss_uuid = app.ui.learn.loss_plot._impl.uuid
     until(lambda: page.evaluate(f"() => window.__viserTestpoints?.uplots?.['{loss_uuid}']?.chart?.data?.[0]?.length ?? 0")
           > 1, what="the loss plot")
 
     page.get_by_role("tab", name="Grasp").click()
     set_number(page, "Euler steps", 4)
-    until(lambda: app.ui.steps.value == 4, what="the step count")
+    until(lambda: app.ui.learn.steps.value == 4, what="the step count")
     page.get_by_role("button", name=f"Sample {SAMPLE_N}", exact=True).click()
     page.get_by_text(re.compile(rf"\d+/{SAMPLE_N} grasp")).first.wait_for(timeout=240_000)
-    uuid = app.ui.sample_plot._impl.uuid
+    uuid = app.ui.learn.sample_plot._impl.uuid
     js = f"""() => {{
         const c = window.__viserTestpoints?.uplots?.['{uuid}']?.chart;
         if (!c) return null;
@@ -210,7 +210,7 @@ def test_tiny_training_run_then_sample_100_shows_200_force_series(app, page):
     }}"""
     assert page.evaluate(spread_js) > 1e-3  # noise 1: the samples differ
     set_number(page, "Noise scale", 0)
-    until(lambda: app.ui.noise.value == 0, what="the noise scale")
+    until(lambda: app.ui.learn.noise.value == 0, what="the noise scale")
     page.get_by_role("button", name=f"Sample {SAMPLE_N}", exact=True).click()
     def identical() -> bool:
         m = page.evaluate(spread_js)
@@ -229,8 +229,8 @@ def test_pick_a_policy_and_grasp_with_verification(app, page):
     until(lambda: job.id in {e.id for e in app.state.policies.entries()}, what="the run to be listed")
     assert app.state.policies.in_use == (in_use or job.id)  # listed; in use only if none was
     page.get_by_role("tab", name="Grasp").click()
-    label = next(lab for lab in app.ui.policy_pick.options if lab.startswith(job.id))
-    app.ui.policy_pick.value = label  # what choosing the option does; the page's dropdown follows
+    label = next(lab for lab in app.ui.learn.policy_pick.options if lab.startswith(job.id))
+    app.ui.learn.policy_pick.value = label  # what choosing the option does; the page's dropdown follows
     until(lambda: app.state.policies.in_use == job.id, what="the picked policy to be in use")
     page.get_by_text(re.compile(rf"In use: {job.id}")).first.wait_for(timeout=20_000)
     demo = dataset.read(app.state.dataset_path).demos[0]
@@ -240,9 +240,9 @@ def test_pick_a_policy_and_grasp_with_verification(app, page):
     page.get_by_role("button", name="Place target", exact=True).click()
     until(lambda: np.allclose(app.state.sim.target, demo.target, atol=1e-3), what="the target to move")
     page.get_by_role("tab", name="Grasp").click()
-    assert app.ui.verify_on.value is True and app.ui.verify_n.value == 32  # on by default
+    assert app.ui.learn.verify_on.value is True and app.ui.learn.verify_n.value == 32  # on by default
     set_number(page, "Candidates N", 4)
-    until(lambda: app.ui.verify_n.value == 4, what="N")
+    until(lambda: app.ui.learn.verify_n.value == 4, what="N")
     page.get_by_role("button", name="Grasp", exact=True).click()
     page.get_by_text(re.compile(r"4 of 4 grasp in simulation; executing the best")).first.wait_for(timeout=120_000)
     page.get_by_text(re.compile(r"Grasp at \(.*\) m: grasped")).first.wait_for(timeout=60_000)

@@ -87,10 +87,10 @@ def test_notifications_show_plain_text_not_markdown(app, page):
     assert texts and not any("**" in t for t in texts), texts
     # The demo just saved is the one selected for Replay and Delete.
     newest = dataset.read(app.state.dataset_path).names[-1]
-    assert app.ui.demo_pick.value == newest
+    assert app.ui.demos.demo_pick.value == newest
     # Deleting another demo keeps that selection.
     app.state.delete_demo("demo_0")
-    until(lambda: app.ui.demo_pick.value == newest and "demo_0" not in app.ui.demo_pick.options, what="the selection")
+    until(lambda: app.ui.demos.demo_pick.value == newest and "demo_0" not in app.ui.demos.demo_pick.options, what="the selection")
 
 
 def test_discard_is_told_to_this_browser_only(app, page):
@@ -107,25 +107,25 @@ def test_discard_is_told_to_this_browser_only(app, page):
 def test_every_demo_can_be_reached(app, page):
     rows = app.state.demo_summaries()
     assert len(rows) > 12
-    assert set(app.ui.demo_pick.options) == {r["name"] for r in rows}
+    assert set(app.ui.demos.demo_pick.options) == {r["name"] for r in rows}
     page.get_by_role("tab", name="Demos").click()
     set_number(page, "Table page", 2)
     second = rows[12]["name"]
-    until(lambda: f"| {second} |" in app.ui.demos_md.content, what="page 2 of the table")
+    until(lambda: f"| {second} |" in app.ui.demos.demos_md.content, what="page 2 of the table")
     page.get_by_text(re.compile(r"page 2 of \d+")).first.wait_for(timeout=10_000)
 
 
 def test_train_button_says_starting_at_once_and_plots_validation(app, page):
     page.get_by_role("tab", name="Train").click()
     set_number(page, "Iterations", 20)
-    until(lambda: app.ui.iters.value == 20, what="the iteration count")
+    until(lambda: app.ui.learn.iters.value == 20, what="the iteration count")
     page.get_by_role("button", name="Train", exact=True).click()
-    until(lambda: app.ui.train_btn.disabled, timeout=2.0, what="the Train button to be disabled at once")
+    until(lambda: app.ui.learn.train_btn.disabled, timeout=2.0, what="the Train button to be disabled at once")
     until(lambda: app.state.jobs.list() != [], timeout=60, what="the job")
     job = app.state.jobs.list()[-1]
     app.state.jobs.wait(job.id, timeout=240)
-    until(lambda: not app.ui.train_btn.disabled, timeout=30, what="the button back")
-    uuid = app.ui.loss_plot._impl.uuid
+    until(lambda: not app.ui.learn.train_btn.disabled, timeout=30, what="the button back")
+    uuid = app.ui.learn.loss_plot._impl.uuid
     js = f"() => window.__viserTestpoints?.uplots?.['{uuid}']?.chart?.series?.map(s => s.label) ?? null"
     until(lambda: page.evaluate(js) is not None, what="the loss plot")
     assert {"training loss", "validation MSE"} <= set(page.evaluate(js))
@@ -140,13 +140,13 @@ def test_sample_100_has_a_legend_and_greys_the_misses(app, page):
     until(lambda: app.state.policy is not None, timeout=60, what="a policy")
     page.get_by_role("tab", name="Grasp").click()
     set_number(page, "Euler steps", 4)
-    until(lambda: app.ui.steps.value == 4, what="the step count")
+    until(lambda: app.ui.learn.steps.value == 4, what="the step count")
     page.get_by_role("button", name=f"Sample {SAMPLE_N}", exact=True).click()
     page.get_by_text(re.compile(rf"\d+/{SAMPLE_N} grasp")).first.wait_for(timeout=240_000)
-    k = int(re.search(rf"(\d+)/{SAMPLE_N} grasp", app.ui.sample_md.content).group(1))
+    k = int(re.search(rf"(\d+)/{SAMPLE_N} grasp", app.ui.learn.sample_md.content).group(1))
     page.get_by_text(re.compile(rf"{k} of {SAMPLE_N}.*sequences that grasped in simulation")).first.wait_for(
         timeout=20_000)
-    uuid = app.ui.sample_plot._impl.uuid
+    uuid = app.ui.learn.sample_plot._impl.uuid
     js = f"""() => {{
         const c = window.__viserTestpoints?.uplots?.['{uuid}']?.chart;
         if (!c) return null;
@@ -250,7 +250,7 @@ def test_a_junk_upload_gets_one_message_without_a_server_path(app, page, tmp_pat
 
 def test_after_a_replay_the_sliders_show_the_forces_the_arm_is_under(app, page):
     page.get_by_role("tab", name="Demos").click()
-    demo = app.state.demo(app.ui.demo_pick.value)
+    demo = app.state.demo(app.ui.demos.demo_pick.value)
     page.get_by_role("button", name="Replay", exact=True).click()
     page.get_by_text(re.compile(rf"Replay done.*{demo.name}")).first.wait_for(timeout=60_000)
     end = np.round(np.round(demo.forces[-1] / 0.05) * 0.05, 2)  # the sequence's last forces on the sliders' grid

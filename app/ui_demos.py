@@ -1,0 +1,159 @@
+"""The page's Demos tab: the dataset's table (paged) and the demo picker, replay, delete with
+confirmation, download and upload, and the job that grows the data where the policy fails.
+
+A part of :class:`app.ui.AppUI`, which builds it into its tab group and routes the extend job's
+updates to it; a save in the Teleop tab asks it to select the new demo (``select_next``).
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING, Any
+
+import viser
+
+from app.checks import MAX_EXTEND
+
+if TYPE_CHECKING:
+    from app.ui import AppUI
+
+TABLE_ROWS = 12
+"""Demos per page of the table."""
+
+
+class DemosTab:
+    """The Demos tab's widgets and callbacks."""
+
+    def __init__(self, ui: AppUI) -> None:
+        self.ui, self.state, self.sim = ui, ui.state, ui.sim
+        self._shown_demo: str | None = None  # the Demo dropdown's selection, as the panel last set or saw it
+        self.select_next: str | None = None  # select this demo at the next refresh (the one just saved)
+        self._demo_names: tuple[str, ...] = ()
+        self._syncing_demo = False  # True while the panel itself sets the dropdown
+
+    def wire(self) -> None:
+        """Connect the buttons, the picker and the page number (every action behind the controls guard)."""
+        guarded = self.ui.guarded
+        for btn, fn in ((self.replay_btn, self._replay), (self.delete_btn, self._delete),
+                        (self.download_btn, self._download), (self.extend_btn, self._extend),
+                        (self.extend_cancel_btn, self.ui.learn.cancel_job)):
+            btn.on_click(guarded(fn))
+        self.upload_btn.on_upload(guarded(self._upload))
+        self.demo_pick.on_update(self._demo_picked)
+        self.demo_page.on_update(lambda _: self.refresh())
+
+    def build(self, gui: Any) -> None:
+        """The Demos tab's widgets."""
+        self.demos_md = gui.add_markdown("")
+        self.demo_page = gui.add_number("Table page", initial_value=1, min=1, max=1, step=1)
+        self.demo_pick = gui.add_dropdown("Demo", ("-",))
+        self.replay_btn = gui.add_button("Replay", icon=viser.Icon.PLAYER_PLAY)
+        self.delete_btn = gui.add_button("Delete", icon=viser.Icon.TRASH, color="red")
+        self.download_btn = gui.add_button("Download dataset", icon=viser.Icon.DOWNLOAD)
+        self.upload_btn = gui.add_upload_button("Upload dataset", icon=viser.Icon.UPLOAD, mime_type=".h5")
+        with gui.add_folder("Grow the data where the policy fails"):
+            self.extend_n = gui.add_number("Expert demos to add", initial_value=10, min=1, max=MAX_EXTEND, step=1)
+            self.extend_btn = gui.add_button("Add demos where it fails", icon=viser.Icon.PLUS,
+                                             hint="try the policy in use over the workspace; the expert "
+                                                  "demonstrator solves K of the targets it missed (~15 s each)")
+            self.extend_cancel_btn = gui.add_button("Cancel adding", disabled=True)
+            self.extend_progress = gui.add_progress_bar(0.0, animated=False)
+            self.extend_md = gui.add_markdown("")
+
+    def refresh(self) -> None:
+        rows = self.state.demo_summaries()
+        names = tuple(r["name"] for r in rows) or ("-",)
+        pages = max(1, -(-len(rows) // TABLE_ROWS))
+        self.demo_page.max = pages
+        page = min(max(1, int(self.demo_page.value)), pages)
+        # The selection: the demo just saved, else the one selected before (kept across a delete
+        # of another demo), else the neighbour of a deleted one.
+        prev, wanted = self._shown_demo, self.select_next
+        self.select_next = None
+        if wanted in names:
+            pick = wanted
+        elif prev in names:
+            pick = prev
+        else:
+            old = self._demo_names
+            i = old.index(prev) if prev in old else len(names) - 1
+            pick = names[min(i, len(names) - 1)]
+        self._demo_names = names
+        if wanted in names:
+            page = names.index(wanted) // TABLE_ROWS + 1
+        self.demo_page.value = page
+        ok = sum(r["success"] for r in rows)
+        lines = [f"**{len(rows)} demos** in `{self.state.dataset_path.name}` ({ok} enclose the object)", "",
+                 "| demo | source | target (x, z) m | T s | ok |", "|---|---|---|---|---|"]
+        shown = rows[(page - 1) * TABLE_ROWS : page * TABLE_ROWS]
+        lines += [f"| {r['name']} | {r['source']} | {r['target'][0]:.3f}, {r['target'][1]:.3f} | "
+                  f"{r['duration_s']:.2f} | {'yes' if r['success'] else 'no'} |" for r in shown]
+        if pages > 1:
+            lines.append(f"\npage {page} of {pages} (set the table page below; the Demo list holds every demo)")
+        self.demos_md.content = "\n".join(lines)
+        self._syncing_demo = True
+        try:
+            self.demo_pick.options = names
+            if pick is not None:
+                self.demo_pick.value = pick
+        finally:
+            self._syncing_demo = False
+        self._shown_demo = pick
+
+    def _demo_picked(self, _: Any) -> None:
+        if not self._syncing_demo:
+            self._shown_demo = self.demo_pick.value
+
+    def _replay(self, event: Any) -> None:
+        demo = self.state.demo(self.demo_pick.value)
+        def done() -> None:
+            self.ui.hold_sequence_end()
+            self.ui.notify(None, "Replay done", f"{demo.name}; the sliders show the forces the arm is now under",
+                         seconds=3.0)
+
+        self.sim.replay(demo, on_done=done)
+        self.ui.target_x.value, self.ui.target_z.value = round(demo.target[0], 4), round(demo.target[1], 4)
+
+    def _delete(self, event: Any) -> None:
+        name = self.demo_pick.value
+        self.state.demo(name)  # refuse unknown names before asking
+        with event.client.gui.add_modal(f"Delete {name}?") as modal:
+            event.client.gui.add_markdown(f"This removes **{name}** from `{self.state.dataset_path.name}`.")
+            yes = event.client.gui.add_button("Delete", color="red")
+            no = event.client.gui.add_button("Cancel")
+
+            @yes.on_click
+            def _(_: Any) -> None:
+                modal.close()
+                count = self.state.delete_demo(name)
+                self.ui.notify(event, "Demo deleted", f"{name} deleted; {count} demos left.")
+
+            @no.on_click
+            def _(_: Any) -> None:
+                modal.close()
+
+    def _download(self, event: Any) -> None:
+        event.client.send_file_download(self.state.dataset_path.name, self.state.dataset_bytes(), save_immediately=True)
+
+    def _upload(self, event: Any) -> None:
+        f = event.target.value
+        count = self.state.upload(f.content, f.name)
+        self.ui.notify(event, "Dataset loaded", f"{f.name}: {count} demos; it is now the current dataset.", color="green")
+
+    def _extend(self, event: Any) -> None:
+        job = self.state.start_extend(int(self.extend_n.value))
+        self.extend_btn.disabled = True
+        self.extend_cancel_btn.disabled = False
+        self.extend_md.content = f"{job.id}: trying the policy over the workspace, then the expert adds {job.total} demos…"
+
+    def on_extend_job(self, status: Any, final: bool) -> None:
+        self.extend_progress.value = 100.0 * status.progress
+        eta = f", ETA {status.eta_s:.0f} s" if status.eta_s else ""
+        self.extend_md.content = f"{status.id} **{status.state}**: {status.step} of {status.total} demos added{eta}"
+        if final:
+            self.extend_btn.disabled = False
+            self.extend_cancel_btn.disabled = True
+            if status.state == "failed":
+                self.ui.notify(None, "Adding demos failed", status.error or "", color="red")
+            else:
+                self.ui.notify(None, f"Adding demos {status.state}", f"{status.step} expert demos added to the dataset",
+                             color="green")

@@ -1,0 +1,209 @@
+"""The page's Train and Grasp tabs: train a policy, pick the one in use, grasp at the target (checked
+in simulation first, or the paper's single open-loop sample), and Sample 100 with its plot.
+
+A part of :class:`app.ui.AppUI`, which builds it into its tab group, routes job updates to it and
+lends it the notifications, the controls guard and the hold at the end of a sequence.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+import viser
+from viser import uplot
+
+from app.checks import RequestError
+from app.jobs import ACTIVE
+from app.plots import SAMPLE_N, band_data, band_fills, band_series, loss_data, policy_label, sample_legend
+from sim.errors import SpiroflowError
+from sim.limits import APP_ITERS, MAX_ITERS, MAX_NOISE_SCALE, MAX_VERIFY, MODELS, PAGE_VERIFY
+
+if TYPE_CHECKING:
+    from app.ui import AppUI
+
+
+class PolicyTabs:
+    """The Train and Grasp tabs' widgets and callbacks."""
+
+    def __init__(self, ui: AppUI) -> None:
+        self.ui, self.state, self.sim = ui, ui.state, ui.sim
+        self._policy_ids: dict[str, str] = {}  # dropdown label -> policy id
+        self._syncing_pick = False  # True while the panel itself sets the dropdown
+        self._last_job_ui = 0.0  # when the training widgets were last updated (perf_counter s)
+        self._sampling = threading.Lock()
+
+    def wire(self) -> None:
+        """Connect the buttons and the dropdown (every callback behind the controls guard)."""
+        guarded = self.ui.guarded
+        for btn, fn in ((self.train_btn, self._train), (self.cancel_btn, self.cancel_job),
+                        (self.grasp_btn, self._grasp), (self.sample_btn, self._sample)):
+            btn.on_click(guarded(fn))
+        self.policy_pick.on_update(guarded(self._pick_policy))
+
+    def build_train(self, gui: Any) -> None:
+        """The Train tab's widgets."""
+        self.model = gui.add_dropdown("Model", MODELS, initial_value="light")
+        self.iters = gui.add_number("Iterations", initial_value=APP_ITERS, min=1, max=MAX_ITERS, step=1)
+        self.train_btn = gui.add_button("Train", icon=viser.Icon.PLAYER_PLAY)
+        self.cancel_btn = gui.add_button("Cancel training", disabled=True)
+        self.progress = gui.add_progress_bar(0.0, animated=False)
+        self.train_md = gui.add_markdown("")
+        self.loss_plot = gui.add_uplot(
+            (np.zeros(1), np.ones(1), np.ones(1)),
+            (uplot.Series(label="step"), uplot.Series(label="training loss", stroke="black", width=1.5),
+             uplot.Series(label="validation MSE", stroke="rgb(200,90,0)", width=2.0, dash=(6, 3))),
+            title="training: flow-matching loss and validation MSE (log scale)",
+            scales={"x": uplot.Scale(time=False, auto=True), "y": uplot.Scale(distr=3)},
+            axes=(uplot.Axis(label="optimiser step"), uplot.Axis(label="loss / MSE", size=60)),
+            legend=uplot.Legend(show=True), padding=(18, 12, 0, 0), aspect=1.4, visible=False,
+        )
+
+    def build_grasp(self, gui: Any) -> None:
+        """The Grasp tab's widgets."""
+        self.policy_pick = gui.add_dropdown("Policy in use", ("-",), hint="the shipped default and every policy "
+                                            "trained here; a new run is listed, never put in use by itself")
+        self.policy_md = gui.add_markdown("")
+        self.verify_on = gui.add_checkbox("Verify in simulation", initial_value=True,
+                                          hint="sample N sequences, run them all in batch and execute the best "
+                                               "live; off = the paper's single open-loop sample")
+        self.verify_n = gui.add_number("Candidates N", initial_value=PAGE_VERIFY, min=1, max=MAX_VERIFY, step=1)
+        self.steps = gui.add_number("Euler steps", initial_value=30, min=1, max=1000, step=1)
+        self.noise = gui.add_number("Noise scale", initial_value=1.0, min=0.0, max=MAX_NOISE_SCALE, step=0.05,
+                                    hint="std of the starting noise: 1 = the trained prior, "
+                                         "0 = one deterministic sequence (grasps more often, docs/policy.md)")
+        self.grasp_btn = gui.add_button("Grasp", icon=viser.Icon.HAND_GRAB,
+                                        hint="sample one force sequence for the target and run it live")
+        self.sample_btn = gui.add_button(f"Sample {SAMPLE_N}", icon=viser.Icon.CHART_LINE,
+                                         hint="sample 100 sequences, plot them and run them all in batch")
+        self.sample_md = gui.add_markdown("")
+        x0 = np.linspace(0, 1, 80)
+        self.sample_plot = gui.add_uplot(
+            tuple([x0] + [np.zeros(80)] * (2 * SAMPLE_N + 6)), band_series(),
+            title=f"{SAMPLE_N} sampled tendon force sequences",
+            scales={"x": uplot.Scale(time=False, auto=True)}, legend=uplot.Legend(show=False),
+            axes=(uplot.Axis(label="t / T"), uplot.Axis(label="force [N]", size=50)), bands=band_fills(),
+            padding=(14, 12, 0, 0), aspect=1.4, visible=False,
+        )
+        self.sample_legend = gui.add_markdown("", visible=False)
+
+    def refresh_policy(self) -> None:
+        listed = self.state.policy_list()
+        labels = {e["id"]: policy_label(e) for e in listed["policies"]}
+        self._policy_ids = {v: k for k, v in labels.items()}
+        in_use = listed["in_use"]
+        self._syncing_pick = True
+        try:
+            self.policy_pick.options = tuple(labels.values()) or ("-",)
+            self.policy_pick.value = labels[in_use] if in_use in labels else self.policy_pick.options[0]
+        finally:
+            self._syncing_pick = False
+        info = self.state.policy_info
+        if not info:
+            self.policy_md.content = "**No policy in use yet.** Choose a model in the Train tab and press Train."
+        else:
+            self.policy_md.content = (f"**In use:** {info['label']}: {info['model']} ({info['params']:,} parameters). "
+                                      f"{info['summary'][:1].upper()}{info['summary'][1:]}.")
+
+    def _pick_policy(self, event: Any) -> None:
+        if self._syncing_pick or self.policy_pick.value not in self._policy_ids:
+            return
+        entry_id = self._policy_ids[self.policy_pick.value]
+        if entry_id != self.state.policies.in_use:
+            info = self.state.select_policy(entry_id)
+            self.ui.notify(event, "Policy in use", f"{info['label']}", color="green", seconds=3.0)
+
+    def _train(self, event: Any) -> None:
+        self.train_btn.disabled = True  # at once: starting (a dataset snapshot, loading torch) takes seconds
+        self.train_md.content = "starting…"
+        try:
+            job = self.state.jobs.start_training(self.state.dataset_path, self.model.value, int(self.iters.value))
+        except SpiroflowError:  # already running (409) or a bad setting: said as the refusal
+            self.train_btn.disabled = False
+            self.train_md.content = ""
+            raise
+        self.train_btn.disabled = True
+        self.cancel_btn.disabled = False
+        self.loss_plot.visible = True
+        self.train_md.content = f"training {job.id}: {job.settings['model']}, {job.total} iterations…"
+
+    def cancel_job(self, event: Any) -> None:
+        job = self.state.jobs.running()
+        if job is not None:
+            self.state.jobs.cancel(job.id)
+
+    def on_train_job(self, status: Any) -> None:
+        now = time.perf_counter()
+        final = status.state not in ACTIVE
+        if not final and now - self._last_job_ui < 0.5:
+            return  # the plot and bar update at 2 Hz, not per optimiser step
+        self._last_job_ui = now
+        self.progress.value = 100.0 * status.progress
+        eta = f", ETA {status.eta_s:.0f} s" if status.eta_s else ""
+        val = f", val {status.val:.4f}" if status.val is not None else ""
+        loss = f"loss {status.loss:.4f}" if status.loss is not None else ""
+        self.train_md.content = f"{status.id} **{status.state}**: step {status.step}/{status.total} {loss}{val}{eta}"
+        if status.history:
+            h = np.asarray(status.history, dtype=float)
+            self.loss_plot.data = loss_data(h, np.asarray(status.val_history, dtype=float).reshape(-1, 2))
+        if final:
+            self.train_btn.disabled = False
+            self.cancel_btn.disabled = True
+            if status.state == "failed":
+                self.ui.notify(None, "Training failed", status.error or "", color="red")
+            else:
+                self.ui.notify(None, f"Training {status.state}", f"{status.id}: step {status.step}", color="green")
+
+    def _grasp(self, event: Any) -> None:
+        n_verify = int(self.verify_n.value) if self.verify_on.value else 1
+        seed = int(time.time()) % 100000
+        head = ""
+        if n_verify > 1:
+            self.sample_md.content = f"checking {n_verify} sampled sequences in simulation…"
+            o, v = self.state.verified(self.sim.target, 1, n_verify, int(self.steps.value), seed,
+                                       float(self.noise.value))
+            s, k = v.samples, int(v.grasped[0])
+            head = (f"{k} of {n_verify} grasp in simulation; executing the best. " if k else
+                    f"none of {n_verify} grasp in simulation; executing the closest one. ")
+        else:
+            o, s = self.state.sample(self.sim.target, 1, int(self.steps.value), seed=seed,
+                                     noise_scale=float(self.noise.value))
+        curve, duration = s.curve(0, self.state.cfg.f_max_n), float(s.durations[0])
+
+        def done(res: Any) -> None:
+            verdict = "grasped" if res.enclosed else "did not grasp"
+            self.sample_md.content = (f"{head}Grasp at ({o[0]:.3f}, {o[1]:.3f}) m: **{verdict}** "
+                                      f"({res.links_in_contact} links in contact)")
+            self.ui.notify(None, "Grasp " + ("succeeded" if res.enclosed else "failed"), self.sample_md.content,
+                         color="green" if res.enclosed else "orange")
+            self.ui.hold_sequence_end()
+
+        self.sim.play(curve, duration, on_done=done)
+        self.sample_md.content = f"{head}executing a {duration:.2f} s sequence live…"
+
+    def _sample(self, event: Any) -> None:
+        if not self._sampling.acquire(blocking=False):
+            raise RequestError("a batch of samples is already running", 409)
+        try:
+            o, s = self.state.sample(self.sim.target, SAMPLE_N, int(self.steps.value), seed=0,
+                                     noise_scale=float(self.noise.value))
+            self.sample_plot.series = band_series()
+            self.sample_plot.data = band_data(s.forces)
+            self.sample_plot.visible = True
+            self.sample_legend.content, self.sample_legend.visible = sample_legend(None), True
+            self.sample_md.content = f"{SAMPLE_N} samples at ({o[0]:.3f}, {o[1]:.3f}) m; executing them in batch…"
+            # Success is `enclosed`; the caging pull test would double the wait for 100 rollouts.
+            results = self.state.execute(o, s, check_cage=False)
+            grasped = np.array([r.enclosed for r in results])
+            k = int(grasped.sum())
+            self.sample_plot.series = band_series(grasped)
+            self.sample_plot.title = f"{SAMPLE_N} sampled tendon force sequences: {k} of {SAMPLE_N} grasp"
+            self.sample_legend.content = sample_legend(k)
+            t = s.durations
+            self.sample_md.content = (f"**{k}/{SAMPLE_N} grasp** at ({o[0]:.3f}, {o[1]:.3f}) m; durations "
+                                      f"{t.min():.2f}–{t.max():.2f} s")
+            self.ui.notify(event, "Sampled", f"{k} of {SAMPLE_N} sampled sequences grasp", color="green")
+        finally:
+            self._sampling.release()
