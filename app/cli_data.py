@@ -198,56 +198,65 @@ def _cmd_coverage(a: argparse.Namespace) -> None:
     ])
 
 
+def _json_flag(sp: argparse.ArgumentParser) -> None:
+    sp.add_argument("--json", action="store_true", help="print one JSON object as the last line of stdout")
+
+
+def _expert_args(sp: argparse.ArgumentParser, iters: int, pop: int, restarts: int) -> None:
+    sp.add_argument("--seed", type=seed_int, default=0, help="seeds targets and search (default 0)")
+    sp.add_argument("--object", default=DEFAULT_OBJECT, metavar="SHAPE:SIZE", help=f"default {DEFAULT_OBJECT}")
+    sp.add_argument("--iters", type=int_in(1, 1000), default=iters, help=f"CEM iterations per target (default {iters})")
+    sp.add_argument("--population", type=int_in(2, 100_000), default=pop, help=f"rollouts per CEM iteration (default {pop})")
+    sp.add_argument("--restarts", type=int_in(0, 100), default=restarts,
+                    help=f"fresh CEM runs for a target where none enclosed (default {restarts})")
+    sp.add_argument("--threads", type=int_in(1, 256), default=2, help="rollout threads (default 2)")
+    _json_flag(sp)
+
+
 def register(sub: argparse._SubParsersAction, parser_class: type[argparse.ArgumentParser]) -> None:
-    """Add the data subcommands to the ``spiroflow`` parser."""
+    """Add the data subcommands (dataset ACTION, demos ACTION, coverage) to the ``spiroflow`` parser."""
+    _add_dataset(sub, parser_class)
+    _add_demos(sub, parser_class)
+    _add_coverage(sub)
 
-    def jflag(sp: argparse.ArgumentParser) -> None:
-        sp.add_argument("--json", action="store_true", help="print one JSON object as the last line of stdout")
 
+def _add_dataset(sub: argparse._SubParsersAction, parser_class: type[argparse.ArgumentParser]) -> None:
     d = sub.add_parser("dataset", help="inspect, validate, export, merge or edit an HDF5 demo dataset")
     dsub = d.add_subparsers(dest="action", required=True, parser_class=parser_class, metavar="ACTION")
     i = dsub.add_parser("info", help="summary and per-demo table (no FILE: the shipped default dataset)")
     i.add_argument("file", nargs="?", help="dataset .h5 (default: the shipped 30-demo dataset)")
-    jflag(i)
+    _json_flag(i)
     i.set_defaults(func=_cmd_info)
     v = dsub.add_parser("validate", help="check every field of every demo; names the first bad one")
     v.add_argument("file")
-    jflag(v)
+    _json_flag(v)
     v.set_defaults(func=_cmd_validate)
     e = dsub.add_parser("export-csv", help="one CSV per demo (t, F_left, F_right) plus index.csv")
     e.add_argument("file")
     e.add_argument("-o", "--output", required=True, metavar="DIR")
-    jflag(e)
+    _json_flag(e)
     e.set_defaults(func=_cmd_export)
     m = dsub.add_parser("merge", help="concatenate datasets into a new file")
     m.add_argument("files", nargs="+", metavar="FILE")
     m.add_argument("-o", "--output", required=True, metavar="OUT.h5")
-    jflag(m)
+    _json_flag(m)
     m.set_defaults(func=_cmd_merge)
     r = dsub.add_parser("delete", help="remove demos (written as a new file, renamed into place)")
     r.add_argument("file")
     r.add_argument("demos", nargs="+", metavar="DEMO", help="demo names, e.g. demo_3")
     r.add_argument("-o", "--output", metavar="OUT.h5", help="write here instead of replacing FILE")
-    jflag(r)
+    _json_flag(r)
     r.set_defaults(func=_cmd_delete)
 
-    def expert_args(sp: argparse.ArgumentParser, iters: int, pop: int, restarts: int) -> None:
-        sp.add_argument("--seed", type=seed_int, default=0, help="seeds targets and search (default 0)")
-        sp.add_argument("--object", default=DEFAULT_OBJECT, metavar="SHAPE:SIZE", help=f"default {DEFAULT_OBJECT}")
-        sp.add_argument("--iters", type=int_in(1, 1000), default=iters, help=f"CEM iterations per target (default {iters})")
-        sp.add_argument("--population", type=int_in(2, 100_000), default=pop, help=f"rollouts per CEM iteration (default {pop})")
-        sp.add_argument("--restarts", type=int_in(0, 100), default=restarts,
-                        help=f"fresh CEM runs for a target where none enclosed (default {restarts})")
-        sp.add_argument("--threads", type=int_in(1, 256), default=2, help="rollout threads (default 2)")
-        jflag(sp)
 
+def _add_demos(sub: argparse._SubParsersAction, parser_class: type[argparse.ArgumentParser]) -> None:
     g = sub.add_parser("demos", help="make demonstrations with the expert demonstrator")
     gsub = g.add_subparsers(dest="action", required=True, parser_class=parser_class, metavar="ACTION")
     gen = gsub.add_parser("generate", help="n successful expert demos at spread targets in a region")
     gen.add_argument("--n", type=int_in(1, MAX_TARGETS), default=30, help="demos to make (default 30)")
     gen.add_argument("--region", default="train", choices=sorted(REGIONS), help="target region (default train)")
     gen.add_argument("-o", "--output", required=True, metavar="OUT.h5")
-    expert_args(gen, ExpertConfig.iterations, ExpertConfig.population, 0)  # a failed target is skipped anyway
+    _expert_args(gen, ExpertConfig.iterations, ExpertConfig.population, 0)  # a failed target is skipped anyway
     gen.add_argument("--robust-mm", type=float_in(0.0, 50.0), default=DEMO_ROBUST_M * 1000,
                      help="score schedules over the target and four neighbours this far away, so demos grasp "
                           f"with the object a little off (default {DEMO_ROBUST_M * 1000:g} mm; 0 = target only)")
@@ -267,15 +276,17 @@ def register(sub: argparse._SubParsersAction, parser_class: type[argparse.Argume
                      help="uniform targets the policy is tried at (default max(200, 10·K))")
     ext.add_argument("--steps", type=int_in(1, 1000), default=30, help="Euler steps of the flow policy (default 30)")
     ext.add_argument("-o", "--output", required=True, metavar="OUT.h5")
-    expert_args(ext, ExpertConfig.iterations, ExpertConfig.population, 0)
+    _expert_args(ext, ExpertConfig.iterations, ExpertConfig.population, 0)
     ext.add_argument("--robust-mm", type=float_in(0.0, 50.0), default=DEMO_ROBUST_M * 1000,
                      help=f"as for generate (default {DEMO_ROBUST_M * 1000:g} mm; 0 = target only, 5× cheaper)")
     ext.set_defaults(func=_cmd_extend)
 
+
+def _add_coverage(sub: argparse._SubParsersAction) -> None:
     c = sub.add_parser("coverage", help="share of uniform R_val targets the expert grasps (the policy's upper bound)")
     c.add_argument("--n", type=int_in(1, MAX_TARGETS), default=200, help="uniform targets (default 200)")
     c.add_argument("--region", default="all", choices=sorted(REGIONS),
                    help="where the targets are drawn (default all = R_val); the plans serve `study --expert`")
     c.add_argument("-o", "--output", required=True, metavar="DIR")
-    expert_args(c, ExpertConfig.iterations, ExpertConfig.population, ExpertConfig.restarts)
+    _expert_args(c, ExpertConfig.iterations, ExpertConfig.population, ExpertConfig.restarts)
     c.set_defaults(func=_cmd_coverage)

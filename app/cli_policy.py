@@ -19,6 +19,7 @@ from sim.errors import UsageError
 from sim.limits import (
     DEFAULT_OBJECT,
     MAX_ITERS,
+    MAX_NOISE_SCALE,
     MAX_TARGETS,
     MAX_VERIFY,
     MODELS,
@@ -180,21 +181,28 @@ def _cmd_reproduce(a: argparse.Namespace) -> None:
         print(json.dumps(report, default=float))
 
 
+def _json_flag(sp: argparse.ArgumentParser) -> None:
+    sp.add_argument("--json", action="store_true", help="print one JSON object as the last line of stdout")
+
+
+def _verify_flag(sp: argparse.ArgumentParser, what: str) -> None:
+    sp.add_argument("--verify", type=int_in(1, MAX_VERIFY), default=1, metavar="N",
+                    help=f"{what} the best of N samples checked in simulation (1..{MAX_VERIFY}; default 1 = "
+                         "the paper's single open-loop sample)")
+
+
+def _noise_flag(sp: argparse.ArgumentParser) -> None:
+    sp.add_argument("--noise-scale", type=float_in(0.0, MAX_NOISE_SCALE), default=1.0, metavar="S",
+                    help="std of the flow's starting noise (default 1; 0 = one deterministic sequence per target)")
+
+
 def register(sub: argparse._SubParsersAction) -> None:
-    """Add the policy subcommands to the ``spiroflow`` parser."""
+    """Add the policy subcommands (train, eval, sample, reproduce) to the ``spiroflow`` parser."""
+    for add in (_add_train, _add_eval, _add_sample, _add_reproduce):
+        add(sub)
 
-    def jflag(sp: argparse.ArgumentParser) -> None:
-        sp.add_argument("--json", action="store_true", help="print one JSON object as the last line of stdout")
 
-    def verify_flag(sp: argparse.ArgumentParser, what: str) -> None:
-        sp.add_argument("--verify", type=int_in(1, MAX_VERIFY), default=1, metavar="N",
-                        help=f"{what} the best of N samples checked in simulation (1..{MAX_VERIFY}; default 1 = "
-                             "the paper's single open-loop sample)")
-
-    def noise_flag(sp: argparse.ArgumentParser) -> None:
-        sp.add_argument("--noise-scale", type=float_in(0.0, 2.0), default=1.0, metavar="S",
-                        help="std of the flow's starting noise (default 1; 0 = one deterministic sequence per target)")
-
+def _add_train(sub: argparse._SubParsersAction) -> None:
     t = sub.add_parser("train", help="train a flow policy or a baseline on a demo dataset")
     t.add_argument("--data", help="dataset .h5 (default: the shipped 30-demo dataset)")
     t.add_argument("--model", default="light", choices=MODELS, help="flow sizes light|paper, or a baseline (default light)")
@@ -209,9 +217,11 @@ def register(sub: argparse._SubParsersAction) -> None:
     t.add_argument("--no-mirror", action="store_true", help="do not add mirrored demos")
     t.add_argument("--resume", metavar="LAST.pt", help="continue a run exactly from its last.pt")
     t.add_argument("-o", "--output", required=True, metavar="DIR")
-    jflag(t)
+    _json_flag(t)
     t.set_defaults(func=_cmd_train)
 
+
+def _add_eval(sub: argparse._SubParsersAction) -> None:
     e = sub.add_parser("eval", help="success rate over uniform targets, one open-loop execution each")
     e.add_argument("--policy", required=True, type=policy_arg, metavar="CKPT", help="a checkpoint, or default (the shipped policy)")
     e.add_argument("--n", type=int_in(1, MAX_TARGETS), default=1000)
@@ -221,15 +231,17 @@ def register(sub: argparse._SubParsersAction) -> None:
     e.add_argument("--object", default=DEFAULT_OBJECT, metavar="SHAPE:SIZE")
     e.add_argument("--time-scale", type=float_in(*TIME_SCALE_RANGE), default=1.0,
                    help="play each sequence over s·T ({:g}–{:g}; default 1)".format(*TIME_SCALE_RANGE))
-    noise_flag(e)
-    verify_flag(e, "execute at each target")
+    _noise_flag(e)
+    _verify_flag(e, "execute at each target")
     e.add_argument("--cage", action="store_true",
                    help="also run the caging pull test on every enclosed grasp (reports 'caged'; several times "
                         "the physics of the grasp itself)")
     e.add_argument("-o", "--output", metavar="DIR", help="write eval.json and eval.png here")
-    jflag(e)
+    _json_flag(e)
     e.set_defaults(func=_cmd_eval)
 
+
+def _add_sample(sub: argparse._SubParsersAction) -> None:
     s = sub.add_parser("sample", help="sample force sequences at one target, plot them and count grasps")
     s.add_argument("--policy", required=True, type=policy_arg, metavar="CKPT", help="a checkpoint, or default (the shipped policy)")
     s.add_argument("--target", nargs=2, type=finite, required=True, metavar=("X", "Z"))
@@ -238,12 +250,14 @@ def register(sub: argparse._SubParsersAction) -> None:
     s.add_argument("--seed", type=seed_int, default=0)
     s.add_argument("--no-execute", action="store_true", help="only sample, do not simulate")
     s.add_argument("--cage", action="store_true", help="also run the caging pull test on the enclosed ones")
-    noise_flag(s)
-    verify_flag(s, "each returned sequence is")
+    _noise_flag(s)
+    _verify_flag(s, "each returned sequence is")
     s.add_argument("-o", "--output", metavar="FILE.png", help="force-distribution plot")
-    jflag(s)
+    _json_flag(s)
     s.set_defaults(func=_cmd_sample)
 
+
+def _add_reproduce(sub: argparse._SubParsersAction) -> None:
     r = sub.add_parser("reproduce", help="the paper's policy results: baseline table, DiT sizes, 1000-target success",
                        description="Train and evaluate the baseline table (10 demos: MLP, CNN, Transformer, flow, "
                                    "nearest demo), light vs paper DiT, and the light flow policy over 1000 uniform "
@@ -262,5 +276,5 @@ def register(sub: argparse._SubParsersAction) -> None:
     r.add_argument("--coverage", metavar="COVERAGE.json", help="quote the expert from a `spiroflow coverage` run")
     r.add_argument("--quick", action="store_true", help="tiny budgets: checks the pipeline in a few minutes")
     r.add_argument("-o", "--output", required=True, metavar="DIR")
-    jflag(r)
+    _json_flag(r)
     r.set_defaults(func=_cmd_reproduce)

@@ -74,6 +74,16 @@ def expert_coverage(
         "rollouts": int(sum(r["rollouts"] for r in records)), "wall_s": round(wall, 1),
         "expert_config": asdict(expert.ecfg),
     }
+    _write(out, summary, records, targets, ok, caged, region, cfg)
+    return summary
+
+
+def _write(out: Path, summary: dict[str, Any], records: list[dict[str, Any]], targets: np.ndarray, ok: np.ndarray,
+           caged: np.ndarray, region: Region, cfg: SimConfig) -> None:
+    """``coverage.json`` (summary and per-target plans), ``coverage.png`` (the map) and ``coverage.md``."""
+    n, wall = summary["n"], summary["wall_s"]
+    lo, hi = summary["ci95"]
+    seed = summary["seed"]
     where = "R_val" if region is WHOLE else f"region '{region.name}'"
     title = (f"expert coverage of {where}: {100 * ok.mean():.1f} % grasped (95 % CI {100 * lo:.1f}–{100 * hi:.1f} %), "
              f"n = {n}, seed {seed}")
@@ -87,4 +97,3 @@ def expert_coverage(
         f"| training region share of R_val | {100 * TRAINING_BAND.share():.2f} % |\n"
         f"| rollouts | {summary['rollouts']} |\n| wall time | {wall:.0f} s |\n"
     )
-    return summary

@@ -88,16 +88,22 @@ def evaluate(
                    **{f"thread_{k}": round(v, 3) for k, v in runner.busy().items()}},
     }
     if out_dir is not None:
-        out = Path(out_dir)
-        out.mkdir(parents=True, exist_ok=True)
-        (out / "eval.json").write_text(json.dumps({**summary, "trials": trials}, indent=1))
-        lo, hi = summary["ci95"]
-        how = f"{samples.steps} Euler steps" + (f", best of {verify_n} verified" if verify_n > 1 else "")
-        title = (f"{policy.kind} policy ({how}): {100 * summary['success_rate']:.1f} % grasped "
-                 f"(95 % CI {100 * lo:.1f}–{100 * hi:.1f} %), n = {n}")
-        target_map(targets, ok, out / "eval.png", title, TRAINING_BAND, policy.sim_config.workspace)
+        _write(Path(out_dir), summary, trials, targets, ok, policy)
     summary["trials"] = trials
     return summary
+
+
+def _write(out: Path, summary: dict[str, Any], trials: list[dict[str, Any]], targets: np.ndarray, ok: np.ndarray,
+           policy: Policy) -> None:
+    """``eval.json`` (summary and per-trial records) and ``eval.png`` (the map with the training region)."""
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "eval.json").write_text(json.dumps({**summary, "trials": trials}, indent=1))
+    lo, hi = summary["ci95"]
+    verify_n = summary["verify"]
+    how = f"{summary['steps']} Euler steps" + (f", best of {verify_n} verified" if verify_n > 1 else "")
+    title = (f"{policy.kind} policy ({how}): {100 * summary['success_rate']:.1f} % grasped "
+             f"(95 % CI {100 * lo:.1f}–{100 * hi:.1f} %), n = {summary['n']}")
+    target_map(targets, ok, out / "eval.png", title, TRAINING_BAND, policy.sim_config.workspace)
 
 
 def force_band_plot(samples: Samples, out: str | Path, title: str, grasped: np.ndarray | None = None) -> Path:
