@@ -1,4 +1,5 @@
-"""The expert demonstrator: a parametric two-tendon schedule family and a per-target CEM optimiser.
+"""The expert demonstrator: a per-target CEM optimiser over the two-tendon schedule family of
+:mod:`data.schedule_family`.
 
 The paper's demonstrations came from a person teleoperating the tendons. Here an optimiser plays
 that person: for one target and object it searches an 8-parameter family of smooth ramp schedules
@@ -15,91 +16,18 @@ mirror-image motion for a mirrored target.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Sequence
+from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from data.curves import ForceCurve, fit, sample
+from data.curves import ForceCurve
+from data.schedule_family import N_PARAMS, decode, hand_seeds, schedule_curve
 from sim.config import ObjectSpec, SimConfig
 from sim.metrics import GraspResult
 from sim.rollout import BatchRunner, Trial, make_trial
-from sim.schedule import SCRIPTED_PHASES, RampSchedule
 
-N_PARAMS = 8
-"""(P1, t1, Bn, Bf, t2, A3, ρ, t3): see :func:`decode`."""
-PHASE_MIN_S = 0.2
-"""Shortest ramp phase [s]: shorter ramps are not resolved by the 80-sample spline of I∘I^-1 in a
-4 s demo, so a schedule relying on them would not survive the policy's action representation."""
-SETTLE_S = 0.3
-"""Constant-force tail inside T, so the sampled sequence ends flat before the simulator's hold."""
 UNSTABLE_SCORE = -10.0
-
-
-def _signed_sq(u: float) -> float:
-    s = 2.0 * u - 1.0
-    return math.copysign(s * s, s)
-
-
-def decode(u: Sequence[float] | np.ndarray, near_is_left: bool, f_max_n: float) -> RampSchedule:
-    """Map a parameter vector u ∈ [0, 1]^8 to a schedule.
-
-    Forces use F = F_max·u² (fine resolution at low force: the arm already curls 275° at 0.2 N).
-
-    - Phase a (pack, t1 = 0.2–1.0 s): P1 = ±F_max/2·s², s = 2u₀−1. P1 > 0 pre-curls away with the
-      far tendon, P1 < 0 curls toward the object with the near tendon.
-    - Phase b (sweep, t2 = 0.2–1.2 s): near → Bn, far → Bf (both > 0: co-contraction).
-    - Phase c (wrap, t3 = 0.2–1.2 s): near → A3, far → ρ·Bf.
-    - Settle: held for SETTLE_S.
-    """
-    u = np.clip(np.asarray(u, dtype=float).reshape(N_PARAMS), 0.0, 1.0)
-    p1 = 0.5 * f_max_n * _signed_sq(u[0])
-    t1 = PHASE_MIN_S + 0.8 * u[1]
-    bn, bf = f_max_n * u[2] ** 2, f_max_n * u[3] ** 2
-    t2 = PHASE_MIN_S + 1.0 * u[4]
-    a3, rho = f_max_n * u[5] ** 2, u[6]
-    t3 = PHASE_MIN_S + 1.0 * u[7]
-    near_far = [
-        (t1, max(-p1, 0.0), max(p1, 0.0)),
-        (t2, bn, bf),
-        (t3, a3, rho * bf),
-        (SETTLE_S, a3, rho * bf),
-    ]
-    rows = [(d, n, f) if near_is_left else (d, f, n) for d, n, f in near_far]
-    return RampSchedule.of(rows)
-
-
-def encode(params: Sequence[float], f_max_n: float) -> np.ndarray:
-    """Inverse of :func:`decode` for physical (P1, t1, Bn, Bf, t2, A3, ρ, t3) in N and s, clipped to range."""
-    p1, t1, bn, bf, t2, a3, rho, t3 = (float(v) for v in params)
-    s = math.copysign(math.sqrt(min(abs(p1) / (0.5 * f_max_n), 1.0)), p1)
-
-    def sq(f: float) -> float:
-        return math.sqrt(min(max(f, 0.0) / f_max_n, 1.0))
-
-    u = [(s + 1) / 2, (t1 - PHASE_MIN_S) / 0.8, sq(bn), sq(bf), t2 - PHASE_MIN_S, sq(a3), rho, t3 - PHASE_MIN_S]
-    return np.clip(np.array(u), 0.0, 1.0)
-
-
-def scripted_params() -> tuple[float, ...]:
-    """The scripted grasp's phases (pack, approach, wrap) as this family's physical parameters
-    (P1, t1, Bn, Bf, t2, A3, ρ, t3): its pack is the signed near/far pull P1, its wrap ρ = far / Bf."""
-    (t1, n1, f1), (t2, bn, bf), (t3, a3, far3), _ = SCRIPTED_PHASES
-    return (f1 - n1, t1, bn, bf, t2, a3, far3 / bf, t3)
-
-
-def hand_seeds(f_max_n: float) -> np.ndarray:
-    """Hand-made starting schedules (the prototype study's hook wraps plus the scripted grasp), shape (6, 8)."""
-    f = f_max_n
-    phys = [
-        (0.3, 1.0, 0.0, 0.0, 1.0, f / 2, 0.0, 1.2),  # uncurl, then curl
-        (f / 3, 1.0, f / 2.5, f / 3, 1.2, f, 0.0, 1.2),  # pack, reach, relax, grasp
-        (-0.3, 0.6, 0.1, 0.0, 0.8, f / 2, 0.0, 1.0),  # toward-first
-        (0.0, 0.3, 2.0, 1.5, 1.0, 0.4 * f, 0.5, 1.0),  # co-contraction
-        scripted_params(),  # the scripted hook grasp (sim.schedule.SCRIPTED_PHASES)
-        (-0.63, 0.52, 4.69, 5.03, 0.44, 0.0, 0.59, 1.01),  # a far-rim hook: reaches the rim targets the others miss
-    ]
-    return np.array([encode(p, f) for p in phys])
 
 
 def score(r: GraspResult) -> float:
@@ -290,6 +218,18 @@ class Expert:
             res = replace(keep, rollouts=res.rollouts + alt.rollouts, best_scores=res.best_scores + alt.best_scores)
         return res
 
+    def _scores(self, results: list[GraspResult], us: np.ndarray, places: int, anchor: np.ndarray | None) -> np.ndarray:
+        """Each candidate's score (len(us),): the mean over the target and its neighbours (results are
+        grouped by place), less the proximity penalty to ``anchor`` when there is one."""
+        per_place = np.array([score(r) for r in results]).reshape(places, len(us))
+        scores = per_place[0]
+        for more in per_place[1:]:  # summed in this order, as the scores always were
+            scores = scores + more
+        scores = scores / places
+        if anchor is not None:
+            scores = scores - self.ecfg.anchor_weight * np.linalg.norm(us - anchor, axis=1)
+        return scores
+
     def _search(
         self,
         target: tuple[float, float],
@@ -323,14 +263,8 @@ class Expert:
             results, finals = self.runner.run_with_states(trials, check_cage=False, progress=progress)
             rollouts += len(trials)
             rolled.update((u.tobytes(), (tr, f)) for u, tr, f in zip(us, trials, finals, strict=False))
-            per_place = np.array([score(r) for r in results]).reshape(1 + len(neighbours), len(us))
-            scores = per_place[0]
-            for more in per_place[1:]:  # summed in this order, as the scores always were
-                scores = scores + more
-            scores = scores / (1 + len(neighbours))
+            scores = self._scores(results, us, 1 + len(neighbours), anchor)
             results = results[: len(us)]
-            if anchor is not None:
-                scores = scores - ec.anchor_weight * np.linalg.norm(us - anchor, axis=1)
             # Elitist memory: elites come from this population and the previous elites.
             pool_u, pool_s = np.vstack([elite_u, us]), np.concatenate([elite_s, scores])
             order = np.argsort(-pool_s, kind="stable")[: ec.elites]
@@ -360,16 +294,6 @@ class Expert:
         assert best is not None
         _, _, u, res = best
         return ExpertResult(target, obj, u, self.curve(u, target), res, rollouts, tuple(best_scores))
-
-
-def schedule_curve(sched: RampSchedule, f_max_n: float) -> ForceCurve:
-    """I(I^-1(schedule)): a ramp schedule as 80 samples fitted back to a continuous curve.
-
-    The expert's U* is this curve, not the raw ramps: it lies in the spline space of I, so
-    I(I^-1(U*)) reproduces it and a demo loses nothing in the policy's action representation
-    (raw 0.2 s ramps do not survive the fit, and some grasps are lost with them).
-    """
-    return fit(None, sample(sched, sched.duration), sched.duration, f_max_n)
 
 
 class SolutionLibrary:

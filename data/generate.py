@@ -185,12 +185,7 @@ def extend_demos(
     work, record = out.with_name(out.name + ".partial"), out.with_name(out.name + ".partial.json")
     plan = {"source": str(source.resolve()), "source_bytes": source.stat().st_size, "n": n, "seed": seed,
             "object": obj.to_dict(), "targets": np.round(targets, 9).tolist()}
-    state: dict[str, Any] = {"next": 0, "names": [], "failed": [], "rollouts": 0, "solved": []}
-    resumed = 0
-    if work.exists() and record.exists():
-        old = json.loads(record.read_text())
-        if old.get("plan") == plan:
-            state, resumed = old["state"], len(old["state"]["names"])
+    state, resumed = _progress(work, record, plan)
     if resumed == 0:
         dataset.merge([source], work)  # a copy with the source's masks
     cfg = src.cfg
@@ -233,6 +228,16 @@ def extend_demos(
     record.unlink(missing_ok=True)
     return ExtendSummary(out, source, list(state["names"]), state["next"], [tuple(t) for t in state["failed"]],
                          int(state["rollouts"]), wall, resumed)
+
+
+def _progress(work: Path, record: Path, plan: dict[str, Any]) -> tuple[dict[str, Any], int]:
+    """(the run's progress, demos already added): an earlier run's when its record matches ``plan``
+    and its partial dataset is there, else a fresh start."""
+    if work.exists() and record.exists():
+        old = json.loads(record.read_text())
+        if old.get("plan") == plan:
+            return old["state"], len(old["state"]["names"])
+    return {"next": 0, "names": [], "failed": [], "rollouts": 0, "solved": []}, 0
 
 
 def _mirrored_distance(lib: SolutionLibrary, target: tuple[float, float]) -> float:

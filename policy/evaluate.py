@@ -48,9 +48,8 @@ def evaluate(
     """Success over ``n`` i.i.d. uniform targets of ``region`` (default R_val), one sample each
     (the paper's protocol) or, with ``verify_n`` = N > 1, the best of N checked in simulation.
 
-    Targets and sampling noise come from ``seed``. With ``out_dir``, writes ``eval.json`` (summary
-    and per-trial records) and ``eval.png`` (the map with the training region). ``check_cage``
-    adds the caging pull test to the enclosed trials (it costs several times their own physics);
+    Targets and sampling noise come from ``seed``. ``out_dir``: where ``eval.json`` and ``eval.png``
+    go. ``check_cage`` adds the caging pull test to the enclosed trials (several times their physics);
     without it the summary's ``caged`` is None.
 
     Returns:

@@ -5,18 +5,8 @@ import pytest
 
 from data.curves import fit, sample
 from data.demo import record_demo
-from data.expert import (
-    N_PARAMS,
-    PHASE_MIN_S,
-    Expert,
-    ExpertConfig,
-    SolutionLibrary,
-    decode,
-    encode,
-    hand_seeds,
-    schedule_curve,
-    score,
-)
+from data.expert import Expert, ExpertConfig, SolutionLibrary, score
+from data.schedule_family import N_PARAMS, PHASE_MIN_S, decode, encode, hand_seeds, schedule_curve
 from sim import DEFAULT_TARGET, Env, GraspResult
 
 
