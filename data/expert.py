@@ -245,14 +245,12 @@ class Expert:
         mean, std = np.full(N_PARAMS, 0.5), np.full(N_PARAMS, ec.init_std)
         if anchor is not None:
             mean, std = anchor.copy(), np.full(N_PARAMS, ec.anchor_std)
-        elite_u = np.empty((0, N_PARAMS))
-        elite_s = np.empty(0)
+        elite_u, elite_s = np.empty((0, N_PARAMS)), np.empty(0)
         best: tuple[int, float, np.ndarray, GraspResult] | None = None  # (rank, score, u, result)
         best_scores: list[float] = []
         verified: set[bytes] = set()
         rolled: dict[bytes, tuple[Trial, np.ndarray]] = {}  # u → (its trial at the target, final state)
-        neighbours = self._neighbours(target)
-        rollouts = 0
+        neighbours, rollouts = self._neighbours(target), 0
         for it in range(ec.iterations):
             n_rand = ec.population - (len(seeds) if it == 0 else 0)
             us = np.clip(rng.normal(mean, std, (n_rand, N_PARAMS)), 0.0, 1.0)
@@ -285,12 +283,10 @@ class Expert:
                 break  # caged: as good as it gets
         if best is None or best[0] == 0:
             # Nothing verified: report the best-scoring schedule ever seen (the top elite).
-            u0 = elite_u[0]
-            if u0.tobytes() not in verified:
-                cand = self._verify(u0[None], elite_s[:1], rolled)[0]
+            if elite_u[0].tobytes() not in verified:
+                cand = self._verify(elite_u[:1], elite_s[:1], rolled)[0]
                 rollouts += 1
-                if best is None or (cand[0], cand[1]) > (best[0], best[1]):
-                    best = cand
+                best = cand if best is None or (cand[0], cand[1]) > (best[0], best[1]) else best
         assert best is not None
         _, _, u, res = best
         return ExpertResult(target, obj, u, self.curve(u, target), res, rollouts, tuple(best_scores))

@@ -46,6 +46,13 @@ class GenerateSummary:
     wall_s: float
 
 
+def _demo_expert(cfg: SimConfig, expert_cfg: ExpertConfig | None, seed: int, n_threads: int) -> Expert:
+    """The expert that makes demos: by default the full search budget (the best-scoring wrap is a
+    cleaner training target than the first one that happens to cage) and the robust score."""
+    ecfg = expert_cfg or ExpertConfig(seed=seed, stop_when_caged=False, restarts=0, robust_m=DEMO_ROBUST_M)
+    return Expert(cfg, ecfg, BatchRunner(cfg, n_threads=n_threads))
+
+
 def generate_demos(
     out: str | Path,
     n: int = 30,
@@ -60,19 +67,15 @@ def generate_demos(
     """Write ``n`` successful expert demos at targets spread over ``region`` to a new dataset.
 
     Targets come from a seeded low-discrepancy draw over the region, visited along the band; each
-    is solved starting from its nearest solved neighbour (``Expert.solve(anchor=...)``). A target
-    where the expert fails is skipped (and reported) and the next one is tried. Each demo is appended as soon as it
-    is found, so an interrupted run keeps what it made. The same seed gives the same dataset
-    (apart from time stamps).
+    is solved starting from its nearest solved neighbour (``Expert.solve(anchor=...)``); a failed
+    one is skipped (and reported). Each demo is appended when found, so an interrupted run keeps
+    what it made. The same seed gives the same dataset (apart from time stamps).
     """
     cfg = cfg or SimConfig()
     out = Path(out)
     if n < 1:
         raise GenerateError(f"n must be at least 1, got {n}")
-    # Demos get the full search budget: the best-scoring wrap is a cleaner training target than
-    # the first one that happens to cage.
-    expert = Expert(cfg, expert_cfg or ExpertConfig(seed=seed, stop_when_caged=False, restarts=0, robust_m=DEMO_ROBUST_M),
-                    BatchRunner(cfg, n_threads=n_threads))
+    expert = _demo_expert(cfg, expert_cfg, seed, n_threads)
     env = Env(cfg)
     lib = SolutionLibrary()
     drawn = region.sample(MAX_ATTEMPTS_PER_DEMO * n, seed=seed)
@@ -189,8 +192,7 @@ def extend_demos(
     if resumed == 0:
         dataset.merge([source], work)  # a copy with the source's masks
     cfg = src.cfg
-    expert = Expert(cfg, expert_cfg or ExpertConfig(seed=seed, stop_when_caged=False, restarts=0, robust_m=DEMO_ROBUST_M),
-                    BatchRunner(cfg, n_threads=n_threads))
+    expert = _demo_expert(cfg, expert_cfg, seed, n_threads)
     env = Env(cfg)
     lib = SolutionLibrary()
     for tgt, u in state["solved"]:
@@ -200,13 +202,9 @@ def extend_demos(
         if len(state["names"]) >= n:
             break
         target = (float(targets[k, 0]), float(targets[k, 1]))
-        near = lib.nearest(target, k=4)
-        close = len(lib) and _mirrored_distance(lib, target) <= ANCHOR_RADIUS_M
-        res = expert.solve(target, obj, seed=seed * 100_003 + k, warm=None if close else near,
-                           anchor=near[0] if close else None)
+        res = _solve_near(expert, lib, target, obj, seed * 100_003 + k)
         state["rollouts"] += res.rollouts
         if res.success:
-            lib.add(target, res.params)
             demo, _ = record_demo(res.curve, res.duration_s, target, cfg, obj, "expert", seed=0, env=env)
             mask = "valid" if (len(state["names"]) + 1) % EXTEND_VALID_EVERY == 0 else "train"
             state["names"] += dataset.append(work, [demo], mask=mask)
@@ -218,6 +216,14 @@ def extend_demos(
         if on_target is not None:
             on_target(res)
     wall = time.perf_counter() - t0
+    _publish(work, out, record, state, n)
+    return ExtendSummary(out, source, list(state["names"]), state["next"], [tuple(t) for t in state["failed"]],
+                         int(state["rollouts"]), wall, resumed)
+
+
+def _publish(work: Path, out: Path, record: Path, state: dict[str, Any], n: int) -> None:
+    """Rename the finished copy to ``out`` (checked first) and drop the progress record; with fewer
+    than ``n`` demos added, keep both for a rerun and say so."""
     if len(state["names"]) < n:
         raise GenerateError(
             f"the expert grasped only {len(state['names'])} of {state['next']} targets; {work} keeps the "
@@ -226,8 +232,19 @@ def extend_demos(
     dataset.validate(work)
     os.replace(work, out)
     record.unlink(missing_ok=True)
-    return ExtendSummary(out, source, list(state["names"]), state["next"], [tuple(t) for t in state["failed"]],
-                         int(state["rollouts"]), wall, resumed)
+
+
+def _solve_near(expert: Expert, lib: SolutionLibrary, target: tuple[float, float], obj: ObjectSpec,
+                seed: int) -> ExpertResult:
+    """The expert at ``target``: anchored to the nearest solved plan when one lies within
+    ANCHOR_RADIUS_M (one family of demos), else warm-started from the four nearest; a success is
+    added to ``lib``."""
+    near = lib.nearest(target, k=4)
+    close = len(lib) and _mirrored_distance(lib, target) <= ANCHOR_RADIUS_M
+    res = expert.solve(target, obj, seed=seed, warm=None if close else near, anchor=near[0] if close else None)
+    if res.success:
+        lib.add(target, res.params)
+    return res
 
 
 def _progress(work: Path, record: Path, plan: dict[str, Any]) -> tuple[dict[str, Any], int]:

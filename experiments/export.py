@@ -24,12 +24,13 @@ import torch
 from experiments.reporting import plt
 from policy.actions import Normalizer
 from policy.flow import euler_grid, euler_sample
-from policy.policy import Policy, PolicyError
+from policy.policy import Policy, PolicyError, Samples
 from policy.verify import verify
 from sim.config import ObjectSpec
 from sim.controls import force_controls
 from sim.displacement import tendon_displacement, write_displacement_csv
 from sim.env import Env
+from sim.limits import TIME_SCALE_RANGE
 
 ONNX_OPSET = 17
 ONNX_FILE = "velocity.onnx"
@@ -57,34 +58,21 @@ def export_plan(
     rate_hz: float | None = None,
     verify_n: int = 1,
 ) -> dict[str, Any]:
-    """Sample one force sequence at ``target``, execute it in simulation and write the motor profiles.
+    """Sample one force sequence at ``target`` (x, z) [m], execute it in simulation and write the motor
+    profiles; returns the summary (paths, duration, grasp verdict, peak |Δl|).
 
-    With ``verify_n`` = N > 1 the exported sequence is the best of N samples checked in simulation
-    (:mod:`policy.verify`); N = 1 exports the single sample unchecked.
-
-    Args:
-        policy: Any policy kind.
-        target: (x, z) [m] in R_val.
-        steps: Euler steps (flow).
-        seed: Sampling seed (the same seed gives the same files).
-        time_scale: Play the force function over s·T (s > 1 slower), as the paper's 0.2–2×.
-        rate_hz: Resample the CSVs to this command rate; ``None`` keeps the physics rate (1/dt).
-
-    Returns:
-        The summary (paths, duration, grasp verdict, peak |Δl|).
+    ``verify_n`` = N > 1 exports the best of N samples checked in simulation (:mod:`policy.verify`).
+    ``seed`` makes the files repeatable; ``time_scale`` plays the force function over s·T (the
+    paper's 0.2–2×); ``rate_hz`` resamples the CSVs to a command rate (None: the physics rate, 1/dt).
     """
-    if not (np.isfinite(time_scale) and 0.05 <= time_scale <= 5.0):
-        raise PolicyError(f"time scale must be in 0.05..5, got {time_scale}")
+    lo, hi = TIME_SCALE_RANGE
+    if not (np.isfinite(time_scale) and lo <= time_scale <= hi):
+        raise PolicyError(f"time scale must be in {lo:g}..{hi:g}, got {time_scale}")
     cfg = policy.sim_config
     target = cfg.workspace.validate(target)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    verified = None
-    if verify_n > 1:
-        verified = verify(policy, np.array([target]), verify_n, steps=steps, seed=seed, obj=obj, time_scale=time_scale)
-        s = verified.samples
-    else:
-        s = policy.sample(np.array([target]), steps=steps, seed=seed)
+    s, grasped = _one_sequence(policy, target, steps, seed, obj, time_scale, verify_n)
     curve, duration = s.curve(0, cfg.f_max_n), float(s.durations[0])
     env = Env(cfg)
     env.reset(target=target, obj=obj)
@@ -92,17 +80,16 @@ def export_plan(
     verdict = env.judge()
     ctrl = force_controls(curve, duration, time_scale, cfg)
     forces = np.vstack([ctrl[:1], ctrl])  # (n+1, 2): the first command holds from t = 0
+    tf = t
     if rate_hz is not None:
         (tf, forces), (t, dl) = resample(t, forces, rate_hz), resample(t, dl, rate_hz)
-    else:
-        tf = t
     np.savetxt(out / "forces.csv", np.column_stack([tf, forces]), delimiter=",", header="t,F_left,F_right",
                comments="", fmt="%.9g")
     write_displacement_csv(out / "displacement.csv", t, dl)
     knots_t = np.linspace(0.0, duration * time_scale, s.forces.shape[1])
     summary = {
         "target": list(target), "object": obj.to_dict(), "policy": policy.kind, "seed": seed, "steps": s.steps,
-        "verify": verify_n, "verify_grasped": None if verified is None else int(verified.grasped[0]),
+        "verify": verify_n, "verify_grasped": grasped,
         "duration_s": duration, "time_scale": time_scale, "executed_s": duration * time_scale,
         "hold_s": cfg.hold_s, "rate_hz": rate_hz or 1.0 / cfg.timestep_s,
         "grasp": verdict.to_dict(), "peak_dl_m": np.abs(dl).max(axis=0).tolist(),
@@ -117,6 +104,16 @@ def export_plan(
           f"target ({target[0]:.3f}, {target[1]:.3f}) m, T = {duration:.2f} s × {time_scale:g}; "
           f"simulated: {'grasped' if verdict.enclosed else 'not grasped'}")
     return summary
+
+
+def _one_sequence(policy: Policy, target: tuple[float, float], steps: int, seed: int, obj: ObjectSpec,
+                  time_scale: float, verify_n: int) -> tuple[Samples, int | None]:
+    """The sequence to export: the best of ``verify_n`` checked in simulation (and how many of them
+    grasped), or with N = 1 the single sample unchecked (None)."""
+    if verify_n > 1:
+        v = verify(policy, np.array([target]), verify_n, steps=steps, seed=seed, obj=obj, time_scale=time_scale)
+        return v.samples, int(v.grasped[0])
+    return policy.sample(np.array([target]), steps=steps, seed=seed), None
 
 
 def _plot(tf: np.ndarray, f: np.ndarray, t: np.ndarray, dl: np.ndarray, out: Path, title: str) -> None:

@@ -59,6 +59,15 @@ def _figure(src: Path, out: Path, name: str) -> str | None:
     return f"img/{name}"
 
 
+def _entries(repro: list[Path], studies: list[Path]) -> list[dict[str, Any]]:
+    """The results to report, read: reproductions first, then the studies in the paper's order."""
+    entries: list[dict[str, Any]] = [{"kind": "reproduce", "path": p, "data": _read(p)} for p in repro]
+    order = {s: i for i, s in enumerate(STUDIES)}
+    loaded = [(p, _read(p)) for p in studies]
+    loaded.sort(key=lambda x: (order.get(str(x[1].get("study")), 99), str(x[0])))
+    return entries + [{"kind": "study", "path": p, "data": d} for p, d in loaded]
+
+
 def build_report(roots: list[str | Path], out_dir: str | Path) -> dict[str, Any]:
     """Gather every reproduce and study result under ``roots`` into ``report.md`` and ``report.html``.
 
@@ -78,14 +87,7 @@ def build_report(roots: list[str | Path], out_dir: str | Path) -> dict[str, Any]
         f"{hw['system']}, Python {hw['python']}. Each section states the machine and time of its own run.", "",
         "| result | folder | wall time |", "| --- | --- | --- |",
     ]
-    entries: list[dict[str, Any]] = []
-    for p in repro:
-        entries.append({"kind": "reproduce", "path": p, "data": _read(p)})
-    order = {s: i for i, s in enumerate(STUDIES)}
-    loaded = [(p, _read(p)) for p in studies]
-    loaded.sort(key=lambda x: (order.get(str(x[1].get("study")), 99), str(x[0])))
-    for p, d in loaded:
-        entries.append({"kind": "study", "path": p, "data": d})
+    entries = _entries(repro, studies)
     for e in entries:
         d = e["data"]
         label = "reproduce" if e["kind"] == "reproduce" else f"study `{d.get('study')}`"

@@ -30,3 +30,24 @@ def test_the_check_sees_an_upward_import(tmp_path):
     f = tmp_path / "m.py"
     f.write_text("def f():\n    from app.cli import main\n    import policy.flow\n")
     assert project_imports(f) == {"app", "policy"}
+
+
+MAX_MODULE_LINES = 400
+MAX_FUNCTION_LINES = 60
+GENERATED = {("sim/model.py", "model_xml")}  # the MJCF text: one template, read top to bottom
+
+
+def test_modules_and_functions_stay_readable_in_one_sitting():
+    long_modules, long_functions = [], []
+    for layer in LAYERS:
+        for p in (ROOT / layer).rglob("*.py"):
+            rel = str(p.relative_to(ROOT))
+            text = p.read_text()
+            if text.count("\n") > MAX_MODULE_LINES:
+                long_modules.append(rel)
+            for node in ast.walk(ast.parse(text)):
+                if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)) and (rel, node.name) not in GENERATED:
+                    if node.end_lineno - node.lineno + 1 > MAX_FUNCTION_LINES:
+                        long_functions.append(f"{rel}:{node.lineno} {node.name}")
+    assert not long_modules, f"modules over {MAX_MODULE_LINES} lines: {long_modules}"
+    assert not long_functions, f"functions over {MAX_FUNCTION_LINES} lines: {long_functions}"
