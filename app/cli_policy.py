@@ -206,7 +206,7 @@ def _add_train(sub: argparse._SubParsersAction) -> None:
     t = sub.add_parser("train", help="train a flow policy or a baseline on a demo dataset")
     t.add_argument("--data", help="dataset .h5 (default: the shipped 30-demo dataset)")
     t.add_argument("--model", default="light", choices=MODELS, help="flow sizes light|paper, or a baseline (default light)")
-    t.add_argument("--iters", type=int_in(0, 10_000_000), default=TRAIN_ITERS, help=f"optimiser steps (default {TRAIN_ITERS})")
+    t.add_argument("--iters", type=int_in(0, MAX_ITERS), default=TRAIN_ITERS, help=f"optimiser steps (default {TRAIN_ITERS})")
     t.add_argument("--batch", type=int_in(1, 65_536), default=TRAIN_BATCH)
     t.add_argument("--lr", type=float_in(0.0, 1.0, lo_open=True), default=TRAIN_LR, help=f"Adam learning rate (default {TRAIN_LR:g}, the paper's)")
     t.add_argument("--seed", type=seed_int, default=0)
