@@ -35,6 +35,11 @@ Sample 100 loads torch's and MuJoCo's pools), or from here if none has by then."
 TARGET = [-0.144, 0.317]
 
 
+SWAP_AT_S = 20.0
+"""When the one download + upload runs: before the first Sample 100 (at 30 s), which can hold this
+thread for a minute on a loaded machine, so even a 2-minute soak swaps the dataset once."""
+
+
 def _rss_mb(pid: int) -> float:
     for line in Path(f"/proc/{pid}/status").read_text().splitlines():
         if line.startswith("VmRSS:"):
@@ -113,6 +118,11 @@ class Soak:
                     forces = [[0.0, 0.0]] * 5 + [[4.0, 1.0]] * 40 + [[1.0, 6.0]] * 55
                     self.call(c, "POST", "/api/demos", expect=201, json={"target": TARGET, "forces": forces})
                     next_save = now + self.save_every_s
+                if not swapped and now - self.t0 > SWAP_AT_S:  # before the first (long) grasp call
+                    r = self.call(c, "GET", "/api/dataset.h5")
+                    if r is not None and r.status_code == 200:
+                        self.call(c, "POST", "/api/dataset", content=r.content)
+                    swapped = True
                 if now >= next_sample:
                     if job is not None:  # a policy to sample from: stop the long job, train nearest-demo replay
                         self.call(c, "POST", f"/api/train/{job}/cancel")
@@ -126,11 +136,6 @@ class Soak:
                     next_sample = now + 60.0
                     if self.warm_s is None:
                         self.warm_s = time.perf_counter() - self.t0
-                if not swapped and now - self.t0 > 45:
-                    r = self.call(c, "GET", "/api/dataset.h5")
-                    if r is not None and r.status_code == 200:
-                        self.call(c, "POST", "/api/dataset", content=r.content)
-                    swapped = True
                 time.sleep(0.5)
 
     def _wait_job(self, c: httpx.Client, job: str) -> None:
