@@ -30,6 +30,7 @@ from sim.limits import MAX_VERIFY
 from sim.rollout import BatchRunner
 
 NS = (1, 2, 4, 8, 16, 32, 64, 100)
+LABELS = {"all": "uniform R_val targets", "train": "training-band targets"}
 SLICE = 20
 """Targets per saved slice: 2000 rollouts, about 1.5 min on 2 cores."""
 
@@ -74,9 +75,9 @@ def main() -> None:
         hits = enclosed_matrix(pol, region, n, a.seed, a.steps, out, runner)  # (n, 100)
         table[region.name] = {str(k): rate(hits[:, :k].any(axis=1)) for k in NS}
         table[region.name]["candidates"] = rate(hits.ravel())
-    print(f"\npolicy {a.policy}, {a.steps} Euler steps, seed {a.seed}; success of the best of the first N of 100 "
+    print(f"\npolicy {a.policy.name}, {a.steps} Euler steps, seed {a.seed}; success of the best of the first N of 100 "
           "candidates (95 % Wilson interval)\n")
-    print("| N | " + " | ".join(f"{name} (n = {v['1']['n']})" for name, v in table.items()) + " |")
+    print("| N | " + " | ".join(f"{LABELS.get(name, name)} (n = {v['1']['n']})" for name, v in table.items()) + " |")
     print("| --- |" + " --- |" * len(table))
     for k in NS:
         cells = [f"{100 * v[str(k)]['success_rate']:.1f} % ({100 * v[str(k)]['ci95'][0]:.1f}–"
@@ -102,7 +103,7 @@ def plot(table: dict[str, dict[str, dict]], path: Path) -> None:
         y = np.array([100 * v[str(k)]["success_rate"] for k in NS])
         lo = np.array([100 * v[str(k)]["ci95"][0] for k in NS])
         hi = np.array([100 * v[str(k)]["ci95"][1] for k in NS])
-        ax.plot(NS, y, marker="o", label=f"{name} (n = {v['1']['n']})")
+        ax.plot(NS, y, marker="o", label=f"{LABELS.get(name, name)} (n = {v['1']['n']})")
         ax.fill_between(NS, lo, hi, alpha=0.2)
     ax.set_xscale("log")
     ax.set_xticks(NS, [str(k) for k in NS])
