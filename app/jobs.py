@@ -246,7 +246,6 @@ class JobManager:
         return self._jobs[job_id]
 
     def _run(self, status: JobStatus, trainer: Any, out: Path, cancel: threading.Event) -> None:
-
         from policy.policy import load
 
         # torch runs on one intra-op thread in the app (set once at start, app.server.start): this thread,
