@@ -27,6 +27,7 @@ from __future__ import annotations
 import copy
 import functools
 import math
+import warnings
 from dataclasses import dataclass
 
 import mujoco
@@ -38,6 +39,9 @@ from sim.objects import object_assets, object_geoms
 
 GRAVITY_M_S2 = 9.81
 PHYSICS_STATE = mujoco.mjtState.mjSTATE_FULLPHYSICS
+MEASURED_MUJOCO = "4.0.1"
+"""The MuJoCo release every number in docs/ was measured with (pinned in constraints.txt): 4.1.0,
+for one, lets self-contact press a joint 4 degrees past its stop under a held F_max."""
 """Time, joint positions and velocities and the mocap pose: a quarter of the integration state,
 enough to show any recorded instant exactly (datasets store this per sample), and the state batched
 rollouts take and return. The package's one name for it."""
@@ -267,8 +271,21 @@ def joint_params(cfg: SimConfig) -> JointParams:
 @functools.lru_cache(maxsize=64)
 def _compiled(cfg: SimConfig, obj: ObjectSpec | None, obstacles: tuple[Obstacle, ...], release: bool) -> mujoco.MjModel:
     """The compiled task model, cached (compiling costs ~6 ms; only copies of it leave this module)."""
+    _warn_if_unmeasured(mujoco.__version__)
     xml = model_xml(cfg, obj, obstacles, release=release, joint_params=joint_params(cfg))
     return mujoco.MjModel.from_xml_string(xml)
+
+
+@functools.lru_cache(maxsize=1)
+def _warn_if_unmeasured(version: str) -> None:
+    """Say once that the physics differs from the measured one (an install without constraints.txt)."""
+    if version != MEASURED_MUJOCO:
+        warnings.warn(
+            f"MuJoCo {version} is installed; spiroflow's tests, shipped policy and documented rates "
+            f"are MuJoCo {MEASURED_MUJOCO}'s (install with -c constraints.txt to match)",
+            RuntimeWarning,
+            stacklevel=3,
+        )
 
 
 def build_model(

@@ -117,3 +117,15 @@ def test_friction_sets_joint_friction_and_contact(cfg):
     lo = SimConfig(friction=0.05)
     assert joint_params(lo).frictionloss[0] == pytest.approx(joint_params(cfg).frictionloss[0] / 2)
     assert build_model(lo).geom_friction[build_model(lo).geom("g0").id][0] == pytest.approx(0.05)
+
+
+def test_an_unmeasured_mujoco_release_is_named_in_a_warning():
+    from sim.model import MEASURED_MUJOCO, _warn_if_unmeasured
+
+    with pytest.warns(RuntimeWarning, match="MuJoCo 9.9.9 is installed"):
+        _warn_if_unmeasured.__wrapped__("9.9.9")
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        _warn_if_unmeasured.__wrapped__(MEASURED_MUJOCO)
