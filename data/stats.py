@@ -8,8 +8,9 @@ Z95 = 1.959963984540054
 """Two-sided 95 % normal quantile."""
 
 
-def wilson_interval(successes: int, n: int, z: float = Z95) -> tuple[float, float]:
-    """Wilson score interval for a binomial proportion (sensible at 0 % and 100 %, unlike ±1.96·s.e.).
+def wilson_interval(successes: float, n: int, z: float = Z95) -> tuple[float, float]:
+    """Wilson score interval for a binomial proportion (sensible at 0 % and 100 %, unlike ±1.96·s.e.);
+    ``successes`` may be fractional (a mean share times ``n``).
 
     Returns:
         (low, high) in [0, 1]; (0, 1) when n = 0.
