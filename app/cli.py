@@ -16,7 +16,7 @@ from typing import Any, NoReturn
 
 import numpy as np
 
-from app import cli_data, cli_policy, cli_serve, cli_study
+from app import cli_basin, cli_data, cli_policy, cli_serve, cli_study
 from app.cli_args import finite
 from sim import DEFAULT_TARGET, Env, ObjectSpec, SimConfig, scripted_grasp
 from sim.controls import force_controls
@@ -134,6 +134,7 @@ def build_parser() -> argparse.ArgumentParser:
     cli_data.register(sub, _Parser)
     cli_policy.register(sub)
     cli_study.register(sub)
+    cli_basin.register(sub)
     cli_serve.register(sub)
     return p
 

@@ -14,7 +14,7 @@ from data import dataset
 from data.expert import ExpertConfig, ExpertResult
 from data.generate import DEMO_ROBUST_M, generate_demos
 from data.region import REGIONS, TRAINING_BAND, region
-from sim import ObjectSpec
+from sim import ObjectSpec, SimConfig
 from sim.errors import UsageError
 from sim.limits import DEFAULT_OBJECT, MAX_TARGETS
 
@@ -119,7 +119,8 @@ def _expert_cfg(a: argparse.Namespace, stop_when_caged: bool) -> ExpertConfig:
         raise UsageError(f"--robust-mm must be in 0..30 mm, got {robust_mm}")
     try:
         return ExpertConfig(iterations=a.iters, population=a.population, seed=a.seed, stop_when_caged=stop_when_caged,
-                            elites=min(8, a.population), restarts=a.restarts, robust_m=robust_mm / 1000.0)
+                            elites=min(8, a.population), restarts=a.restarts, robust_m=robust_mm / 1000.0,
+                            tighten=a.tighten)
     except ValueError as e:
         raise UsageError(str(e)) from None
 
@@ -186,7 +187,8 @@ def _cmd_coverage(a: argparse.Namespace) -> None:
     with bar:
         from experiments.coverage import expert_coverage
 
-        s = expert_coverage(a.output, a.n, a.seed, obj, expert_cfg=ecfg, n_threads=a.threads, on_target=cb,
+        s = expert_coverage(a.output, a.n, a.seed, obj, cfg=SimConfig(tendon_friction=a.tendon_friction),
+                            expert_cfg=ecfg, n_threads=a.threads, on_target=cb,
                             region=region(a.region))
     lo, hi = s["ci95"]
     where = "R_val" if a.region == "all" else f"region '{a.region}'"
@@ -210,6 +212,8 @@ def _expert_args(sp: argparse.ArgumentParser, iters: int, pop: int, restarts: in
     sp.add_argument("--restarts", type=int_in(0, 100), default=restarts,
                     help=f"fresh CEM runs for a target where none enclosed (default {restarts})")
     sp.add_argument("--threads", type=int_in(1, 256), default=2, help="rollout threads (default 2)")
+    sp.add_argument("--tighten", action="store_true",
+                    help="search schedules that end by tightening the wrap (10 parameters: its level and duration)")
     _json_flag(sp)
 
 
@@ -289,4 +293,6 @@ def _add_coverage(sub: argparse._SubParsersAction) -> None:
                    help="where the targets are drawn (default all = R_val); the plans serve `study --expert`")
     c.add_argument("-o", "--output", required=True, metavar="DIR")
     _expert_args(c, ExpertConfig.iterations, ExpertConfig.population, ExpertConfig.restarts)
+    c.add_argument("--tendon-friction", type=float_in(0.0, 1.0), default=SimConfig.tendon_friction, metavar="MU",
+                   help=f"capstan friction μ of the cables [1/rad], 0..1 (default {SimConfig.tendon_friction:g})")
     c.set_defaults(func=_cmd_coverage)

@@ -1,5 +1,4 @@
-"""CLI subcommands for the paper's studies, the basin of the expert's plans and for hardware: ``study``,
-``basin``, ``export`` and ``report``."""
+"""CLI subcommands for the paper's studies and for hardware: ``study``, ``export`` and ``report``."""
 
 from __future__ import annotations
 
@@ -62,27 +61,6 @@ def _cmd_study(a: argparse.Namespace) -> None:
     ])
 
 
-def _cmd_basin(a: argparse.Namespace) -> None:
-    from data.dataset import DEFAULT_DATASET
-    from experiments.basin import PERTURBATIONS, BasinConfig, basin, load_plans, markdown, write
-
-    if a.address and a.backend != "ray":
-        raise UsageError("--address is for the ray backend; add --backend ray")
-    path = Path(a.plans) if a.plans else DEFAULT_DATASET.parent / "expert_plans_train.json"
-    if not path.is_file():
-        raise UsageError(f"--plans {path}: no such file")
-    bcfg = BasinConfig(n_plans=a.n_plans, grid=a.grid, n_threads=a.threads, backend=a.backend, address=a.address)
-    plans = load_plans(path)
-    bar = tqdm(desc="basin", unit="rollout", dynamic_ncols=True, disable=a.json)
-    try:
-        r = basin(plans, bcfg=bcfg, progress=bar.update)
-    finally:
-        bar.close()
-    summary = write({**r, "plans_file": str(path)}, a.output, log=(lambda _m: None) if a.json else tqdm.write)
-    share = {p: summary["share"][p] for p in PERTURBATIONS}
-    _emit({**summary, "share": share}, a.json, [markdown(r)])
-
-
 def _cmd_export(a: argparse.Namespace) -> None:
     from experiments.export import export_onnx, export_plan, sampler_parity
     from policy.policy import load
@@ -114,7 +92,7 @@ def _cmd_report(a: argparse.Namespace) -> None:
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    """Add ``study``, ``basin``, ``export`` and ``report`` to the ``spiroflow`` parser."""
+    """Add ``study``, ``export`` and ``report`` to the ``spiroflow`` parser."""
 
     def jflag(sp: argparse.ArgumentParser) -> None:
         sp.add_argument("--json", action="store_true", help="print one JSON object as the last line of stdout")
@@ -145,21 +123,6 @@ def register(sub: argparse._SubParsersAction) -> None:
     s.add_argument("-o", "--output", required=True, metavar="DIR")
     jflag(s)
     s.set_defaults(func=_cmd_study)
-
-    b = sub.add_parser("basin", help="how far one expert plan's grasp reaches: object shifts, sizes, shapes, speeds",
-                       description="Play K expert plans spread over the band unchanged with the object moved over "
-                                   "a ±10 mm and a ±20 mm grid, with 20/40/60 mm cylinders and the four prisms at "
-                                   "the target, and at 0.5·T and 2·T; writes basin.json, basin.md and basin.png.")
-    b.add_argument("--plans", metavar="COVERAGE.json",
-                   help="expert plans (`spiroflow coverage` output; default: the shipped training-band plans)")
-    b.add_argument("--n-plans", type=int_in(1, 200), default=10, metavar="K", help="plans spread over the band (default 10)")
-    b.add_argument("--grid", type=int_in(1, 11), default=5, metavar="N", help="points per axis of each shift grid (odd; default 5)")
-    b.add_argument("--threads", type=int_in(1, 256), default=2, help="local rollout threads (default 2)")
-    b.add_argument("--backend", default="local", choices=BACKENDS, help="where rollouts run (default local)")
-    b.add_argument("--address", help="Ray cluster address (with --backend ray)")
-    b.add_argument("-o", "--output", required=True, metavar="DIR")
-    jflag(b)
-    b.set_defaults(func=_cmd_basin)
 
     e = sub.add_parser("export", help="force function and tendon displacements Δl(t) for the robot, optional ONNX",
                        description="Sample one force sequence at the target, execute it in MuJoCo and write the "

@@ -202,7 +202,7 @@ class LiveSim:
             assert self._play is not None
             p = self._play
             env.data.ctrl[:2] = p.ctrl[p.k]
-            mujoco.mj_step(env.model, env.data)
+            env.advance()
             p.k += 1
             if p.k == len(p.ctrl):
                 # No caging pulls here: this is the physics thread, and a verdict that stalls it for

@@ -10,9 +10,12 @@ perturbation) and prints the share enclosed per perturbation beside its goal: â‰
 from __future__ import annotations
 
 import argparse
+from dataclasses import replace
 
+import numpy as np
 from tqdm import tqdm
 
+from data.schedule_family import N_PARAMS, TIGHTEN_PARAMS, with_tightening
 from experiments.basin import PERTURBATIONS, BasinConfig, basin, load_plans, write
 from experiments.plans import SHIPPED_EXPERT_PLANS
 
@@ -25,11 +28,17 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--plans", default=str(SHIPPED_EXPERT_PLANS))
     ap.add_argument("--n-plans", type=int, default=10)
+    ap.add_argument("--tighten", action="store_true",
+                    help="append the default tightening (wrapping tendon to F_max over 0.6 s) to 8-parameter plans")
     ap.add_argument("-o", "--output", default="runs/basin")
     a = ap.parse_args()
     assert tuple(GOALS) == PERTURBATIONS, "a goal per perturbation"
     with tqdm(desc="basin", unit="rollout") as bar:
-        r = basin(load_plans(a.plans), bcfg=BasinConfig(n_plans=a.n_plans), progress=bar.update)
+        plans, cfg = load_plans(a.plans)
+        if a.tighten:
+            plans = [replace(p, params=tuple(with_tightening(np.array(p.params), N_PARAMS + TIGHTEN_PARAMS)[0]))
+                     for p in plans]
+        r = basin(plans, cfg, bcfg=BasinConfig(n_plans=a.n_plans), progress=bar.update)
     write(r, a.output)
     print(f"\n## Basin of {len(r['plans'])} expert plans ({a.plans}; {r['rollouts']} rollouts, {r['wall_s']:.0f} s)\n")
     print("| perturbation | enclosed | 95 % CI (plans as n) | goal | met |\n| --- | --- | --- | --- | --- |")

@@ -22,7 +22,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from data.curves import ForceCurve
-from data.schedule_family import N_PARAMS, decode, hand_seeds, schedule_curve
+from data.schedule_family import N_PARAMS, TIGHTEN_PARAMS, decode, hand_seeds, schedule_curve, with_tightening
 from sim.config import ObjectSpec, SimConfig
 from sim.metrics import GraspResult
 from sim.rollout import BatchRunner, Trial, make_trial
@@ -61,6 +61,9 @@ class ExpertConfig:
             when the object is a little off: a learned policy's output for a new target is
             close to, not equal to, a demo's. 0 scores the target alone.
         seed: Seeds the sampling; the search is deterministic given it.
+        tighten: Search the 10-parameter family, whose last phase tightens the wrap
+            (:func:`data.schedule_family.decode`); warm starts and neighbours' solutions of 8
+            parameters get the default tightening.
     """
 
     iterations: int = 4
@@ -76,6 +79,7 @@ class ExpertConfig:
     stop_when_caged: bool = True
     robust_m: float = 0.0
     seed: int = 0
+    tighten: bool = False
 
     def __post_init__(self) -> None:
         if self.iterations < 1 or self.population < 2 or not (1 <= self.elites <= self.population):
@@ -91,7 +95,7 @@ class ExpertResult:
     Attributes:
         target: (x, z) [m].
         obj: The object.
-        params: Best parameter vector u (8,).
+        params: Best parameter vector u (8,), or (10,) with tightening.
         curve: U*(t), the continuous force function; ``curve.duration_s`` is T [s].
         result: GraspResult of executing U*(t), with the caging test.
         rollouts: Rollouts spent.
@@ -131,6 +135,7 @@ class Expert:
         self.cfg = cfg or SimConfig()
         self.ecfg = expert_cfg or ExpertConfig()
         self.runner = runner or BatchRunner(self.cfg)
+        self.n_params = N_PARAMS + (TIGHTEN_PARAMS if self.ecfg.tighten else 0)
 
     def curve(self, u: np.ndarray, target: tuple[float, float]) -> ForceCurve:
         """U*(t) for parameters u at ``target``: the ramp schedule, sampled by I^-1 and fitted by I."""
@@ -183,8 +188,8 @@ class Expert:
         Args:
             target: (x, z) [m] inside R_val.
             obj: The object to grasp.
-            warm: Extra starting vectors (k, 8), e.g. solutions of nearby targets; tried first.
-            anchor: A neighbour's solution (8,) to stay close to: the search first runs locally
+            warm: Extra starting vectors (k, 8 or 10), e.g. solutions of nearby targets; tried first.
+            anchor: A neighbour's solution (8 or 10,) to stay close to: the search first runs locally
                 around it (std ``anchor_std``, score − ``anchor_weight``·|u − anchor|), so
                 neighbouring demos use the same strategy and the target → schedule map stays
                 smooth enough to learn; it falls back to the global search if that finds nothing.
@@ -197,12 +202,13 @@ class Expert:
         ec = self.ecfg
         target = self.cfg.workspace.validate(target)
         base_seed = ec.seed if seed is None else seed
-        seeds = hand_seeds(self.cfg.f_max_n)
+        n = self.n_params
+        seeds = hand_seeds(self.cfg.f_max_n, n)
         if warm is not None and len(warm):
-            seeds = np.vstack([np.asarray(warm, dtype=float).reshape(-1, N_PARAMS), seeds])
+            seeds = np.vstack([with_tightening(warm, n), seeds])
         res = None
         if anchor is not None:
-            a = np.clip(np.asarray(anchor, dtype=float).reshape(N_PARAMS), 0.0, 1.0)
+            a = np.clip(with_tightening(anchor, n)[0], 0.0, 1.0)
             res = self._search(target, obj, a[None], np.random.default_rng([base_seed, 0]), progress, anchor=a)
         if res is None or not res.success:
             glob = self._search(target, obj, seeds[: ec.population], np.random.default_rng(base_seed), progress)
@@ -211,7 +217,7 @@ class Expert:
             if res.success:
                 break
             # A fresh search from a new seed: successes are often needles that one population misses.
-            alt = self._search(target, obj, np.empty((0, N_PARAMS)), np.random.default_rng([base_seed, r]), progress)
+            alt = self._search(target, obj, np.empty((0, n)), np.random.default_rng([base_seed, r]), progress)
             better = (alt.result.caged, alt.result.enclosed, alt.best_scores[-1]) > (
                 res.result.caged, res.result.enclosed, res.best_scores[-1])
             keep = alt if better else res
@@ -241,11 +247,11 @@ class Expert:
     ) -> ExpertResult:
         """One CEM run (ExpertConfig.iterations), starting with ``seeds`` in its first population
         (around ``anchor`` with a proximity penalty when one is given)."""
-        ec = self.ecfg
-        mean, std = np.full(N_PARAMS, 0.5), np.full(N_PARAMS, ec.init_std)
+        ec, n = self.ecfg, self.n_params
+        mean, std = np.full(n, 0.5), np.full(n, ec.init_std)
         if anchor is not None:
-            mean, std = anchor.copy(), np.full(N_PARAMS, ec.anchor_std)
-        elite_u, elite_s = np.empty((0, N_PARAMS)), np.empty(0)
+            mean, std = anchor.copy(), np.full(n, ec.anchor_std)
+        elite_u, elite_s = np.empty((0, n)), np.empty(0)
         best: tuple[int, float, np.ndarray, GraspResult] | None = None  # (rank, score, u, result)
         best_scores: list[float] = []
         verified: set[bytes] = set()
@@ -253,7 +259,7 @@ class Expert:
         neighbours, rollouts = self._neighbours(target), 0
         for it in range(ec.iterations):
             n_rand = ec.population - (len(seeds) if it == 0 else 0)
-            us = np.clip(rng.normal(mean, std, (n_rand, N_PARAMS)), 0.0, 1.0)
+            us = np.clip(rng.normal(mean, std, (n_rand, n)), 0.0, 1.0)
             if it == 0:
                 us = np.vstack([seeds, us])
             # The target and its neighbours (robust score, ExpertConfig.robust_m) in one batch.

@@ -96,19 +96,21 @@ class Plan:
     obj: ObjectSpec = ObjectSpec()
 
 
-def load_plans(path: str | Path) -> list[Plan]:
-    """The enclosing plans of a ``spiroflow coverage`` JSON (the shipped ``expert_plans_train.json`` is one)."""
+def load_plans(path: str | Path) -> tuple[list[Plan], SimConfig]:
+    """The enclosing plans of a ``spiroflow coverage`` JSON (the shipped ``expert_plans_train.json`` is
+    one) and the physics they were searched in (the default ``SimConfig`` for files that do not say)."""
     path = Path(path)
     try:
         d = json.loads(path.read_text())
+        cfg = SimConfig.from_dict(d["sim_config"]) if "sim_config" in d else SimConfig()
         obj = ObjectSpec(d["object"]["shape"], float(d["object"]["size"])) if "object" in d else ObjectSpec()
         plans = [Plan((float(t["target"][0]), float(t["target"][1])), tuple(float(u) for u in t["params"]), obj)
                  for t in d["trials"] if t.get("params") is not None and t.get("enclosed", t.get("success"))]
-    except (ValueError, KeyError, TypeError, IndexError) as e:
+    except (ValueError, KeyError, TypeError, IndexError, AttributeError) as e:  # SimError is a ValueError
         raise BasinError(f"{path}: not a coverage JSON with expert plans ({type(e).__name__}: {e})") from None
     if not plans:
         raise BasinError(f"{path}: holds no enclosing expert plan (make one with `spiroflow coverage`)")
-    return plans
+    return plans, cfg
 
 
 def spread(plans: Sequence[Plan], k: int) -> list[Plan]:

@@ -73,6 +73,7 @@ def expert_coverage(
         "training_region_success_rate": float(ok[in_train].mean()) if in_train.any() else None,
         "rollouts": int(sum(r["rollouts"] for r in records)), "wall_s": round(wall, 1),
         "expert_config": asdict(expert.ecfg),
+        "sim_config": cfg.to_dict(),  # the physics the plans were found in (basin replays them in it)
     }
     _write(out, summary, records, targets, ok, caged, region, cfg)
     return summary

@@ -9,6 +9,8 @@ import mujoco
 import numpy as np
 from mujoco import rollout as mj_rollout
 
+from sim import capstan
+from sim.capstan import Capstan
 from sim.metrics import (
     CAGE_MAX_SLIP_M,
     PULL_DURATION_S,
@@ -100,12 +102,24 @@ def cage_test(
     target: tuple[float, float],
     forces: np.ndarray,
     ref_link: int,
+    cap: Capstan | None = None,
 ) -> tuple[bool, float]:
     """The 8 pulls of one grasp on the calling thread (one ``mujoco.rollout`` call, which releases
     the GIL), judged: (caged, largest slip [m]). ``data`` and ``scratch`` are two MjData of
-    ``release_model`` owned by the caller; ``idx`` is its ModelIndex."""
+    ``release_model`` owned by the caller; ``idx`` is its ModelIndex. With cable friction (``cap``)
+    the pulls are stepped here, holding the tensions as the grasp did."""
     starts, ctrl = cage_inputs(release_model, scratch, n_units, robot_qpos, robot_qvel, target, forces)
     steps = pull_steps(release_model)
-    states, _ = mj_rollout.rollout(release_model, data, starts, np.repeat(ctrl[:, None, :], steps, axis=1),
-                                   control_spec=mujoco.mjtState.mjSTATE_CTRL, nstep=steps)
-    return cage_outcome(release_model, scratch, idx, ref_link, starts, states[:, -1])
+    if cap is None:
+        states, _ = mj_rollout.rollout(release_model, data, starts, np.repeat(ctrl[:, None, :], steps, axis=1),
+                                       control_spec=mujoco.mjtState.mjSTATE_CTRL, nstep=steps)
+        ends = states[:, -1]
+    else:
+        ends = np.empty_like(starts)
+        for i, (start, c) in enumerate(zip(starts, ctrl, strict=True)):
+            mujoco.mj_resetData(release_model, data)
+            mujoco.mj_setState(release_model, data, start, PHYSICS_STATE)
+            data.ctrl[:] = c
+            capstan.step(release_model, data, cap, steps)
+            ends[i] = state_of(release_model, data)
+    return cage_outcome(release_model, scratch, idx, ref_link, starts, ends)

@@ -107,6 +107,9 @@ class SimConfig:
         hold_s: After a force function ends its last value is held this long before the grasp is
             judged, so the arm settles (ζ = 0.5 at ≤ 20 rad/s settles in ≈ 0.4 s).
         init_noise_rad: Std of Gaussian noise on the initial joint angles drawn from the reset seed.
+        tendon_friction: Capstan friction μ of each cable in the units' holes [1/rad]: the tension
+            reaching unit i is F·exp(−μ·Σ_{j<i}|q_j|) (:mod:`sim.capstan`); 0 is MuJoCo's
+            frictionless tendon, the measured default (docs/grasping.md, "Cable friction").
         workspace: R_val, where targets may lie.
     """
 
@@ -125,6 +128,7 @@ class SimConfig:
     timestep_s: float = 0.002
     hold_s: float = 1.0
     init_noise_rad: float = 0.0
+    tendon_friction: float = 0.0
     workspace: Workspace = field(default_factory=Workspace)
 
     def __post_init__(self) -> None:
@@ -143,6 +147,7 @@ class SimConfig:
             "timestep_s": (self.timestep_s, 1e-5, 0.005),
             "hold_s": (self.hold_s, 0.0, 60.0),
             "init_noise_rad": (self.init_noise_rad, 0.0, 0.5),
+            "tendon_friction": (self.tendon_friction, 0.0, 1.0),
         }
         for name, (val, lo, hi) in checks.items():
             if not (isinstance(val, (int, float)) and math.isfinite(val) and lo <= val <= hi):

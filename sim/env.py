@@ -8,7 +8,9 @@ import mujoco
 import numpy as np
 import numpy.typing as npt
 
+from sim import capstan
 from sim.cage import cage_test, state_of
+from sim.capstan import Capstan
 from sim.config import ObjectSpec, Obstacle, SimConfig
 from sim.controls import ForceFn, force_controls, validate_forces
 from sim.errors import SimError
@@ -88,6 +90,7 @@ class Env:
         self.index = ModelIndex.of(self.model)
         self.n_units = self.index.n_units
         self._tendon_ids = [self.model.tendon(name).id for name in TENDONS]
+        self.capstan = Capstan.of(self.model, self.cfg.tendon_friction, self.n_units)
 
     # -- lifecycle ---------------------------------------------------------------------------
     def reset(
@@ -119,8 +122,16 @@ class Env:
     def step(self, forces: npt.ArrayLike, n: int = 1) -> Observation:
         """Apply tendon tensions (2,) [N], in 0..F_max, for ``n`` physics steps."""
         self.data.ctrl[:2] = validate_forces(np.asarray(forces, dtype=float).reshape(2), self.cfg)
-        mujoco.mj_step(self.model, self.data, nstep=int(n))
+        self.advance(int(n))
         return self.observe()
+
+    def advance(self, nstep: int = 1) -> None:
+        """``nstep`` physics steps at the tensions in ``data.ctrl`` (with cable friction when the
+        config has it: every path that steps this Env's physics goes through here)."""
+        if self.capstan is None:
+            mujoco.mj_step(self.model, self.data, nstep=nstep)
+        else:
+            capstan.step(self.model, self.data, self.capstan, nstep)
 
     # -- state -------------------------------------------------------------------------------
     def get_state(self, spec: int = INTEGRATION_STATE) -> np.ndarray:
@@ -159,13 +170,13 @@ class Env:
 
     # -- open-loop execution -----------------------------------------------------------------
     def run_controls(self, ctrl: np.ndarray, record: bool = False) -> Trajectory | None:
-        """Step through per-step tensions (n, 2) [N] from the current state (a plain mj_step loop)."""
+        """Step through per-step tensions (n, 2) [N] from the current state (a plain step loop)."""
         n = len(ctrl)
         rec = Trajectory(np.empty(n), np.asarray(ctrl), np.empty((n, self.n_units)), np.empty((n, 2))) if record else None
-        m, d = self.model, self.data
+        d = self.data
         for k in range(n):
             d.ctrl[:2] = ctrl[k]
-            mujoco.mj_step(m, d)
+            self.advance()
             if rec is not None:
                 rec.t[k] = d.time
                 rec.qpos[k] = d.qpos[: self.n_units]
@@ -212,4 +223,5 @@ class Env:
         rm, rd, scratch = self._release()
         n = self.n_units
         return cage_test(rm, rd, scratch, ModelIndex.of(rm), n, self.data.qpos[:n].copy(), self.data.qvel[:n].copy(),
-                         self.target, self.data.ctrl[:2].copy(), ref_link)
+                         self.target, self.data.ctrl[:2].copy(), ref_link,
+                         Capstan.of(rm, self.cfg.tendon_friction, n))

@@ -25,7 +25,9 @@ import mujoco
 import numpy as np
 from mujoco import rollout as mj_rollout
 
-from sim.cage import cage_test
+from sim import capstan
+from sim.cage import cage_test, state_of
+from sim.capstan import Capstan
 from sim.config import ObjectSpec, Obstacle, SimConfig
 from sim.controls import ForceFn, force_controls
 from sim.env import Env
@@ -98,6 +100,7 @@ class _Scene:
     env: Env
     release: mujoco.MjModel | None = None
     release_index: ModelIndex | None = None
+    release_capstan: Capstan | None = None
 
 
 class _Worker(threading.local):
@@ -156,6 +159,7 @@ class BatchRunner:
         if check_cage and sc.release is None:
             sc.release = build_model(*key, release=True)
             sc.release_index = ModelIndex.of(sc.release)
+            sc.release_capstan = Capstan.of(sc.release, key[0].tendon_friction, sc.env.n_units)
         return sc
 
     def _inputs(self, sc: _Scene, tr: Trial) -> tuple[np.ndarray, np.ndarray]:
@@ -184,7 +188,8 @@ class BatchRunner:
             assert sc.release is not None and sc.release_index is not None
             n = index.n_units
             caged, slip = cage_test(sc.release, *worker.get(sc.release), sc.release_index, n,
-                                    scratch.qpos[:n].copy(), scratch.qvel[:n].copy(), tr.target, tr.controls[-1], ref)
+                                    scratch.qpos[:n].copy(), scratch.qvel[:n].copy(), tr.target, tr.controls[-1], ref,
+                                    sc.release_capstan)
             result = replace(result, caged=caged, max_slip_m=slip)
             worker.busy["cage_s"] += time.perf_counter() - t1
         return result
@@ -193,10 +198,18 @@ class BatchRunner:
                  check_cage: bool) -> tuple[GraspResult, np.ndarray]:
         """One trial on the calling (worker) thread: roll out, then judge. Returns (result, final state)."""
         t0 = time.perf_counter()
-        states, _ = mj_rollout.rollout(sc.env.model, worker.get(sc.env.model)[0], init[None], ctrl[None],
-                                       control_spec=CONTROL_SPEC, nstep=len(ctrl))
+        model, data = sc.env.model, worker.get(sc.env.model)[0]
+        cap = sc.env.capstan
+        if cap is None:
+            states, _ = mj_rollout.rollout(model, data, init[None], ctrl[None], control_spec=CONTROL_SPEC, nstep=len(ctrl))
+            final = states[0, -1].copy()
+        else:  # cable friction: stepped here, as Env steps it (mj_step releases the GIL, so threads still share)
+            mujoco.mj_resetData(model, data)
+            mujoco.mj_setState(model, data, init, PHYSICS_STATE)
+            data.mocap_pos[0] = ctrl[0, 2:]
+            capstan.run(model, data, cap, ctrl[:, :2])
+            final = state_of(model, data)
         worker.busy["rollout_s"] += time.perf_counter() - t0
-        final = states[0, -1].copy()
         return self._judge(worker, sc, tr, final, check_cage), final
 
     def _pool(self, jobs: Sequence[Callable[[_Worker], Any]], progress: Callable[[int], None] | None) -> list[Any]:

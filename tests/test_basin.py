@@ -48,8 +48,9 @@ def test_bad_basin_settings_are_refused():
 
 
 def test_one_plan_reproduces_its_own_grasp_and_the_table_counts_every_rollout():
-    plans = load_plans(SHIPPED_EXPERT_PLANS)
-    r = basin(plans, SimConfig(), BasinConfig(n_plans=1, grid=3))
+    plans, cfg = load_plans(SHIPPED_EXPERT_PLANS)
+    assert cfg == SimConfig()
+    r = basin(plans, cfg, BasinConfig(n_plans=1, grid=3))
     recs = r["records"]
     # 9 + 9 shift points (fewer when the grid leaves R_val), 3 sizes, 4 prisms, 2 time scales
     assert 9 <= len(recs) <= 27 and len(recs) == r["rollouts"]

@@ -6,7 +6,7 @@ import pytest
 from data.curves import fit, sample
 from data.demo import record_demo
 from data.expert import Expert, ExpertConfig, SolutionLibrary, score
-from data.schedule_family import N_PARAMS, PHASE_MIN_S, decode, encode, hand_seeds, schedule_curve
+from data.schedule_family import N_PARAMS, PHASE_MIN_S, TIGHTEN_PARAMS, decode, encode, hand_seeds, schedule_curve
 from sim import DEFAULT_TARGET, Env, GraspResult
 
 
@@ -124,3 +124,32 @@ def test_robust_neighbours_are_in_the_workspace_and_off_by_default():
     assert all(abs(np.hypot(x + 0.16, z - 0.265) - 0.006) < 1e-9 for x, z in pts)
     # Next to the excluded band the neighbour across it is dropped.
     assert len(ex._neighbours((-0.0535, 0.31))) == 3
+
+
+def test_a_tightened_schedule_ends_on_the_wrapping_tendon_and_survives_the_curve_operators():
+    rng = np.random.default_rng(3)
+    for u in rng.uniform(0.02, 0.98, (30, N_PARAMS + TIGHTEN_PARAMS)):
+        s = decode(u, True, 15.0)
+        f = np.asarray(s.forces)
+        assert len(s.durations) == 5 and s.durations[3] == pytest.approx(PHASE_MIN_S + 0.8 * u[9])
+        wrap = 0 if f[2, 0] >= f[2, 1] else 1  # the tendon pulling harder at the end of the wrap
+        assert f[3, wrap] == pytest.approx(15.0 * u[8] ** 2) and f[3, 1 - wrap] == 0.0
+        np.testing.assert_array_equal(f[4], f[3])  # settle holds the tightened forces
+        np.testing.assert_array_equal(decode(u[:N_PARAMS], True, 15.0).forces, f[[0, 1, 2, 2]])
+        phys = (*encode_phys(s, u), f[3, wrap], s.durations[3])
+        np.testing.assert_allclose(encode(phys, 15.0), u, atol=1e-9)
+        c = schedule_curve(s, 15.0)
+        again = fit(None, sample(c, c.duration_s), c.duration_s, 15.0)
+        t = np.linspace(0, c.duration_s, 997)
+        assert np.max(np.abs(again(t) - c(t))) < 0.2
+    assert hand_seeds(15.0, N_PARAMS + TIGHTEN_PARAMS).shape == (6, N_PARAMS + TIGHTEN_PARAMS)
+    with pytest.raises(ValueError, match="8 or 10"):
+        decode(np.zeros(9), True, 15.0)
+
+
+def encode_phys(s, u):
+    """The 8 physical base parameters of a decoded schedule (as test_encode_inverts_decode reads them)."""
+    (t1, t2, t3, *_), f = s.durations, np.asarray(s.forces)
+    p1 = f[0, 1] if f[0, 1] > 0 else -f[0, 0]
+    rho = f[2, 1] / f[1, 1] if f[1, 1] > 0 else u[6]
+    return (p1, t1, f[1, 0], f[1, 1], t2, f[2, 0], rho, t3)

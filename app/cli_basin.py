@@ -1,0 +1,58 @@
+"""CLI subcommands for how far one grasp reaches: ``basin``."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from dataclasses import replace
+from pathlib import Path
+
+from tqdm import tqdm
+
+from app.cli_args import float_in, int_in
+from sim.errors import UsageError
+from sim.limits import BACKENDS
+
+
+def _cmd_basin(a: argparse.Namespace) -> None:
+    from experiments.basin import PERTURBATIONS, BasinConfig, basin, load_plans, markdown, write
+    from experiments.plans import SHIPPED_EXPERT_PLANS
+
+    if a.address and a.backend != "ray":
+        raise UsageError("--address is for the ray backend; add --backend ray")
+    path = Path(a.plans) if a.plans else SHIPPED_EXPERT_PLANS
+    if not path.is_file():
+        raise UsageError(f"--plans {path}: no such file")
+    bcfg = BasinConfig(n_plans=a.n_plans, grid=a.grid, n_threads=a.threads, backend=a.backend, address=a.address)
+    plans, cfg = load_plans(path)
+    if a.tendon_friction is not None:
+        cfg = replace(cfg, tendon_friction=a.tendon_friction)
+    bar = tqdm(desc="basin", unit="rollout", dynamic_ncols=True, disable=a.json)
+    try:
+        r = basin(plans, cfg, bcfg=bcfg, progress=bar.update)
+    finally:
+        bar.close()
+    summary = write({**r, "plans_file": str(path)}, a.output, log=(lambda _m: None) if a.json else tqdm.write)
+    share = {p: summary["share"][p] for p in PERTURBATIONS}
+    print(json.dumps({**summary, "share": share}, default=str) if a.json else markdown(r))
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    """Add ``basin`` to the ``spiroflow`` parser."""
+    b = sub.add_parser("basin", help="how far one expert plan's grasp reaches: object shifts, sizes, shapes, speeds",
+                       description="Play K expert plans spread over the band unchanged with the object moved over "
+                                   "a ±10 mm and a ±20 mm grid, with 20/40/60 mm cylinders and the four prisms at "
+                                   "the target, and at 0.5·T and 2·T; writes basin.json, basin.md and basin.png.")
+    b.add_argument("--plans", metavar="COVERAGE.json",
+                   help="expert plans (`spiroflow coverage` output; default: the shipped training-band plans)")
+    b.add_argument("--n-plans", type=int_in(1, 200), default=10, metavar="K", help="plans spread over the band (default 10)")
+    b.add_argument("--grid", type=int_in(1, 11), default=5, metavar="N", help="points per axis of each shift grid (odd; default 5)")
+    b.add_argument("--tendon-friction", type=float_in(0.0, 1.0), metavar="MU",
+                   help="replay under this cable friction μ [1/rad] (0..1; default: the physics the plans were found in)")
+    b.add_argument("--threads", type=int_in(1, 256), default=2, help="local rollout threads (default 2)")
+    b.add_argument("--backend", default="local", choices=BACKENDS, help="where rollouts run (default local)")
+    b.add_argument("--address", help="Ray cluster address (with --backend ray)")
+    b.add_argument("-o", "--output", required=True, metavar="DIR")
+    b.add_argument("--json", action="store_true", help="print one JSON object as the last line of stdout")
+    b.set_defaults(func=_cmd_basin)
+
