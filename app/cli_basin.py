@@ -1,4 +1,5 @@
-"""CLI subcommands for how far one grasp reaches: ``basin``."""
+"""CLI subcommands for how far one grasp reaches and which arm design reaches furthest: ``basin`` and
+``design-sweep``."""
 
 from __future__ import annotations
 
@@ -9,9 +10,9 @@ from pathlib import Path
 
 from tqdm import tqdm
 
-from app.cli_args import float_in, int_in
+from app.cli_args import float_in, int_in, seed_int
 from sim.errors import UsageError
-from sim.limits import BACKENDS
+from sim.limits import BACKENDS, DESIGN_PARAMS, MAX_TARGETS
 
 
 def _cmd_basin(a: argparse.Namespace) -> None:
@@ -37,8 +38,24 @@ def _cmd_basin(a: argparse.Namespace) -> None:
     print(json.dumps({**summary, "share": share}, default=str) if a.json else markdown(r))
 
 
+def _cmd_design_sweep(a: argparse.Namespace) -> None:
+    from experiments.design import SweepConfig, design_sweep, markdown, parse_grid, write
+
+    if a.address and a.backend != "ray":
+        raise UsageError("--address is for the ray backend; add --backend ray")
+    designs = parse_grid(a.grid or [])
+    scfg = SweepConfig(n=a.n, seed=a.seed, n_plans=a.n_plans, tighten=a.tighten, n_threads=a.threads)
+    bar = tqdm(total=len(designs), desc="design sweep", unit="design", dynamic_ncols=True, disable=a.json)
+    try:
+        r = design_sweep(designs, scfg, a.backend, a.address, on_design=lambda _row: bar.update(1))
+    finally:
+        bar.close()
+    write(r, a.output, log=(lambda _m: None) if a.json else tqdm.write)
+    print(json.dumps(r, default=str) if a.json else markdown(r))
+
+
 def register(sub: argparse._SubParsersAction) -> None:
-    """Add ``basin`` to the ``spiroflow`` parser."""
+    """Add ``basin`` and ``design-sweep`` to the ``spiroflow`` parser."""
     b = sub.add_parser("basin", help="how far one expert plan's grasp reaches: object shifts, sizes, shapes, speeds",
                        description="Play K expert plans spread over the band unchanged with the object moved over "
                                    "a ±10 mm and a ±20 mm grid, with 20/40/60 mm cylinders and the four prisms at "
@@ -56,3 +73,21 @@ def register(sub: argparse._SubParsersAction) -> None:
     b.add_argument("--json", action="store_true", help="print one JSON object as the last line of stdout")
     b.set_defaults(func=_cmd_basin)
 
+    d = sub.add_parser("design-sweep", help="the expert's R_val coverage and basin for a grid of arm designs",
+                       description="For every combination of the --grid values (the rest as SimConfig's "
+                                   "defaults), search expert plans at N uniform R_val targets and run the basin "
+                                   "of K of them; writes sweep.json, sweep.md and sweep.png. Parameters: "
+                                   + "; ".join(f"{k} ({w}, {lo:g}..{hi:g})" for k, (w, lo, hi) in DESIGN_PARAMS.items()))
+    d.add_argument("--grid", action="append", metavar="NAME=V1,V2",
+                   help="values of one design parameter (repeat for more; none: the default design alone)")
+    d.add_argument("--n", type=int_in(1, MAX_TARGETS), default=40, help="uniform R_val targets per design (default 40)")
+    d.add_argument("--seed", type=seed_int, default=0, help="seeds the targets and the search (default 0)")
+    d.add_argument("--n-plans", type=int_in(1, 200), default=5, metavar="K", help="plans per basin (default 5)")
+    d.add_argument("--tighten", action="store_true", help="search the expert's family with its tightening phase")
+    d.add_argument("--threads", type=int_in(1, 256), default=2, help="rollout threads per design (default 2)")
+    d.add_argument("--backend", default="local", choices=BACKENDS, help="local: one design after another; "
+                                                                       "ray: one task per design")
+    d.add_argument("--address", help="Ray cluster address (with --backend ray)")
+    d.add_argument("-o", "--output", required=True, metavar="DIR")
+    d.add_argument("--json", action="store_true", help="print one JSON object as the last line of stdout")
+    d.set_defaults(func=_cmd_design_sweep)

@@ -2,7 +2,11 @@
 
 Prints a Markdown table. Every ratio is against a baseline measured in the same process.
 
-    .venv/bin/python -m benchmarks.sim [--n 1000] [--seconds 3.0]
+    .venv/bin/python -m benchmarks.sim [--n 1000] [--seconds 3.0] [--tendon-friction 0.4]
+
+With ``--tendon-friction`` the physics has cable friction: every path steps it in Python
+(``sim.capstan``), the loop one trial after another on one thread, the runner on its threads
+(MuJoCo releases the GIL inside each step). Goal there: ≥ 1.5× the loop on 2 threads.
 """
 
 from __future__ import annotations
@@ -11,7 +15,6 @@ import argparse
 import statistics
 import time
 
-import mujoco
 import numpy as np
 from tqdm import tqdm
 
@@ -19,14 +22,14 @@ from sim import DEFAULT_TARGET, BatchRunner, Env, RampSchedule, SimConfig, make_
 
 
 def steps_per_s(env: Env, forces: np.ndarray, nstep: int, repeats: int) -> tuple[float, int]:
-    """Median steps/s of mj_step(nstep) from the env's current state, and the contact count there."""
+    """Median steps/s of nstep physics steps from the env's current state, and the contact count there."""
     start = env.get_state()
     rates = []
     for _ in range(repeats):
         env.set_state(start)
         env.data.ctrl[:2] = forces
         t0 = time.perf_counter()
-        mujoco.mj_step(env.model, env.data, nstep=nstep)
+        env.advance(nstep)  # mj_step(nstep), or capstan steps with cable friction
         rates.append(nstep / (time.perf_counter() - t0))
     return statistics.median(rates), int(env.data.ncon)
 
@@ -50,8 +53,11 @@ def main() -> None:
     ap.add_argument("--n", type=int, default=1000, help="number of open-loop trials (default 1000)")
     ap.add_argument("--seconds", type=float, default=3.0, help="sim seconds per trial, hold included (default 3)")
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--tendon-friction", type=float, default=0.0, metavar="MU", help="cable friction μ [1/rad] (default 0)")
     a = ap.parse_args()
-    cfg = SimConfig()
+    cfg = SimConfig(tendon_friction=a.tendon_friction)
+    path = "mujoco.rollout" if cfg.tendon_friction == 0 else f"capstan steps (μ = {cfg.tendon_friction:g})"
+    loop = "mj_step" if cfg.tendon_friction == 0 else "capstan steps"
 
     env = Env(cfg)
     env.reset(target=DEFAULT_TARGET)
@@ -64,7 +70,7 @@ def main() -> None:
     nsteps = sum(len(t.controls) for t in trials)
 
     t0 = time.perf_counter()
-    for tr in tqdm(trials, desc="python mj_step loop", leave=False):
+    for tr in tqdm(trials, desc=f"python {loop} loop", leave=False):
         env.reset(target=tr.target, obj=tr.obj, seed=tr.seed)
         env.run_controls(tr.controls)
     t_loop = time.perf_counter() - t0
@@ -72,7 +78,7 @@ def main() -> None:
     timings = {}
     for threads in (1, 2):
         runner = BatchRunner(cfg, n_threads=threads)
-        bar = tqdm(total=len(trials), desc=f"mujoco.rollout, {threads} thread(s)", leave=False)
+        bar = tqdm(total=len(trials), desc=f"{path}, {threads} thread(s)", leave=False)
         t0 = time.perf_counter()
         runner.run(trials, check_cage=False, progress=bar.update)
         timings[threads] = time.perf_counter() - t0
@@ -87,10 +93,11 @@ def main() -> None:
     print(f"\n## {a.n} open-loop trials, {a.seconds:g} s of sim each ({nsteps:,} steps)\n")
     print("| path | wall [s] | trials/s | steps/s | vs Python loop |")
     print("| --- | --- | --- | --- | --- |")
-    print(f"| plain Python loop over mj_step, 1 thread | {t_loop:.1f} | {a.n / t_loop:.2f} | {nsteps / t_loop:,.0f} | 1.00× |")
+    print(f"| plain Python loop over {loop}, 1 thread | {t_loop:.1f} | {a.n / t_loop:.2f} | {nsteps / t_loop:,.0f} | 1.00× |")
     for threads, t in timings.items():
-        print(f"| mujoco.rollout, {threads} thread(s) | {t:.1f} | {a.n / t:.2f} | {nsteps / t:,.0f} | {t_loop / t:.2f}× |")
-    print("\nGoals: batched with 2 threads ≥ 1.8× the Python loop; ≥ 10× real time wrapped on one core.")
+        print(f"| BatchRunner: {path}, {threads} thread(s) | {t:.1f} | {a.n / t:.2f} | {nsteps / t:,.0f} | {t_loop / t:.2f}× |")
+    goal = "1.8" if cfg.tendon_friction == 0 else "1.5"
+    print(f"\nGoals: batched with 2 threads ≥ {goal}× the Python loop; ≥ 10× real time wrapped on one core.")
 
 
 if __name__ == "__main__":

@@ -56,19 +56,42 @@ def tension_ratio(qpos: np.ndarray, mu: float) -> np.ndarray:
     return np.exp(-mu * (np.cumsum(bend) - bend))
 
 
+class _Views:
+    """Views into one MjData's buffers (they never move) and scratch arrays: a step then costs a few
+    in-place ufuncs on 24 numbers beside MuJoCo's own work."""
+
+    def __init__(self, data: mujoco.MjData, cap: Capstan) -> None:
+        n = cap.n_units
+        self.qpos, self.ctrl, self.qfrc = data.qpos[:n], data.ctrl[:2], data.qfrc_applied[:n]
+        self.moment = data.actuator_moment[: 2 * n].reshape(2, n)  # (2, n) d(length)/dq · gear
+        self.bend, self.decay, self.force = np.empty(n), np.empty(n), np.empty(2)
+
+    def apply(self, cap: Capstan) -> None:
+        """qfrc_applied = (T_i/F − 1) · the undecayed tensions' joint torques, at the current pose."""
+        np.abs(self.qpos, out=self.bend)
+        np.cumsum(self.bend, out=self.decay)
+        self.decay -= self.bend  # Σ_{j<i} |q_j|
+        self.decay *= -cap.mu
+        np.exp(self.decay, out=self.decay)
+        self.decay -= 1.0
+        np.multiply(cap.gain, self.ctrl, out=self.force)
+        np.multiply(self.decay, self.force @ self.moment, out=self.qfrc)
+
+
 def step(model: mujoco.MjModel, data: mujoco.MjData, cap: Capstan, nstep: int = 1) -> None:
     """``nstep`` physics steps at ``data.ctrl`` with the tendon tensions decayed along the arm."""
-    n = cap.n_units
+    v = _Views(data, cap)
     for _ in range(nstep):
         mujoco.mj_step1(model, data)  # kinematics, moment arms at this pose
-        moment = data.actuator_moment[: 2 * n].reshape(2, n)  # (2, n) d(length)/dq · gear
-        tau = (cap.gain * data.ctrl[:2]) @ moment  # (n,) the joint torques of undecayed tensions
-        data.qfrc_applied[:n] = (tension_ratio(data.qpos[:n], cap.mu) - 1.0) * tau
-        mujoco.mj_step2(model, data)
+        v.apply(cap)
+        mujoco.mj_step2(model, data)  # forces (with qfrc_applied) and integration
 
 
 def run(model: mujoco.MjModel, data: mujoco.MjData, cap: Capstan, ctrl: np.ndarray) -> None:
-    """Step through per-step tensions (k, 2) [N] from ``data``'s state."""
+    """Step through per-step tensions (k, 2) [N] from ``data``'s state (as ``step`` does, one by one)."""
+    v = _Views(data, cap)
     for f in ctrl:
-        data.ctrl[:2] = f
-        step(model, data, cap)
+        v.ctrl[:] = f
+        mujoco.mj_step1(model, data)
+        v.apply(cap)
+        mujoco.mj_step2(model, data)

@@ -49,3 +49,14 @@ MAX_VERIFY = 100
 """Most candidate sequences checked in simulation per grasp (100 rollouts ≈ 5 s on 2 cores)."""
 PAGE_VERIFY = 32
 """The page's default: a verified click (32 candidates) returns in a few seconds on 2 cores."""
+
+DESIGN_PARAMS: dict[str, tuple[str, float, float]] = {
+    "a_m": ("spiral: scale a of r = a·e^(bθ) [m]", 0.003, 0.008),
+    "b": ("spiral: growth rate b [1/rad]", 0.10, 0.25),
+    "dtheta_deg": ("spiral: angle Δθ spanned by one unit [deg] (bend limit Δθ − 1°)", 20.0, 40.0),
+    "k_base_nm": ("stiffness of the base joint [N·m/rad]", 0.05, 2.0),
+    "k_taper_exp": ("stiffness taper exponent p (k ∝ s^p toward the tip)", 1.0, 4.0),
+    "f_max_n": ("largest tendon tension [N]", 5.0, 25.0),
+    "tendon_friction": ("capstan friction μ of the cables [1/rad]", 0.0, 1.0),
+}
+"""name → (meaning with units, lowest, highest): what a sweep may change, and within which range."""
