@@ -46,7 +46,7 @@ def decode(u: Sequence[float] | np.ndarray, near_is_left: bool, f_max_n: float) 
     - Phase d (tighten, only with 10 parameters; t4 = 0.2–1.0 s): the wrapping tendon (the one
       pulling harder at the end of the wrap) → L, the other → 0. Held forces fix the wrap's shape
       by equilibrium, so a wrap that formed around a 30 mm cylinder stays open around a 20 mm one;
-      pulling the wrapping tendon up closes it until the object stops it (docs/grasping.md).
+      pulling the wrapping tendon up closes it until the object stops it (docs/adapt.md).
     - Settle: held for SETTLE_S.
     """
     v = np.clip(np.asarray(u, dtype=float).ravel(), 0.0, 1.0)

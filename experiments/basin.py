@@ -5,7 +5,7 @@ A plan is searched for one object at one target. If the soft arm adapts, the sam
 unchanged, also encloses the object a little off that target, a smaller or larger cylinder, a prism,
 and the schedule played slower or faster. The basin measures that, per plan and averaged over plans
 spread across the training band: the number every change to the physics or to the expert is judged
-by, beside the expert's coverage of R_val (docs/grasping.md, "The basin of a plan").
+by, beside the expert's coverage of R_val (docs/adapt.md).
 
 Perturbations (each one the plan's schedule unchanged, success = ``GraspResult.enclosed``):
 

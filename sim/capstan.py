@@ -13,13 +13,23 @@ step computes the actuators' joint torques at the current pose and adds (T_i/F �
 through ``qfrc_applied``, between ``mj_step1`` (positions, moment arms) and ``mj_step2`` (forces,
 integration). With μ = 0 nothing is added and a step is exactly ``mj_step``.
 
+Every path that steps a model with friction (``Env``, the batched runner, the caging pulls) goes
+through :func:`run`, one compiled loop (numba, without the GIL, so worker threads share the cores
+as they do inside ``mujoco.rollout``): the same arithmetic in the same order, so the paths agree
+bit for bit.
+
 The law is the tension while the cable is being pulled in; it has no hysteresis (a released cable
 would hold more tension distally), which keeps it a function of the pose alone.
 """
 
 from __future__ import annotations
 
+import ctypes
+import functools
+import math
 from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
 
 import mujoco
 import numpy as np
@@ -56,42 +66,54 @@ def tension_ratio(qpos: np.ndarray, mu: float) -> np.ndarray:
     return np.exp(-mu * (np.cumsum(bend) - bend))
 
 
-class _Views:
-    """Views into one MjData's buffers (they never move) and scratch arrays: a step then costs a few
-    in-place ufuncs on 24 numbers beside MuJoCo's own work."""
+@functools.cache
+def _mujoco_steps() -> tuple[Any, Any]:
+    """``mj_step1`` and ``mj_step2`` of the MuJoCo library the bindings loaded, callable from
+    compiled code (pointers passed as 64-bit integers: the x86-64 and arm64 ABIs pass both alike)."""
+    lib = ctypes.CDLL(str(next(Path(mujoco.__file__).parent.glob("libmujoco.so*"))))
+    out = []
+    for name in ("mj_step1", "mj_step2"):
+        fn = getattr(lib, name)
+        fn.argtypes, fn.restype = [ctypes.c_uint64, ctypes.c_uint64], None
+        out.append(fn)
+    return out[0], out[1]
 
-    def __init__(self, data: mujoco.MjData, cap: Capstan) -> None:
-        n = cap.n_units
-        self.qpos, self.ctrl, self.qfrc = data.qpos[:n], data.ctrl[:2], data.qfrc_applied[:n]
-        self.moment = data.actuator_moment[: 2 * n].reshape(2, n)  # (2, n) d(length)/dq · gear
-        self.bend, self.decay, self.force = np.empty(n), np.empty(n), np.empty(2)
 
-    def apply(self, cap: Capstan) -> None:
-        """qfrc_applied = (T_i/F − 1) · the undecayed tensions' joint torques, at the current pose."""
-        np.abs(self.qpos, out=self.bend)
-        np.cumsum(self.bend, out=self.decay)
-        self.decay -= self.bend  # Σ_{j<i} |q_j|
-        self.decay *= -cap.mu
-        np.exp(self.decay, out=self.decay)
-        self.decay -= 1.0
-        np.multiply(cap.gain, self.ctrl, out=self.force)
-        np.multiply(self.decay, self.force @ self.moment, out=self.qfrc)
+@functools.cache
+def _kernel() -> Any:
+    """The step loop, compiled once per process (~1.5 s; numba cannot cache code that calls through
+    ctypes pointers). It runs without the GIL: a Python loop around ``mj_step1``/``mj_step2`` took
+    the GIL back twice a step, and two threads then ran 1.2× one instead of 1.8×."""
+    import numba
+
+    step1, step2 = _mujoco_steps()
+
+    @numba.njit(nogil=True)
+    def kernel(m, d, forces, ctrl, qpos, qfrc, moment, gain, mu):
+        n = qpos.shape[0]
+        for k in range(forces.shape[0]):
+            ctrl[0], ctrl[1] = forces[k, 0], forces[k, 1]
+            step1(m, d)  # kinematics, moment arms at this pose
+            f0, f1 = gain[0] * ctrl[0], gain[1] * ctrl[1]
+            bent = 0.0  # Σ_{j<i} |q_j|
+            for i in range(n):
+                # (T_i/F − 1) times the joint torque of the undecayed tensions
+                qfrc[i] = (math.exp(-mu * bent) - 1.0) * (f0 * moment[0, i] + f1 * moment[1, i])
+                bent += abs(qpos[i])
+            step2(m, d)  # forces (with qfrc_applied) and integration
+
+    return kernel
+
+
+def run(model: mujoco.MjModel, data: mujoco.MjData, cap: Capstan, forces: np.ndarray) -> None:
+    """Step through per-step tensions (k, 2) [N] from ``data``'s state, with the tensions decayed
+    along the arm (``data.ctrl[:2]`` holds the last of them afterwards)."""
+    n = cap.n_units
+    f = np.ascontiguousarray(forces, dtype=float).reshape(-1, 2)
+    _kernel()(model._address, data._address, f, data.ctrl[:2], data.qpos[:n], data.qfrc_applied[:n],
+              data.actuator_moment[: 2 * n].reshape(2, n), cap.gain, cap.mu)
 
 
 def step(model: mujoco.MjModel, data: mujoco.MjData, cap: Capstan, nstep: int = 1) -> None:
-    """``nstep`` physics steps at ``data.ctrl`` with the tendon tensions decayed along the arm."""
-    v = _Views(data, cap)
-    for _ in range(nstep):
-        mujoco.mj_step1(model, data)  # kinematics, moment arms at this pose
-        v.apply(cap)
-        mujoco.mj_step2(model, data)  # forces (with qfrc_applied) and integration
-
-
-def run(model: mujoco.MjModel, data: mujoco.MjData, cap: Capstan, ctrl: np.ndarray) -> None:
-    """Step through per-step tensions (k, 2) [N] from ``data``'s state (as ``step`` does, one by one)."""
-    v = _Views(data, cap)
-    for f in ctrl:
-        v.ctrl[:] = f
-        mujoco.mj_step1(model, data)
-        v.apply(cap)
-        mujoco.mj_step2(model, data)
+    """``nstep`` physics steps at ``data.ctrl``'s tensions (as ``run`` with them held)."""
+    run(model, data, cap, np.repeat(data.ctrl[None, :2], nstep, axis=0))
