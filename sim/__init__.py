@@ -1,4 +1,4 @@
-"""MuJoCo SpiRob: spiral geometry, model builder, objects, Env, grasp metrics, batched rollouts.
+"""MuJoCo SpiRob: spiral geometry, model builder, objects, Env, grasp metrics, batched rollouts, cable friction.
 
 Frames and units: SI throughout; the table is the plane y = 0 (+y up), the arm's base is at the
 origin pointing along +z and bends in the x–z plane; a target is o = (x, z). Tendon 0 (left,
