@@ -36,7 +36,7 @@ import numpy as np
 
 from data.expert import Expert
 from data.stats import wilson_interval
-from experiments.reporting import Log, Progress, hardware, jsonable, plt
+from experiments.reporting import Log, Progress, hardware, plt, write_result
 from sim.backends import make_runner
 from sim.config import SHAPES, ObjectSpec, Shape, SimConfig
 from sim.errors import SpiroflowError
@@ -249,10 +249,5 @@ def plot(r: dict[str, Any], path: Path) -> None:
 
 def write(r: dict[str, Any], out_dir: str | Path, log: Log = print) -> dict[str, Any]:
     """basin.json, basin.md and basin.png under ``out_dir``; returns the summary (no records)."""
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    (out / "basin.json").write_text(json.dumps(jsonable(r), indent=1))
-    (out / "basin.md").write_text(markdown(r) + "\n")
-    plot(r, out / "basin.png")
-    log(f"wrote {out}/basin.json, basin.md, basin.png")
+    write_result(r, out_dir, "basin", markdown(r), plot, log)
     return {k: v for k, v in r.items() if k != "records"}

@@ -11,7 +11,6 @@ so on the Ray backend each one is a task of its own (``spiroflow design-sweep --
 from __future__ import annotations
 
 import itertools
-import json
 import math
 import tempfile
 import time
@@ -25,7 +24,7 @@ import numpy as np
 from data.expert import ExpertConfig
 from experiments.basin import PERTURBATIONS, BasinConfig, basin, load_plans
 from experiments.coverage import expert_coverage
-from experiments.reporting import Log, hardware, jsonable, plt
+from experiments.reporting import Log, hardware, plt, write_result
 from sim.config import SimConfig
 from sim.errors import SpiroflowError
 from sim.limits import DESIGN_PARAMS
@@ -183,10 +182,5 @@ def plot(r: dict[str, Any], path: Path) -> None:
 
 def write(r: dict[str, Any], out_dir: str | Path, log: Log = print) -> None:
     """sweep.json, sweep.md and sweep.png under ``out_dir``."""
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    (out / "sweep.json").write_text(json.dumps(jsonable(r), indent=1))
-    (out / "sweep.md").write_text(markdown(r) + "\n")
-    plot(r, out / "sweep.png")
-    log(f"wrote {out}/sweep.json, sweep.md, sweep.png")
+    write_result(r, out_dir, "sweep", markdown(r), plot, log)
 

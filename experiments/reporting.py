@@ -46,3 +46,14 @@ def hardware() -> dict[str, Any]:
         pass
     return {"cpu": cpu, "cores": os.cpu_count(), "system": f"{platform.system()} {platform.release()}",
             "python": platform.python_version()}
+
+
+def write_result(r: dict[str, Any], out_dir: str | Path, stem: str, md: str, plot: Callable[[dict[str, Any], Path], None],
+                 log: Log = print) -> None:
+    """STEM.json (all of ``r``), STEM.md (``md``) and STEM.png (``plot(r, path)``) under ``out_dir``."""
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / f"{stem}.json").write_text(json.dumps(jsonable(r), indent=1))
+    (out / f"{stem}.md").write_text(md + "\n")
+    plot(r, out / f"{stem}.png")
+    log(f"wrote {out}/{stem}.json, {stem}.md, {stem}.png")
