@@ -109,7 +109,7 @@ class SimConfig:
         init_noise_rad: Std of Gaussian noise on the initial joint angles drawn from the reset seed.
         tendon_friction: Capstan friction μ of each cable in the units' holes [1/rad]: the tension
             reaching unit i is F·exp(−μ·Σ_{j<i}|q_j|) (:mod:`sim.capstan`); 0 is MuJoCo's
-            frictionless tendon, the measured default (docs/adapt.md, "Cable friction").
+            frictionless tendon, the default chosen by R_val coverage (docs/adapt.md).
         workspace: R_val, where targets may lie.
     """
 
