@@ -83,6 +83,7 @@ class Env:
         self._release_model: mujoco.MjModel | None = None
         self._release_data: tuple[mujoco.MjData, mujoco.MjData] | None = None
         self._release_obj: ObjectSpec | None = None
+        self._release_capstan: Capstan | None = None
 
     def _bind(self, obj: ObjectSpec) -> None:
         self.model = build_model(self.cfg, obj, self.obstacles)
@@ -216,6 +217,7 @@ class Env:
             self._release_model = build_model(self.cfg, self.obj, self.obstacles, release=True)
             self._release_data = (mujoco.MjData(self._release_model), mujoco.MjData(self._release_model))
             self._release_obj = self.obj
+            self._release_capstan = Capstan.of(self._release_model, self.cfg.tendon_friction, self.n_units)
         assert self._release_data is not None
         return self._release_model, *self._release_data
 
@@ -223,5 +225,4 @@ class Env:
         rm, rd, scratch = self._release()
         n = self.n_units
         return cage_test(rm, rd, scratch, ModelIndex.of(rm), n, self.data.qpos[:n].copy(), self.data.qvel[:n].copy(),
-                         self.target, self.data.ctrl[:2].copy(), ref_link,
-                         Capstan.of(rm, self.cfg.tendon_friction, n))
+                         self.target, self.data.ctrl[:2].copy(), ref_link, self._release_capstan)
