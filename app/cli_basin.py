@@ -12,7 +12,7 @@ from tqdm import tqdm
 
 from app.cli_args import float_in, int_in, seed_int
 from sim.errors import UsageError
-from sim.limits import BACKENDS, DESIGN_PARAMS, MAX_TARGETS
+from sim.limits import BACKENDS, DESIGN_PARAMS, EXECUTORS, MAX_TARGETS
 
 
 def _cmd_basin(a: argparse.Namespace) -> None:
@@ -24,7 +24,8 @@ def _cmd_basin(a: argparse.Namespace) -> None:
     path = Path(a.plans) if a.plans else SHIPPED_EXPERT_PLANS
     if not path.is_file():
         raise UsageError(f"--plans {path}: no such file")
-    bcfg = BasinConfig(n_plans=a.n_plans, grid=a.grid, n_threads=a.threads, backend=a.backend, address=a.address)
+    bcfg = BasinConfig(n_plans=a.n_plans, grid=a.grid, n_threads=a.threads, backend=a.backend, address=a.address,
+                       executor=a.executor, contact_threshold_m=a.contact_threshold_mm / 1000)
     plans, cfg = load_plans(path)
     if a.tendon_friction is not None:
         cfg = replace(cfg, tendon_friction=a.tendon_friction)
@@ -66,6 +67,11 @@ def register(sub: argparse._SubParsersAction) -> None:
     b.add_argument("--grid", type=int_in(1, 11), default=5, metavar="N", help="points per axis of each shift grid (odd; default 5)")
     b.add_argument("--tendon-friction", type=float_in(0.0, 1.0), metavar="MU",
                    help="replay under this cable friction μ [1/rad] (0..1; default: the physics the plans were found in)")
+    b.add_argument("--executor", default="open", choices=EXECUTORS,
+                   help="open: each schedule open loop (the paper's protocol, default); contact: its wrap starts "
+                        "when contact is sensed through the tendon lengths")
+    b.add_argument("--contact-threshold-mm", type=float_in(0.0, 50.0, lo_open=True), default=1.0, metavar="MM",
+                   help="tendon-length difference from the free-space twin that counts as contact (default 1 mm)")
     b.add_argument("--threads", type=int_in(1, 256), default=2, help="local rollout threads (default 2)")
     b.add_argument("--backend", default="local", choices=BACKENDS, help="where rollouts run (default local)")
     b.add_argument("--address", help="Ray cluster address (with --backend ray)")

@@ -28,7 +28,7 @@ import json
 import math
 import time
 from collections.abc import Sequence
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import Any, cast
 
@@ -39,8 +39,10 @@ from data.stats import wilson_interval
 from experiments.reporting import Log, Progress, hardware, plt, write_result
 from sim.backends import make_runner
 from sim.config import SHAPES, ObjectSpec, Shape, SimConfig
+from sim.contact_timed import ContactPlan, ContactTiming, calibrate
+from sim.env import Env
 from sim.errors import SpiroflowError
-from sim.limits import BACKENDS
+from sim.limits import BACKENDS, EXECUTORS
 from sim.rollout import Trial, make_trial
 
 SHIFTS_MM = {"shift_10mm": 10.0, "shift_20mm": 20.0}
@@ -70,6 +72,9 @@ class BasinConfig:
         n_threads: Local rollout threads.
         backend: 'local' threads or 'ray'.
         address: Ray cluster address (Ray only).
+        executor: 'open' (each schedule open loop, the paper's protocol) or 'contact' (the wrap timed
+            by contact sensed through the tendons, :mod:`sim.contact_timed`).
+        contact_threshold_m: Tendon-length difference that counts as contact [m] ('contact' only).
     """
 
     n_plans: int = 10
@@ -77,6 +82,8 @@ class BasinConfig:
     n_threads: int = 2
     backend: str = "local"
     address: str | None = None
+    executor: str = "open"
+    contact_threshold_m: float = ContactTiming.threshold_m
 
     def __post_init__(self) -> None:
         if not 1 <= self.n_plans <= MAX_PLANS:
@@ -85,6 +92,9 @@ class BasinConfig:
             raise BasinError(f"grid must be odd and 1..11 points per axis, got {self.grid}")
         if self.backend not in BACKENDS:
             raise BasinError(f"unknown backend {self.backend!r}; choose one of {', '.join(BACKENDS)}")
+        if self.executor not in EXECUTORS:
+            raise BasinError(f"unknown executor {self.executor!r}; choose one of {', '.join(EXECUTORS)}")
+        ContactTiming(self.contact_threshold_m)  # its own range check
 
 
 @dataclass(frozen=True)
@@ -156,10 +166,18 @@ def basin(
     expert = Expert(cfg)
     trials: list[Trial] = []
     meta: list[dict[str, Any]] = []
+    twin = Env(cfg) if bcfg.executor == "contact" else None
     for i, plan in enumerate(chosen):
         curve = expert.curve(np.asarray(plan.params), plan.target)
+        contact: dict[float, ContactPlan] = {}
         for name, pos, obj, ts in _cases(plan, cfg, bcfg.grid):
-            trials.append(make_trial(curve, curve.duration_s, pos, cfg, obj, ts))
+            tr = make_trial(curve, curve.duration_s, pos, cfg, obj, ts)
+            if twin is not None:
+                if ts not in contact:  # the twin knows the plan's target, object and speed, not the perturbation
+                    twin.reset(target=plan.target, obj=plan.obj)
+                    contact[ts] = calibrate(twin, tr.controls, ContactTiming(bcfg.contact_threshold_m))
+                tr = replace(tr, contact=contact[ts])
+            trials.append(tr)
             meta.append({"plan": i, "perturbation": name, "object_xz": list(pos), "object": obj.to_dict(),
                          "time_scale": ts})
     t0 = time.perf_counter()
@@ -211,7 +229,9 @@ def markdown(r: dict[str, Any]) -> str:
         lines.append(f"| {row['perturbation']} | {100 * row['share']:.1f} % | {100 * lo:.0f}–{100 * hi:.0f} % | "
                      f"{row['enclosed']} / {row['rollouts']} |")
     hw = r["hardware"]
-    lines.append(f"\n{len(r['plans'])} plans, {r['rollouts']} rollouts in {r['wall_s']:.1f} s "
+    executor = r["config"].get("executor", "open")
+    how = "open loop" if executor == "open" else f"contact-timed (threshold {1000 * r['config']['contact_threshold_m']:g} mm)"
+    lines.append(f"\n{len(r['plans'])} plans {how}, {r['rollouts']} rollouts in {r['wall_s']:.1f} s "
                  f"({r['config']['backend']}, {hw['cores']} cores: {hw['cpu']})")
     return "\n".join(lines)
 

@@ -14,6 +14,8 @@ sizes, three regression baselines, and nearest-demo replay."""
 STUDIES = ("size", "shape", "timescale", "friction", "obstacles", "distribution")
 """The robustness studies of the paper (``spiroflow study NAME``)."""
 BACKENDS = ("local", "ray")
+EXECUTORS = ("open", "contact")
+"""How a sequence is played: open loop (the paper's protocol) or with its wrap timed by sensed contact."""
 """Where batched rollouts run: threads in this process, or a Ray cluster."""
 DEFAULT_OBJECT = "cylinder:0.03"
 """The paper's object, as ``--object`` writes it: a 30 mm cylinder."""

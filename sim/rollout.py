@@ -25,10 +25,11 @@ import mujoco
 import numpy as np
 from mujoco import rollout as mj_rollout
 
-from sim import capstan
+from sim import capstan, contact_timed
 from sim.cage import cage_test, state_of
 from sim.capstan import Capstan
 from sim.config import ObjectSpec, Obstacle, SimConfig
+from sim.contact_timed import ContactPlan
 from sim.controls import ForceFn, force_controls
 from sim.env import Env
 from sim.metrics import GraspResult, ModelIndex, judge
@@ -52,6 +53,8 @@ class Trial:
         obstacles: Obstacles of this trial; ``None`` takes the runner's.
         cfg: Simulator configuration of this trial (e.g. another friction); ``None`` takes the
             runner's. Trials of several configurations share one run and its threads.
+        contact: Play the controls contact-timed by this twin plan (:mod:`sim.contact_timed`)
+            instead of open loop; ``None``: open loop.
     """
 
     target: tuple[float, float]
@@ -60,6 +63,7 @@ class Trial:
     seed: int = 0
     obstacles: tuple[Obstacle, ...] | None = None
     cfg: SimConfig | None = None
+    contact: ContactPlan | None = None
 
 
 def make_trial(
@@ -200,7 +204,13 @@ class BatchRunner:
         t0 = time.perf_counter()
         model, data = sc.env.model, worker.get(sc.env.model)[0]
         cap = sc.env.capstan
-        if cap is None:
+        if tr.contact is not None:  # closed loop on sensed contact: stepped here, as contact_timed.execute steps an Env
+            mujoco.mj_resetData(model, data)
+            mujoco.mj_setState(model, data, init, PHYSICS_STATE)
+            data.mocap_pos[0] = ctrl[0, 2:]
+            contact_timed.run(model, data, ctrl[:, :2], tr.contact, cap)
+            final = state_of(model, data)
+        elif cap is None:
             states, _ = mj_rollout.rollout(model, data, init[None], ctrl[None], control_spec=CONTROL_SPEC, nstep=len(ctrl))
             final = states[0, -1].copy()
         else:  # cable friction: stepped here, as Env steps it (mj_step releases the GIL, so threads still share)

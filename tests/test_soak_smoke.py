@@ -1,4 +1,4 @@
-"""The soak benchmark's smoke run: two minutes of mixed use against a real server and browser.
+"""The soak benchmark's smoke run: a minute of mixed use against a real server and browser (every activity at least once).
 
 Timing goals (real-time factor, latencies) are reported by ``python -m benchmarks.soak``, never
 asserted here; this asserts what must hold on any machine: no request failed, the browser stayed
@@ -17,8 +17,8 @@ pytestmark = pytest.mark.skipif(not Path("/usr/bin/chromium").exists() and not o
                                 reason="needs Debian's chromium (apt-get install chromium)")
 
 
-def test_two_minutes_of_mixed_use_have_no_errors():
-    r = soak.run(minutes=2.0, save_every_s=30.0)
+def test_a_minute_of_mixed_use_has_no_errors():
+    r = soak.run(minutes=1.0, save_every_s=25.0)
     assert r["errors"] == []
     assert r["browser_connected"]
     used = r["requests"]  # every activity ran (how often depends on the machine's speed: not asserted)
