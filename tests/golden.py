@@ -23,7 +23,6 @@ from typing import Any
 import mujoco
 import numpy as np
 
-from data import dataset as D
 from data.expert import Expert, ExpertConfig
 from data.region import TRAINING_BAND, WHOLE
 from experiments.conditions import StudyConfig
@@ -33,6 +32,10 @@ from policy.train import TrainConfig, Trainer
 from sim import SimConfig
 
 GOLDEN = Path(__file__).with_name("golden_results.json")
+GOLDEN_DEMOS = Path(__file__).with_name("golden_demos.h5")
+"""The dataset the reference results were made with: the 30 band demos the 8-parameter expert made,
+shipped as ``data/assets/default_demos.h5`` until the tightening family replaced them (a later
+shipped dataset must not change what these results mean)."""
 EVAL = {"n": 40, "seed": 5}
 STUDY = StudyConfig(n=3, seed=1, friction_factors=(0.5, 1.0), obstacle_gaps_m=(0.02,), placements=("none", "behind"),
                     cage=True)
@@ -57,8 +60,8 @@ def machine() -> dict[str, str]:
 
 
 def nearest_policy(work: Path) -> Any:
-    """Nearest-demo replay on the shipped dataset (deterministic: no training noise)."""
-    trainer = Trainer(D.DEFAULT_DATASET, TrainConfig(model="nearest"), work / "nearest")
+    """Nearest-demo replay on the golden dataset (deterministic: no training noise)."""
+    trainer = Trainer(GOLDEN_DEMOS, TrainConfig(model="nearest"), work / "nearest")
     trainer.run()
     return trainer.policy()
 

@@ -112,8 +112,8 @@ def test_demos_generate_is_deterministic_and_in_region(tmp_path, capsys):
 
 @pytest.mark.slow
 def test_demos_generate_reproduces_the_shipped_dataset(tmp_path):
-    """The README's command regenerates the shipped default dataset exactly (about 40 min)."""
-    made = _generate(tmp_path / "demos.h5", 30)
+    """The README's command regenerates the shipped default dataset exactly (about 70 min)."""
+    made = _generate(tmp_path / "demos.h5", 30, "--tighten")
     shipped = D.read(D.DEFAULT_DATASET)
     assert made.names == shipped.names and made.masks == shipped.masks
     for x, y in zip(made.demos, shipped.demos, strict=True):
