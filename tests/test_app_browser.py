@@ -29,10 +29,10 @@ SHOTS = Path("runs/screenshots")
 VIEWPORT = {"width": 1100, "height": 760}  # software WebGL: fewer pixels, quicker frames
 
 
-def launch(pw):
+def launch(pw, viewport=VIEWPORT):
     return pw.chromium.launch_persistent_context(
         tempfile.mkdtemp(prefix="udd_"), executable_path=str(CHROMIUM), headless=True, args=ARGS,
-        viewport=VIEWPORT, accept_downloads=True)
+        viewport=viewport, accept_downloads=True)
 
 
 def open_viewer(ctx, url):
@@ -253,11 +253,14 @@ def test_pick_a_policy_and_grasp_with_verification(app, page):
 def test_a_second_browser_cannot_take_the_controls(app, page, pw):
     holder = app.state.controls.holder
     forces = app.state.sim.forces
-    ctx2 = launch(pw)
+    # A second software-WebGL page on 2 cores starves both renderers: a smaller viewport keeps its
+    # frames short, and the click goes in as one DOM event (a trusted mouse click waits for the
+    # starved renderer to hit-test and acknowledge it, which once took over 30 s in CI).
+    ctx2 = launch(pw, viewport={"width": 800, "height": 600})
     try:
         page2 = open_viewer(ctx2, app.url)
         page2.get_by_text("Watching").first.wait_for(timeout=20_000)
-        page2.get_by_role("button", name="Take controls", exact=True).click()
+        page2.get_by_role("button", name="Take controls", exact=True).dispatch_event("click")
         page2.get_by_text("Controls are taken").first.wait_for(timeout=20_000)
         set_number(page2, "Left tendon", 1)
         time.sleep(1.5)
