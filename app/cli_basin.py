@@ -11,6 +11,7 @@ from pathlib import Path
 from tqdm import tqdm
 
 from app.cli_args import float_in, int_in, seed_int
+from data.expert import ExpertConfig
 from sim.errors import UsageError
 from sim.limits import BACKENDS, DESIGN_PARAMS, EXECUTORS, MAX_TARGETS
 
@@ -89,7 +90,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     d.add_argument("--n", type=int_in(1, MAX_TARGETS), default=40, help="uniform R_val targets per design (default 40)")
     d.add_argument("--seed", type=seed_int, default=0, help="seeds the targets and the search (default 0)")
     d.add_argument("--n-plans", type=int_in(1, 200), default=5, metavar="K", help="plans per basin (default 5)")
-    d.add_argument("--tighten", action="store_true", help="search the expert's family with its tightening phase")
+    d.add_argument("--tighten", action=argparse.BooleanOptionalAction, default=ExpertConfig.tighten,
+                   help="search the expert's family with its tightening phase (default on; --no-tighten: 8 parameters)")
     d.add_argument("--threads", type=int_in(1, 256), default=2, help="rollout threads per design (default 2)")
     d.add_argument("--backend", default="local", choices=BACKENDS, help="local: one design after another; "
                                                                        "ray: one task per design")

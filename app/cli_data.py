@@ -212,8 +212,9 @@ def _expert_args(sp: argparse.ArgumentParser, iters: int, pop: int, restarts: in
     sp.add_argument("--restarts", type=int_in(0, 100), default=restarts,
                     help=f"fresh CEM runs for a target where none enclosed (default {restarts})")
     sp.add_argument("--threads", type=int_in(1, 256), default=2, help="rollout threads (default 2)")
-    sp.add_argument("--tighten", action="store_true",
-                    help="search schedules that end by tightening the wrap (10 parameters: its level and duration)")
+    sp.add_argument("--tighten", action=argparse.BooleanOptionalAction, default=ExpertConfig.tighten,
+                    help="search schedules that end by tightening the wrap (10 parameters: its level and duration; "
+                         "on by default, --no-tighten: the 8-parameter family)")
     _json_flag(sp)
 
 

@@ -63,7 +63,9 @@ class ExpertConfig:
         seed: Seeds the sampling; the search is deterministic given it.
         tighten: Search the 10-parameter family, whose last phase tightens the wrap
             (:func:`data.schedule_family.decode`); warm starts and neighbours' solutions of 8
-            parameters get the default tightening.
+            parameters get the default tightening. On by default: it widens each plan's basin
+            and raises R_val coverage (docs/adapt.md); False is the 8-parameter family that made
+            the golden tests' reference results.
     """
 
     iterations: int = 4
@@ -79,7 +81,7 @@ class ExpertConfig:
     stop_when_caged: bool = True
     robust_m: float = 0.0
     seed: int = 0
-    tighten: bool = False
+    tighten: bool = True
 
     def __post_init__(self) -> None:
         if self.iterations < 1 or self.population < 2 or not (1 <= self.elites <= self.population):

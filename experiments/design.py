@@ -92,7 +92,7 @@ class SweepConfig:
     n: int = 40
     seed: int = 0
     n_plans: int = 5
-    tighten: bool = False
+    tighten: bool = ExpertConfig.tighten
     n_threads: int = 2
 
 

@@ -30,8 +30,9 @@ class Plans:
 
 SHIPPED_EXPERT_PLANS = DEFAULT_DATASET.parent / "expert_plans_train.json"
 """The expert's plans for the default study targets (region 'train', n 200, seed 0; the paper's
-SimConfig), made by ``spiroflow coverage --region train --n 200 --seed 0`` (25 min on 2 cores):
-it grasps all 200 (95 % CI 98.1–100 %). Studies with those targets use it instead of searching."""
+SimConfig), made by ``spiroflow coverage --region train --n 200 --seed 0`` (the tightening family,
+the default; 19 min on 2 cores): it grasps all 200 (95 % CI 98.1–100 %), 199 of them caged. Studies
+with those targets use it instead of searching."""
 
 
 def _key(x: float, z: float) -> tuple[float, float]:

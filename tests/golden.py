@@ -42,9 +42,10 @@ STUDY = StudyConfig(n=3, seed=1, friction_factors=(0.5, 1.0), obstacle_gaps_m=(0
 STUDIES = ("friction", "obstacles")
 EXPERT_TARGETS = {"coverage": ((-0.144, 0.317), (0.21, 0.12)), "robust": ((-0.16, 0.265),)}
 EXPERT_CFGS = {
-    "coverage": ExpertConfig(iterations=2, population=12, elites=3, restarts=1, seed=3),
+    # tighten=False: the references were made with the 8-parameter family (before it was the default).
+    "coverage": ExpertConfig(iterations=2, population=12, elites=3, restarts=1, seed=3, tighten=False),
     "robust": ExpertConfig(iterations=2, population=8, elites=2, restarts=0, robust_m=0.006, stop_when_caged=False,
-                           seed=4),
+                           seed=4, tighten=False),
 }
 
 
@@ -98,7 +99,7 @@ def study_expert_file(work: Path) -> Path:
     """The expert's plans for the study targets (a small search; the same every run)."""
     from experiments.coverage import expert_coverage
 
-    ecfg = ExpertConfig(iterations=1, population=8, elites=2, restarts=0)
+    ecfg = ExpertConfig(iterations=1, population=8, elites=2, restarts=0, tighten=False)
     expert_coverage(work / "expert", STUDY.n, STUDY.seed, expert_cfg=ecfg, region=TRAINING_BAND)
     return work / "expert" / "coverage.json"
 

@@ -130,3 +130,10 @@ def test_coverage_small(tmp_path, capsys):
     trials = json.loads((out / "coverage.json").read_text())["trials"]
     assert len(trials) == 3 and sum(t["success"] for t in trials) / 3 == pytest.approx(s["success_rate"])
     assert (out / "coverage.png").read_bytes()[:4] == b"\x89PNG" and "training region" in (out / "coverage.md").read_text()
+    # The expert's family: with the tightening phase by default (10 parameters), --no-tighten the 8.
+    assert all(len(t["params"]) == 10 for t in trials)
+    assert json.loads((out / "coverage.json").read_text())["expert_config"]["tighten"] is True
+    assert cli.main(["coverage", "--n", "1", "--seed", "0", "--iters", "1", "--population", "6", "--no-tighten",
+                     "-o", str(tmp_path / "plain"), "--json"]) == 0
+    plain = json.loads((tmp_path / "plain" / "coverage.json").read_text())
+    assert plain["expert_config"]["tighten"] is False and len(plain["trials"][0]["params"]) == 8

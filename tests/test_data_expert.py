@@ -58,7 +58,8 @@ def test_score_orders_outcomes():
 
 
 def test_expert_grasps_the_default_target_deterministically():
-    ex = Expert(expert_cfg=ExpertConfig(iterations=1, population=8, seed=0))
+    # 16 draws: the default (tightening) family's first 8 at this target enclose but are pulled out.
+    ex = Expert(expert_cfg=ExpertConfig(iterations=1, population=16, seed=0))
     a = ex.solve(DEFAULT_TARGET)
     b = ex.solve(DEFAULT_TARGET)
     assert a.success and a.result.caged and a.result.links_in_contact >= 4

@@ -166,9 +166,9 @@ def test_reproduce_pipeline_writes_consistent_tables(tmp_path):
 
     from experiments.reproduce import ReproduceConfig, markdown, reproduce
 
+    coverage = Path(__file__).resolve().parent.parent / "docs" / "coverage_seed0.json"
     cfg = ReproduceConfig(iters=3, table_demos=4, table_trials=3, eval_n=4, size_iters=2, step_counts=(2, 1),
-                          table_models=("mlp", "nearest"), sizes=("light",),
-                          coverage=Path(__file__).resolve().parent.parent / "docs" / "coverage_seed0.json")
+                          table_models=("mlp", "nearest"), sizes=("light",), coverage=coverage)
     logs = []
     rep = reproduce(tmp_path, cfg, log=logs.append)
     on_disk = json.loads((tmp_path / "reproduce.json").read_text())
@@ -179,7 +179,7 @@ def test_reproduce_pipeline_writes_consistent_tables(tmp_path):
     # Each evaluation's count matches its per-trial file.
     trials = json.loads((tmp_path / "main" / "steps_2" / "eval.json").read_text())["trials"]
     assert sum(t["success"] for t in trials) == on_disk["main"]["by_steps"][0]["successes"]
-    assert on_disk["expert"]["success_rate"] == 0.75
+    assert on_disk["expert"]["success_rate"] == json.loads(coverage.read_text())["success_rate"]  # the file's own
     md = (tmp_path / "reproduce.md").read_text()
     assert md == markdown(rep) and "| mlp |" in md and "expert (upper bound" in md
     assert any("wrote" in m for m in logs)

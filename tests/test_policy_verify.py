@@ -174,7 +174,7 @@ def test_cli_sample_and_eval_report_verification(ckpt):
 
 
 SHIPPED_TARGETS = [(0.1941, 0.0016), (-0.1733, 0.0015), (0.0646, 0.3172)]
-"""Where the shipped policy's samples grasp often (20–28 of 32 in its verified evaluation), so the
+"""Where the shipped policy's samples grasp often (25–28 of 32 in its verified evaluation), so the
 check below has a wide margin on any CPU."""
 
 
