@@ -40,7 +40,7 @@ from sim.schedule import RampSchedule
 
 DEFAULT_COVERAGE = Path(__file__).resolve().parent.parent / "docs" / "coverage_seed0.json"
 VARIANTS: dict[str, ExpertConfig] = {
-    "8 parameters, coverage budget": ExpertConfig(),
+    "8 parameters, coverage budget": ExpertConfig(tighten=False),
     "tighten": ExpertConfig(tighten=True),
     "tighten, 4.5x budget": ExpertConfig(tighten=True, iterations=8, population=48, restarts=2),
 }
