@@ -19,12 +19,11 @@ import numpy as np
 
 from data import dataset
 from data.dataset import DEFAULT_DATASET
-from experiments.conditions import obstacle_for
+from experiments.conditions import arm_touches_obstacle, obstacle_for
 from sim import BatchRunner, ObjectSpec, SimConfig
 from sim.config import Obstacle
 from sim.controls import force_controls
 from sim.env import Env
-from sim.metrics import touching
 from sim.rollout import Trial
 
 GOLDEN_DEMOS = Path(__file__).resolve().parent.parent / "tests" / "golden_demos.h5"
@@ -45,12 +44,10 @@ def touched_first(cfg: SimConfig, controls: np.ndarray, target: tuple[float, flo
     "object" or "none" (a unit within 1 mm of the post's surface counts as touching it)."""
     env = Env(cfg, (post,))
     env.reset(target=target, obj=obj)
-    units = set(env.index.unit_bodies.tolist())
-    post_geoms = {env.model.geom("obst0").id}
     for f in controls:
         env.data.ctrl[:2] = f
         env.advance()
-        if any(int(env.model.geom_bodyid[g]) in units for g, _ in touching(env.model, env.data, post_geoms, dist_m=1e-3)):
+        if arm_touches_obstacle(env):
             return "post"
         if env.observe().contact_links:
             return "object"

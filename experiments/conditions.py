@@ -159,6 +159,12 @@ def obstacle_touches_arm(sim_cfg: SimConfig, obstacle: Obstacle, target: tuple[f
     """Whether the obstacle overlaps the arm at rest (such a placement is not a fair test: skipped)."""
     env = Env(sim_cfg, (obstacle,))
     env.reset(target=target)
+    return arm_touches_obstacle(env)
+
+
+def arm_touches_obstacle(env: Env) -> bool:
+    """Whether a unit of the arm is within 1 mm of the first obstacle's surface, in ``env``'s current
+    state (the env was built with at least one obstacle)."""
     m = env.model
     units = set(env.index.unit_bodies.tolist())
     obstacle_geoms = {m.geom("obst0").id}

@@ -117,3 +117,22 @@ def run(model: mujoco.MjModel, data: mujoco.MjData, cap: Capstan, forces: np.nda
 def step(model: mujoco.MjModel, data: mujoco.MjData, cap: Capstan, nstep: int = 1) -> None:
     """``nstep`` physics steps at ``data.ctrl``'s tensions (as ``run`` with them held)."""
     run(model, data, cap, np.repeat(data.ctrl[None, :2], nstep, axis=0))
+
+
+def advance(model: mujoco.MjModel, data: mujoco.MjData, cap: Capstan | None, nstep: int = 1) -> None:
+    """``nstep`` steps at ``data.ctrl``'s tensions, with cable friction when ``cap`` is given
+    (``None``: MuJoCo's own tendons, the model without it)."""
+    if cap is None:
+        mujoco.mj_step(model, data, nstep=nstep)
+    else:
+        step(model, data, cap, nstep)
+
+
+def play(model: mujoco.MjModel, data: mujoco.MjData, cap: Capstan | None, forces: np.ndarray) -> None:
+    """Open loop through per-step tensions (k, 2) [N], with cable friction when ``cap`` is given."""
+    if cap is None:
+        for f in forces:
+            data.ctrl[:2] = f
+            mujoco.mj_step(model, data)
+    else:
+        run(model, data, cap, forces)

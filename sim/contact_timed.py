@@ -108,36 +108,19 @@ def run(model: mujoco.MjModel, data: mujoco.MjData, controls: np.ndarray, plan: 
     n = len(controls)
     k_star, ref, thr = plan.contact_step, plan.reference, plan.threshold_m
     if k_star < 0:
-        _play(model, data, controls, cap)
+        capstan.play(model, data, cap, controls)
         return -1
     ids = tendon_ids(model)
     sensed = -1
     for step in range(len(ref)):  # before contact: the approach up to k*, then k* held (the reference covers both)
         data.ctrl[:2] = controls[min(step, k_star)]
-        _play_one(model, data, cap)
+        capstan.advance(model, data, cap)
         if np.abs(data.ten_length[ids] - ref[step]).max() > thr:
             sensed = step
             break
     # Contact (or the wait ran out): the wrap, i.e. the rest of the sequence after k*.
-    _play(model, data, controls[min(k_star + 1, n):], cap)
+    capstan.play(model, data, cap, controls[min(k_star + 1, n):])
     return sensed
-
-
-def _play_one(model: mujoco.MjModel, data: mujoco.MjData, cap: Capstan | None) -> None:
-    if cap is None:
-        mujoco.mj_step(model, data)
-    else:
-        capstan.step(model, data, cap, 1)
-
-
-def _play(model: mujoco.MjModel, data: mujoco.MjData, controls: np.ndarray, cap: Capstan | None) -> None:
-    """Open loop over ``controls`` (m, 2) [N]."""
-    if cap is None:
-        for f in controls:
-            data.ctrl[:2] = f
-            mujoco.mj_step(model, data)
-    else:
-        capstan.run(model, data, cap, controls)
 
 
 def calibrate(env: Env, controls: np.ndarray, timing: ContactTiming = ContactTiming()) -> ContactPlan:

@@ -129,10 +129,7 @@ class Env:
     def advance(self, nstep: int = 1) -> None:
         """``nstep`` physics steps at the tensions in ``data.ctrl`` (with cable friction when the
         config has it: every path that steps this Env's physics goes through here)."""
-        if self.capstan is None:
-            mujoco.mj_step(self.model, self.data, nstep=nstep)
-        else:
-            capstan.step(self.model, self.data, self.capstan, nstep)
+        capstan.advance(self.model, self.data, self.capstan, nstep)
 
     # -- state -------------------------------------------------------------------------------
     def get_state(self, spec: int = INTEGRATION_STATE) -> np.ndarray:
