@@ -53,7 +53,8 @@ studies: $(STAMP)
 	$(BIN)/spiroflow report $(STUDIES_OUT) -o $(STUDIES_OUT)/report
 
 # The shipped default policy (policy/assets/default.pt + default.json) from the shipped grown dataset:
-# train, evaluate (1000 R_val, 200 band, best of 32 over 200 R_val), copy. About 15 min on 2 cores.
+# train 20 000 steps, export the last weights, evaluate (1000 R_val, 200 band, best of 32 over 200 R_val),
+# copy. About 25 min on 2 cores.
 policy: $(STAMP)
 	$(BIN)/python -m experiments.ship
 

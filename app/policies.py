@@ -65,8 +65,9 @@ def summary(e: PolicyEntry) -> str:
 
 
 def validation_score(policy: Any) -> float | None:
-    """The best validation MSE its training run recorded, if it is a finite number."""
-    val = policy.meta.get("best_val")
+    """The validation MSE of the checkpoint's weights (older checkpoints: the best its run recorded),
+    if it is a finite number."""
+    val = policy.meta.get("val", policy.meta.get("best_val"))
     return float(val) if isinstance(val, (int, float)) and math.isfinite(val) else None
 
 

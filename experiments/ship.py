@@ -1,13 +1,13 @@
 """Make the shipped default policy: train on the app's dataset, measure it, write it into ``policy/assets``.
 
-``make policy`` runs this. It trains the light DiT with the budget below, evaluates the best
-checkpoint the way the README reports it (one open-loop sample over 1000 uniform R_val targets and
+``make policy`` runs this. It trains the light DiT with the budget below, evaluates the chosen
+checkpoint (the last one by default; see ``CHECKPOINT``) the way the README reports it (one open-loop sample over 1000 uniform R_val targets and
 200 training-band targets; the best of 32 verified over 200 R_val targets), and writes
 ``policy/assets/default.pt`` with ``default.json`` beside it (the settings, the training time and the
 measured rates, which the app shows next to the policy). Every step is a ``spiroflow`` command
 whose output stays in ``--work``, so an interrupted run goes on where it stopped.
 
-    .venv/bin/python -m experiments.ship [--data FILE] [--iters 6000] [--work runs/ship]
+    .venv/bin/python -m experiments.ship [--data FILE] [--iters 20000] [--checkpoint last] [--work runs/ship]
 """
 
 from __future__ import annotations
@@ -19,10 +19,17 @@ import subprocess
 import sys
 from pathlib import Path
 
+from policy.policy import load as load_policy
+
 ASSETS = Path(__file__).resolve().parent.parent / "policy" / "assets"
 SHIPPED = ASSETS / "default.pt"
-TRAIN = {"model": "light", "patch": "4", "lr": "1e-3", "iters": "6000", "seed": "0"}
-"""The shipped recipe (the comparison behind it is in docs/policy.md)."""
+TRAIN = {"model": "light", "patch": "4", "lr": "1e-3", "iters": "20000", "seed": "0"}
+"""The shipped recipe (the comparison behind it is in docs/policy.md and docs/grasping.md)."""
+CHECKPOINT = "last"
+"""Which checkpoint ships. ``last``, because the validation MSE of a dozen held-out demos picks the
+wrong one: on the grown dataset it is lowest at step 4500, while the last weights of longer runs grasp
+far more (band 63.0 % at 4500, 74.0 % at 6000, 85.0 % at 20 000, 84.5 % at 30 000; docs/grasping.md,
+"Training budget")."""
 EVALS = {  # name -> (targets, region, extra eval arguments)
     "r_val": (1000, "all", []),
     "band": (200, "train", []),
@@ -39,11 +46,28 @@ def spiroflow(args: list[str], quiet: bool = False) -> None:
         raise SystemExit(rc)
 
 
+def export(run: Path, checkpoint: str, work: Path) -> tuple[Path, int]:
+    """The training run's ``best`` or ``last`` weights as a policy-only file in ``work``, named by
+    its step (``last_12000.pt``): the optimiser state of ``last.pt`` is dropped (a third of its size)
+    and an earlier export of other weights is never reused. Returns (the file, its step)."""
+    train_log = json.loads((run / "log.json").read_text())
+    step = int(train_log["best_step"] if checkpoint == "best" else train_log["step"])
+    out = work / f"{checkpoint}_{step}.pt"
+    if not out.exists():
+        pol = load_policy(run / f"{checkpoint}.pt")
+        # what the page shows as its validation score: these weights' own, from the run's log
+        pol.meta["val"] = next(h["val"] for h in train_log["history"] if h["step"] == step)
+        pol.save(out)
+    return out, step
+
+
 def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--data", default=str(ASSETS.parent.parent / "data" / "assets" / "grown_demos.h5"),
                     help="training dataset (default: the shipped grown dataset, data/assets/grown_demos.h5)")
     ap.add_argument("--iters", default=TRAIN["iters"])
+    ap.add_argument("--checkpoint", choices=("best", "last"), default=CHECKPOINT,
+                    help="ship the weights with the lowest validation MSE or the last ones (default: %(default)s)")
     ap.add_argument("--work", default="runs/ship", help="training run and evaluations (default runs/ship)")
     ap.add_argument("--out", default=str(SHIPPED), help="where the policy goes (default policy/assets/default.pt)")
     a = ap.parse_args(argv)
@@ -54,22 +78,25 @@ def main(argv: list[str] | None = None) -> None:
         resume = ["--resume", str(run / "last.pt")] if (run / "last.pt").exists() else []
         spiroflow(["train", "--data", a.data, "--model", TRAIN["model"], "--patch", TRAIN["patch"], "--lr", TRAIN["lr"],
                    "--iters", a.iters, "--seed", TRAIN["seed"], "-o", str(run), "--json", *resume])
+    train_log = json.loads(log.read_text())
+    chosen, step = export(run, a.checkpoint, work)
     measured = {}
     for name, (n, where, extra) in EVALS.items():
-        ev = work / f"eval_{name}"
+        ev = work / f"eval_{name}_{a.checkpoint}_{step}"  # named by the weights, so a longer run never reuses it
         if not (ev / "eval.json").exists():
-            spiroflow(["eval", "--policy", str(run / "best.pt"), "--n", str(n), "--region", where, "--seed", "0",
+            spiroflow(["eval", "--policy", str(chosen), "--n", str(n), "--region", where, "--seed", "0",
                        "-o", str(ev), "--json", *extra], quiet=True)
         s = json.loads((ev / "eval.json").read_text())
         measured[name] = {"n": s["n"], "success_rate": s["success_rate"], "ci95": s["ci95"], "region": where,
                           "verify": s.get("verify", 1), "steps": s["steps"], "seed": s["seed"]}
-    train_log = json.loads(log.read_text())
     out = Path(a.out)
     out.parent.mkdir(parents=True, exist_ok=True)
-    shutil.copyfile(run / "best.pt", out)
-    record = {"recipe": {**TRAIN, "iters": a.iters, "data": Path(a.data).name},
-              "training": {k: train_log.get(k) for k in ("step", "best_val", "best_step", "wall_s", "n_train_demos",
-                                                         "n_valid_demos", "params")},
+    shutil.copyfile(chosen, out)
+    record = {"recipe": {**TRAIN, "iters": a.iters, "checkpoint": a.checkpoint, "shipped_step": step,
+                         "data": Path(a.data).name},
+              "training": {**{k: train_log.get(k) for k in ("step", "best_val", "best_step", "wall_s", "n_train_demos",
+                                                            "n_valid_demos", "params")},
+                           "shipped_val": load_policy(chosen).meta["val"]},
               "measured": measured}
     out.with_suffix(".json").write_text(json.dumps(record, indent=1) + "\n")
     print(json.dumps(record["measured"]))

@@ -174,6 +174,8 @@ class Trainer:
         net = self.ema if ema else self.net
         meta = {"train_config": asdict(self.cfg), "dataset": self.data_path, "step": self.state.step,
                 "best_val": self.state.best_val, "best_step": self.state.best_step,
+                # the validation MSE of these very weights (a last.pt's differs from the run's best)
+                "val": self.state.history[-1]["val"] if self.state.history else self.state.best_val,
                 "n_train_demos": self.n_train, "n_valid_demos": self.n_valid}
         memory = self.memory if self.cfg.kind == "nearest" else None
         return Policy(self.cfg.kind, copy.deepcopy(net) if net is not None else None, self.cfg.model_config(),

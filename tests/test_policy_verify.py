@@ -174,8 +174,8 @@ def test_cli_sample_and_eval_report_verification(ckpt):
 
 
 SHIPPED_TARGETS = [(0.1941, 0.0016), (-0.1733, 0.0015), (0.0646, 0.3172)]
-"""Where the shipped policy's samples grasp often (25–28 of 32 in its verified evaluation), so the
-check below has a wide margin on any CPU."""
+"""Where the shipped policy's samples grasp often (16, 15 and 16 of the 16 below with the 20 000-step
+checkpoint; 12–14 with the one before it), so the check has a wide margin on any CPU."""
 
 
 def test_the_shipped_policy_loads_safely_and_grasps_at_fixed_targets():
