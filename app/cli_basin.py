@@ -47,9 +47,14 @@ def _cmd_design_sweep(a: argparse.Namespace) -> None:
         raise UsageError("--address is for the ray backend; add --backend ray")
     designs = parse_grid(a.grid or [])
     scfg = SweepConfig(n=a.n, seed=a.seed, n_plans=a.n_plans, tighten=a.tighten, n_threads=a.threads)
-    bar = tqdm(total=len(designs), desc="design sweep", unit="design", dynamic_ncols=True, disable=a.json)
+    # Locally the bar counts searched targets (a design takes minutes); a Ray run reports whole designs.
+    local = a.backend == "local"
+    bar = tqdm(total=len(designs) * (a.n if local else 1), desc="design sweep", unit="target" if local else "design",
+               dynamic_ncols=True, disable=a.json)
     try:
-        r = design_sweep(designs, scfg, a.backend, a.address, on_design=lambda _row: bar.update(1))
+        r = design_sweep(designs, scfg, a.backend, a.address,
+                         on_design=None if local else (lambda _row: bar.update(1)),
+                         on_target=(lambda _res: bar.update(1)) if local else None)
     finally:
         bar.close()
     write(r, a.output, log=(lambda _m: None) if a.json else tqdm.write)

@@ -22,6 +22,7 @@ from typing import Any
 import numpy as np
 
 from data.expert import ExpertConfig
+from data.generate import OnTarget
 from experiments.basin import PERTURBATIONS, BasinConfig, basin, load_plans
 from experiments.coverage import expert_coverage
 from experiments.reporting import Log, hardware, plt, write_result
@@ -96,13 +97,16 @@ class SweepConfig:
     n_threads: int = 2
 
 
-def evaluate_design(values: dict[str, float], scfg: SweepConfig) -> dict[str, Any]:
-    """One design's coverage and basin (no files kept: a Ray worker runs this too)."""
+def evaluate_design(values: dict[str, float], scfg: SweepConfig,
+                    on_target: OnTarget | None = None) -> dict[str, Any]:
+    """One design's coverage and basin (no files kept: a Ray worker runs this too); ``on_target``
+    hears each searched target (local runs only: a callback does not cross to a Ray worker)."""
     cfg = design_config(values)
     ecfg = ExpertConfig(seed=scfg.seed, tighten=scfg.tighten)
     t0 = time.perf_counter()
     with tempfile.TemporaryDirectory() as tmp:
-        cov = expert_coverage(tmp, scfg.n, scfg.seed, cfg=cfg, expert_cfg=ecfg, n_threads=scfg.n_threads)
+        cov = expert_coverage(tmp, scfg.n, scfg.seed, cfg=cfg, expert_cfg=ecfg, n_threads=scfg.n_threads,
+                              on_target=on_target)
         try:
             plans, _ = load_plans(Path(tmp) / "coverage.json")
         except SpiroflowError:  # no enclosing plan at all: no basin
@@ -119,8 +123,10 @@ def evaluate_design(values: dict[str, float], scfg: SweepConfig) -> dict[str, An
 def design_sweep(
     designs: Sequence[dict[str, float]], scfg: SweepConfig = SweepConfig(), backend: str = "local",
     address: str | None = None, on_design: Callable[[dict[str, Any]], None] | None = None,
+    on_target: OnTarget | None = None,
 ) -> dict[str, Any]:
-    """Every design's coverage and basin: one after another here, or one Ray task each."""
+    """Every design's coverage and basin: one after another here, or one Ray task each
+    (``on_target``: each searched target, local backend only)."""
     t0 = time.perf_counter()
     if backend == "ray":
         from sim.backends import connect
@@ -136,7 +142,7 @@ def design_sweep(
     else:
         rows = []
         for d in designs:
-            rows.append(evaluate_design(d, scfg))
+            rows.append(evaluate_design(d, scfg, on_target))
             if on_design is not None:
                 on_design(rows[-1])
     return {"config": asdict(scfg), "backend": backend, "designs": rows, "wall_s": round(time.perf_counter() - t0, 1),

@@ -48,3 +48,13 @@ def test_a_tiny_sweep_measures_each_design(tmp_path, capsys):
         if row["coverage"]["success_rate"] == 1.0:  # a plan that encloses at its target has a basin
             assert row["basin"]["plans"] == 1 and row["basin"]["share"]["shift_10mm"] > 0
     assert (out / "sweep.png").stat().st_size > 5_000 and "f_max_n=20" in (out / "sweep.md").read_text()
+
+
+def test_a_local_sweep_reports_every_searched_target():
+    from experiments.design import SweepConfig, design_sweep
+
+    heard, designs = [], []
+    r = design_sweep([{"f_max_n": 20.0}], SweepConfig(n=2, n_plans=1), on_target=heard.append,
+                     on_design=designs.append)
+    assert len(heard) == 2 and all(hasattr(res, "success") for res in heard)  # each target's search result
+    assert designs == r["designs"] and r["designs"][0]["coverage"]["n"] == 2
