@@ -18,6 +18,7 @@ import shutil
 import subprocess
 import sys
 from pathlib import Path
+from typing import NamedTuple
 
 from policy.policy import load as load_policy
 
@@ -46,19 +47,27 @@ def spiroflow(args: list[str], quiet: bool = False) -> None:
         raise SystemExit(rc)
 
 
-def export(run: Path, checkpoint: str, work: Path) -> tuple[Path, int]:
+class Exported(NamedTuple):
+    path: Path
+    step: int
+    val: float
+    """These weights' own validation MSE (what the page shows as the policy's validation score)."""
+
+
+def export(run: Path, checkpoint: str, work: Path) -> Exported:
     """The training run's ``best`` or ``last`` weights as a policy-only file in ``work``, named by
     its step (``last_12000.pt``): the optimiser state of ``last.pt`` is dropped (a third of its size)
-    and an earlier export of other weights is never reused. Returns (the file, its step)."""
+    and an earlier export of other weights is never reused."""
     train_log = json.loads((run / "log.json").read_text())
     step = int(train_log["best_step"] if checkpoint == "best" else train_log["step"])
+    val = float(next(h["val"] for h in train_log["history"] if h["step"] == step))
     out = work / f"{checkpoint}_{step}.pt"
     if not out.exists():
         pol = load_policy(run / f"{checkpoint}.pt")
-        # what the page shows as its validation score: these weights' own, from the run's log
-        pol.meta["val"] = next(h["val"] for h in train_log["history"] if h["step"] == step)
+        # checkpoints written before the trainer recorded meta["val"] carry only the run's best
+        pol.meta["val"] = val
         pol.save(out)
-    return out, step
+    return Exported(out, step, val)
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -79,7 +88,7 @@ def main(argv: list[str] | None = None) -> None:
         spiroflow(["train", "--data", a.data, "--model", TRAIN["model"], "--patch", TRAIN["patch"], "--lr", TRAIN["lr"],
                    "--iters", a.iters, "--seed", TRAIN["seed"], "-o", str(run), "--json", *resume])
     train_log = json.loads(log.read_text())
-    chosen, step = export(run, a.checkpoint, work)
+    chosen, step, val = export(run, a.checkpoint, work)
     measured = {}
     for name, (n, where, extra) in EVALS.items():
         ev = work / f"eval_{name}_{a.checkpoint}_{step}"  # named by the weights, so a longer run never reuses it
@@ -96,7 +105,7 @@ def main(argv: list[str] | None = None) -> None:
                          "data": Path(a.data).name},
               "training": {**{k: train_log.get(k) for k in ("step", "best_val", "best_step", "wall_s", "n_train_demos",
                                                             "n_valid_demos", "params")},
-                           "shipped_val": load_policy(chosen).meta["val"]},
+                           "shipped_val": val},
               "measured": measured}
     out.with_suffix(".json").write_text(json.dumps(record, indent=1) + "\n")
     print(json.dumps(record["measured"]))

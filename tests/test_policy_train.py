@@ -192,16 +192,16 @@ def test_the_ship_recipe_exports_the_chosen_weights_without_training_state(tmp_p
     t = Trainer(DATA, _fast(iters=20, val_every=5), run)
     t.run()
     log = json.loads((run / "log.json").read_text())
-    last, step = export(run, "last", tmp_path)
+    last, step, val = export(run, "last", tmp_path)
     assert last.name == "last_20.pt" and step == 20
     ck = torch.load(last, weights_only=True)
     assert "train_state" not in ck and "train_state" in torch.load(run / "last.pt", weights_only=True)
     own = {h["step"]: h["val"] for h in log["history"]}
-    assert ck["meta"]["val"] == own[20] and ck["meta"]["best_val"] == log["best_val"]  # its own score, and the run's
+    assert ck["meta"]["val"] == own[20] == val and ck["meta"]["best_val"] == log["best_val"]  # its own score, and the run's
     assert torch.load(run / "best.pt", weights_only=True)["meta"]["val"] == own[log["best_step"]]
     targets = np.array([[-0.2, 0.2], [0.15, 0.3]])
     np.testing.assert_array_equal(load(last).sample(targets, 5, 1).forces, t.policy().sample(targets, 5, 1).forces)
-    best, best_step = export(run, "best", tmp_path)
+    best, best_step, _ = export(run, "best", tmp_path)
     assert best_step == log["best_step"] and best.name == f"best_{best_step}.pt"
     np.testing.assert_array_equal(load(best).sample(targets, 5, 1).forces,
                                   load(run / "best.pt").sample(targets, 5, 1).forces)
