@@ -3,13 +3,13 @@
 For each seeded target (the same 1000 uniform R_val and 200 training-band targets as ``spiroflow
 eval``) the policy samples 100 sequences and all of them are run in one batch. The best of the first
 N grasps exactly when any of the first N enclosed the object (the choice ranks enclosed first), so
-one run gives the rate for every N ≤ 100: the first N of 100 i.i.d. samples are a draw of N. The
+one run gives the rate for every N ≤ 100 (or ``--max-n``): the first N of 100 i.i.d. samples are a draw of N. The
 single-sample column is therefore a second draw of the paper's protocol, beside ``spiroflow eval``'s.
 
 Work is kept per slice of targets in ``--out``: run it again after an interruption and it goes on.
 Prints a table, writes ``verify_rates.json`` and a figure of success against N.
 
-    .venv/bin/python -m benchmarks.verify_rates [--policy default] [--n-rval 1000] [--n-band 200]
+    .venv/bin/python -m benchmarks.verify_rates [--policy default] [--n-rval 1000] [--n-band 200] [--max-n 100]
 """
 
 from __future__ import annotations
@@ -35,16 +35,18 @@ SLICE = 20
 """Targets per saved slice: 2000 rollouts, about 1.5 min on 2 cores."""
 
 
-def enclosed_matrix(pol: Policy, region: Region, n: int, seed: int, steps: int, out: Path, runner: BatchRunner
-                    ) -> np.ndarray:
-    """(n, MAX_VERIFY) bool: which of each target's candidates enclosed the object; slices cached in ``out``."""
+def enclosed_matrix(pol: Policy, region: Region, n: int, seed: int, steps: int, out: Path, runner: BatchRunner,
+                    max_n: int = MAX_VERIFY) -> np.ndarray:
+    """(n, max_n) bool: which of each target's candidates enclosed the object; slices cached in ``out``
+    (a draw of fewer than 100 candidates is cached under its own name: it is not a prefix of the 100)."""
     targets = region.sample(n, seed=seed, spread=False)
     parts = []
     t0 = time.perf_counter()
+    tag = "" if max_n == MAX_VERIFY else f"_of{max_n}"
     for k, i0 in enumerate(range(0, n, SLICE)):
-        f = out / f"{region.name}_{seed}_{k:03d}.npy"
+        f = out / f"{region.name}_{seed}{tag}_{k:03d}.npy"
         if not f.exists():
-            v = verify(pol, targets[i0 : i0 + SLICE], MAX_VERIFY, steps=steps, seed=seed * 100_003 + k, runner=runner)
+            v = verify(pol, targets[i0 : i0 + SLICE], max_n, steps=steps, seed=seed * 100_003 + k, runner=runner)
             np.save(f.with_suffix(".tmp.npy"), np.array([[r.enclosed for r in g] for g in v.candidates], dtype=bool))
             f.with_suffix(".tmp.npy").replace(f)
             done = min(i0 + SLICE, n)
@@ -60,38 +62,41 @@ def main() -> None:
     ap.add_argument("--n-band", type=int, default=200)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--steps", type=int, default=30, help="Euler steps (default 30, the paper's)")
+    ap.add_argument("--max-n", type=int, default=MAX_VERIFY, choices=[k for k in NS if k >= 8],
+                    help=f"candidates drawn per target; the table stops there (default {MAX_VERIFY}; 32 costs a third)")
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--out", default="runs/verify_rates")
     ap.add_argument("--figure", default="docs/img/verify_rates.png")
     a = ap.parse_args()
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
+    ns = tuple(k for k in NS if k <= a.max_n)
     pol = load(a.policy)
     runner = BatchRunner(pol.sim_config, n_threads=a.threads)
     table: dict[str, dict[str, dict]] = {}
     for region, n in ((WHOLE, a.n_rval), (TRAINING_BAND, a.n_band)):
         if n <= 0:
             continue
-        hits = enclosed_matrix(pol, region, n, a.seed, a.steps, out, runner)  # (n, 100)
-        table[region.name] = {str(k): rate(hits[:, :k].any(axis=1)) for k in NS}
+        hits = enclosed_matrix(pol, region, n, a.seed, a.steps, out, runner, a.max_n)  # (n, max_n)
+        table[region.name] = {str(k): rate(hits[:, :k].any(axis=1)) for k in ns}
         table[region.name]["candidates"] = rate(hits.ravel())
-    print(f"\npolicy {a.policy.name}, {a.steps} Euler steps, seed {a.seed}; success of the best of the first N of 100 "
+    print(f"\npolicy {a.policy.name}, {a.steps} Euler steps, seed {a.seed}; success of the best of the first N of {a.max_n} "
           "candidates (95 % Wilson interval)\n")
     print("| N | " + " | ".join(f"{LABELS.get(name, name)} (n = {v['1']['n']})" for name, v in table.items()) + " |")
     print("| --- |" + " --- |" * len(table))
-    for k in NS:
+    for k in ns:
         cells = [f"{100 * v[str(k)]['success_rate']:.1f} % ({100 * v[str(k)]['ci95'][0]:.1f}–"
                  f"{100 * v[str(k)]['ci95'][1]:.1f})" for v in table.values()]
         print(f"| {k} | " + " | ".join(cells) + " |")
     print("| one candidate (all) | " + " | ".join(f"{100 * v['candidates']['success_rate']:.1f} %"
                                               for v in table.values()) + " |")
     (out / "verify_rates.json").write_text(json.dumps({"policy": str(a.policy), "steps": a.steps, "seed": a.seed,
-                                                       "rates": table}, indent=1))
-    plot(table, Path(a.figure))
+                                                       "max_n": a.max_n, "rates": table}, indent=1))
+    plot(table, Path(a.figure), ns)
     print(f"\nwrote {out / 'verify_rates.json'} and {a.figure}")
 
 
-def plot(table: dict[str, dict[str, dict]], path: Path) -> None:
+def plot(table: dict[str, dict[str, dict]], path: Path, ns: tuple[int, ...] = NS) -> None:
     """Success against N with the 95 % band, one line per region."""
     import matplotlib
 
@@ -100,19 +105,19 @@ def plot(table: dict[str, dict[str, dict]], path: Path) -> None:
 
     fig, ax = plt.subplots(figsize=(6, 3.6), dpi=120)
     for name, v in table.items():
-        y = np.array([100 * v[str(k)]["success_rate"] for k in NS])
-        lo = np.array([100 * v[str(k)]["ci95"][0] for k in NS])
-        hi = np.array([100 * v[str(k)]["ci95"][1] for k in NS])
-        ax.plot(NS, y, marker="o", label=f"{LABELS.get(name, name)} (n = {v['1']['n']})")
-        ax.fill_between(NS, lo, hi, alpha=0.2)
+        y = np.array([100 * v[str(k)]["success_rate"] for k in ns])
+        lo = np.array([100 * v[str(k)]["ci95"][0] for k in ns])
+        hi = np.array([100 * v[str(k)]["ci95"][1] for k in ns])
+        ax.plot(ns, y, marker="o", label=f"{LABELS.get(name, name)} (n = {v['1']['n']})")
+        ax.fill_between(ns, lo, hi, alpha=0.2)
     ax.set_xscale("log")
-    ax.set_xticks(NS, [str(k) for k in NS])
+    ax.set_xticks(ns, [str(k) for k in ns])
     ax.set_xlabel("verified candidates N (best of N executed)")
     ax.set_ylabel("targets grasped [%]")
     ax.set_ylim(0, 100)
     ax.grid(alpha=0.3)
     ax.legend(loc="lower right")
-    ax.set_title("Shipped policy: success against N (one draw of 100 per target)", fontsize=9)
+    ax.set_title(f"Shipped policy: success against N (one draw of {ns[-1]} per target)", fontsize=9)
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path)
