@@ -34,6 +34,21 @@ def last_json(path: Path) -> dict:
     return json.loads(path.read_text())
 
 
+def extend_summary(log: Path, made: Path) -> dict | None:
+    """What ``demos extend --json`` reported for ``made`` (its line in ``log``), without the name lists."""
+    found = None
+    for line in log.read_text(errors="replace").splitlines():
+        if line.startswith('{"path": '):
+            s = json.loads(line)
+            if s.get("path") == str(made):
+                found = s  # the last one wins: a resumed run reports again
+    if found is None:
+        return None
+    return {"num_added": found["num_added"], "attempts": found["attempts"], "rollouts": found["rollouts"],
+            "wall_s": found["wall_s"], "expert_failed": len(found["failed_targets"]),
+            "resumed_with": found.get("resumed_with", 0), "candidates": found["candidates"]}
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", default="runs/grow", help="working folder (default runs/grow)")
@@ -65,7 +80,11 @@ def main() -> None:
             resume = ["--resume", str(run / "last.pt")] if (run / "last.pt").exists() else []
             sh(["train", "--data", str(data), "--model", "light", "--patch", a.patch, "--lr", a.lr, "--iters",
                 str(a.iters), "--seed", a.seed, "-o", str(run), "--json", *resume], log)
-        row = {"demos": n_demos, "data": str(data), "policy": str(run / "best.pt")}
+        trained = last_json(run / "log.json")
+        row = {"demos": n_demos, "data": str(data), "policy": str(run / "best.pt"),
+               "training": {k: trained.get(k) for k in ("step", "best_step", "best_val", "wall_s")}}
+        if r > 0:
+            row["extend"] = extend_summary(log, data)
         for name, extra, n in (("open_loop", [], a.n_eval), (f"verify{a.verify}", ["--verify", str(a.verify)], a.n_verify_eval)):
             ev = run / f"eval_{name}"
             if not (ev / "eval.json").exists():
