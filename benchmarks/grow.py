@@ -61,6 +61,9 @@ def main() -> None:
     ap.add_argument("--verify", type=int, default=32, help="candidates of the verified rate (default 32)")
     ap.add_argument("--robust-mm", default="0", help="the expert's robust scoring for added demos (default 0: 5× cheaper)")
     ap.add_argument("--seed", default="0")
+    ap.add_argument("--figure", default="", help="also plot success against demos to this PNG")
+    ap.add_argument("--ceiling", type=float, default=None,
+                    help="the expert's coverage [%%] of the verified rate's targets, drawn as a line (optional)")
     a = ap.parse_args()
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -105,6 +108,43 @@ def main() -> None:
     print(text)
     (out / "grow.md").write_text(text + "\n")
     (out / "grow.json").write_text(json.dumps({"settings": vars(a), "rows": rows}, indent=1))
+    if a.figure:
+        plot(rows, Path(a.figure), vkey, a.n_eval, a.n_verify_eval, a.ceiling)
+        print(f"wrote {a.figure}")
+
+
+def plot(rows: list[dict], path: Path, vkey: str, n_eval: int, n_verify: int, ceiling: float | None = None) -> None:
+    """Success [%] against the number of demos (log axis), one line per protocol with its 95 % band,
+    and the expert's coverage [%] of the verified targets as a dashed line when given."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    demos = [row["demos"] for row in rows]
+    fig, ax = plt.subplots(figsize=(6, 3.6), dpi=120)
+    for key, label in (("open_loop", f"one open-loop sample (n = {n_eval})"),
+                       (vkey, f"best of {vkey.removeprefix('verify')} verified (n = {n_verify})")):
+        y = [100 * row[key]["success_rate"] for row in rows]
+        lo = [100 * row[key]["ci95"][0] for row in rows]
+        hi = [100 * row[key]["ci95"][1] for row in rows]
+        ax.plot(demos, y, marker="o", label=label)
+        ax.fill_between(demos, lo, hi, alpha=0.2)
+    if ceiling is not None:
+        ax.axhline(ceiling, color="grey", linestyle="--", label=f"expert, one search per target (n = {n_verify})")
+    ax.set_xscale("log")
+    ax.minorticks_off()
+    ax.set_xticks(demos, [str(d) for d in demos])
+    ax.set_xlabel("demos in the dataset (extension rounds where the policy failed)")
+    ax.set_ylabel("uniform R_val targets grasped [%]")
+    ax.set_ylim(0, 100)
+    ax.grid(alpha=0.3)
+    ax.legend(loc="center right", fontsize=8)
+    ax.set_title("Success against demos at one training budget", fontsize=9)
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path)
+    plt.close(fig)
 
 
 if __name__ == "__main__":
