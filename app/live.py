@@ -10,6 +10,7 @@ this object's lock, and the frame listeners get immutable snapshots.
 from __future__ import annotations
 
 import atexit
+import logging
 import math
 import threading
 import time
@@ -25,6 +26,8 @@ from sim.controls import ForceFn, force_controls, validate_forces
 from sim.env import Env
 from sim.metrics import GraspResult, enclosure, is_enclosed
 from sim.model import PHYSICS_STATE
+
+log = logging.getLogger("spiroflow.live")
 
 FRAME_HZ = 30.0
 """Scene updates per second (about 30 Hz is smooth in a browser); physics runs at its own timestep between them."""
@@ -119,6 +122,7 @@ class LiveSim:
         self._steps_since_sample = 0
         self._judge_env: Env | None = None  # judges a stopped recording off the physics thread
         self.frames = 0
+        self.listener_errors = 0
 
     # -- thread ------------------------------------------------------------------------------------
     def start(self) -> None:
@@ -152,11 +156,25 @@ class LiveSim:
             self._note_rtf(n * self.cfg.timestep_s, now)
             frame = self.frame()
             for fn in list(self._listeners):
-                fn(frame)
+                self._notify(fn, frame)
             self.frames += 1
             spare = period - (time.perf_counter() - now)
             if spare > 0:
                 self._stop.wait(spare)
+
+    def _notify(self, fn: Callable[[Frame], None], frame: Frame) -> None:
+        """Run one listener; its exception is logged and counted, never allowed to stop the physics.
+
+        A listener is UI code (it pushes the frame to the browser), and the UI library can fail
+        transiently when it is updated from this thread (a message queue touched from two threads
+        at once); one lost frame is harmless, a dead simulation thread loses the grasp in progress."""
+        try:
+            fn(frame)
+        except Exception:
+            self.listener_errors += 1
+            if self.listener_errors <= 3 or self.listener_errors % 1000 == 0:
+                log.exception("frame listener %r failed (%d so far); the simulation goes on",
+                              getattr(fn, "__qualname__", fn), self.listener_errors)
 
     def _note_rtf(self, sim_s: float, now: float) -> None:
         self._rtf_window.append((now, sim_s))

@@ -1,5 +1,7 @@
 """The live simulation and the app state, in process: recording, replay, play, controls, validation."""
 
+import time
+
 import numpy as np
 import pytest
 
@@ -27,6 +29,31 @@ def test_teleop_forces_move_the_arm_and_bad_forces_are_refused():
     with pytest.raises(ValueError, match="finite"):
         sim.set_forces(np.array([np.nan, 0.0]))
     assert sim.forces.tolist() == [6.0, 0.0]
+
+
+def test_a_failing_frame_listener_does_not_stop_the_simulation_thread():
+    """A listener that raises (as the UI library can, updated from the sim thread) costs its frame,
+    not the physics: the thread keeps stepping and the other listeners keep receiving frames."""
+    sim = LiveSim()
+    seen = []
+    calls = {"n": 0}
+
+    def flaky(frame):
+        calls["n"] += 1
+        if calls["n"] <= 2:
+            raise RuntimeError("deque mutated during iteration")
+
+    sim.add_listener(flaky)
+    sim.add_listener(seen.append)
+    sim.start()
+    try:
+        deadline = time.monotonic() + 20
+        while len(seen) < 10 and time.monotonic() < deadline:
+            time.sleep(0.05)
+    finally:
+        sim.stop()
+    assert len(seen) >= 10 and calls["n"] >= 10
+    assert sim.listener_errors == 2
 
 
 def test_recording_samples_at_the_dataset_rate_from_rest_and_replays_exactly(tmp_path):
