@@ -69,10 +69,11 @@ def _draw(pol: Policy, region: Region, n: int, seed: int, steps: int, out: Path,
     for k, i0 in enumerate(range(0, n, SLICE)):
         f = out / f"{region.name}_{seed}{tag}_{k:03d}.npy"
         if not f.exists():
+            chunk = targets[i0 : i0 + SLICE]  # (≤ SLICE, 2)
             rows = np.flatnonzero(need[i0 : i0 + SLICE])
-            hits = np.zeros((len(targets[i0 : i0 + SLICE]), n_cand), dtype=bool)
+            hits = np.zeros((len(chunk), n_cand), dtype=bool)
             if len(rows):
-                v = verify(pol, targets[i0 : i0 + SLICE][rows], n_cand, steps=steps,
+                v = verify(pol, chunk[rows], n_cand, steps=steps,
                            seed=seed * 100_003 + seed_offset + k, runner=runner)
                 hits[rows] = [[r.enclosed for r in g] for g in v.candidates]
             np.save(f.with_suffix(".tmp.npy"), hits)
