@@ -13,6 +13,8 @@ import math
 from collections.abc import Callable
 from pathlib import Path
 
+from sim.config import MOUNTS, SimConfig
+
 SEED_MAX = 2**31 - 1
 """Seeds are 31-bit so every generator (NumPy, torch, MuJoCo's reset) accepts them."""
 
@@ -84,3 +86,11 @@ def policy_arg(text: str) -> Path:
         what = "the shipped default policy is missing" if text == DEFAULT_POLICY_NAME else "no such checkpoint file"
         raise argparse.ArgumentTypeError(f"{what}: {path}")
     return path
+
+
+def mount_arg(sp: argparse.ArgumentParser, default: str | None = SimConfig.mount, what: str = "") -> None:
+    """``--mount block|face``: what the base unit is hinged to (``SimConfig.mount``)."""
+    said = f"default {default}" if default else "default: the physics the plans were found in"
+    sp.add_argument("--mount", default=default, choices=MOUNTS,
+                    help=f"{what}block: the box that stops the base hinge at ~3°; face: the base turns to its "
+                         f"joint limit ({said})")

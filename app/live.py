@@ -5,12 +5,15 @@ function, e.g. a policy sample, then the hold and a verdict) and ``replay`` (a s
 physics states shown at their time stamps). A recorder samples teleoperation at the dataset's
 rate so a saved demo replays exactly. Callers never touch the Env: every access goes through
 this object's lock, and the frame listeners get immutable snapshots.
+
+The physics thread calls no UI code. It publishes each frame, and each sequence's end (a grasp's
+verdict, a replay's end), to :attr:`LiveSim.events`, whose one UI thread runs the listeners and the
+``on_done`` callbacks (:mod:`app.events`): a UI call that fails or stalls cannot stop the physics.
 """
 
 from __future__ import annotations
 
 import atexit
-import logging
 import math
 import threading
 import time
@@ -20,14 +23,13 @@ from dataclasses import dataclass, field
 import mujoco
 import numpy as np
 
+from app.events import EventPump
 from data.demo import RECORD_RATE_HZ, Demo, now_iso
 from sim.config import ObjectSpec, SimConfig
 from sim.controls import ForceFn, force_controls, validate_forces
 from sim.env import Env
 from sim.metrics import GraspResult, enclosure, is_enclosed
 from sim.model import PHYSICS_STATE
-
-log = logging.getLogger("spiroflow.live")
 
 FRAME_HZ = 30.0
 """Scene updates per second (about 30 Hz is smooth in a browser); physics runs at its own timestep between them."""
@@ -114,7 +116,8 @@ class LiveSim:
         self._play: _Play | None = None
         self._replay: _Replay | None = None
         self._version = 0
-        self._listeners: list[Callable[[Frame], None]] = []
+        self.events = EventPump()
+        """The UI thread: frames and sequence ends go there, never to UI code on the physics thread."""
         self._thread: threading.Thread | None = None
         self._stop = threading.Event()
         self._rtf_window: list[tuple[float, float]] = []
@@ -122,10 +125,11 @@ class LiveSim:
         self._steps_since_sample = 0
         self._judge_env: Env | None = None  # judges a stopped recording off the physics thread
         self.frames = 0
-        self.listener_errors = 0
 
     # -- thread ------------------------------------------------------------------------------------
     def start(self) -> None:
+        """Start the physics thread and the UI thread."""
+        self.events.start()
         if self._thread is None:
             self._stop.clear()
             self._thread = threading.Thread(target=self._loop, name="spiroflow-sim", daemon=True)
@@ -137,10 +141,16 @@ class LiveSim:
         if self._thread is not None:
             self._thread.join(timeout=5)
             self._thread = None
+        self.events.stop()
 
     def add_listener(self, fn: Callable[[Frame], None]) -> None:
-        """``fn(frame)`` runs in the sim thread after every frame; keep it short."""
-        self._listeners.append(fn)
+        """``fn(frame)`` runs on the UI thread for the newest frame (frames a slow listener misses are skipped)."""
+        self.events.add_frame_listener(fn)
+
+    @property
+    def listener_errors(self) -> int:
+        """UI calls (frame listeners, ``on_done`` callbacks) that raised; each was logged and skipped."""
+        return self.events.errors
 
     def _loop(self) -> None:
         period = 1.0 / FRAME_HZ
@@ -154,27 +164,11 @@ class LiveSim:
             sim_debt = min(sim_debt - n * self.cfg.timestep_s, self.cfg.timestep_s * MAX_STEPS_PER_FRAME)
             self.advance(n)
             self._note_rtf(n * self.cfg.timestep_s, now)
-            frame = self.frame()
-            for fn in list(self._listeners):
-                self._notify(fn, frame)
+            self.events.publish_frame(self.frame())
             self.frames += 1
             spare = period - (time.perf_counter() - now)
             if spare > 0:
                 self._stop.wait(spare)
-
-    def _notify(self, fn: Callable[[Frame], None], frame: Frame) -> None:
-        """Run one listener; its exception is logged and counted, never allowed to stop the physics.
-
-        A listener is UI code (it pushes the frame to the browser), and the UI library can fail
-        transiently when it is updated from this thread (a message queue touched from two threads
-        at once); one lost frame is harmless, a dead simulation thread loses the grasp in progress."""
-        try:
-            fn(frame)
-        except Exception:
-            self.listener_errors += 1
-            if self.listener_errors <= 3 or self.listener_errors % 1000 == 0:
-                log.exception("frame listener %r failed (%d so far); the simulation goes on",
-                              getattr(fn, "__qualname__", fn), self.listener_errors)
 
     def _note_rtf(self, sim_s: float, now: float) -> None:
         self._rtf_window.append((now, sim_s))
@@ -214,7 +208,7 @@ class LiveSim:
                 self._mode = "teleop"
                 self._forces = env.data.ctrl[:2].copy()
                 if done is not None:
-                    done()
+                    self.events.post(done)
             return
         if self._mode == "play":
             assert self._play is not None
@@ -229,7 +223,7 @@ class LiveSim:
                 self._mode, self._play = "teleop", None
                 self._forces = env.data.ctrl[:2].copy()
                 if p.on_done is not None:
-                    p.on_done(result)
+                    self.events.post(p.on_done, result)
             return
         rec = self._rec
         if rec is not None and self._steps_since_sample == 0:
@@ -321,7 +315,8 @@ class LiveSim:
 
     def play(self, force_fn: ForceFn, duration_s: float, on_done: Callable[[GraspResult], None] | None = None,
              time_scale: float = 1.0) -> None:
-        """Execute U*(t) open loop from rest at the current target, hold, then call ``on_done(result)``.
+        """Execute U*(t) open loop from rest at the current target, hold, then call ``on_done(result)``
+        on the UI thread.
 
         The run steps the same precomputed per-step controls as ``Env.execute`` and the batched
         rollouts (``sim.controls.force_controls``) from the same reset, so the live verdict is
@@ -336,7 +331,8 @@ class LiveSim:
             self._mode = "play"
 
     def replay(self, demo: Demo, on_done: Callable[[], None] | None = None) -> None:
-        """Show a saved demo's states in real time at its target and object."""
+        """Show a saved demo's states in real time at its target and object; ``on_done()`` runs on the
+        UI thread at its end."""
         with self.lock:
             self.reset(target=demo.target, obj=demo.obj)
             self._replay = _Replay(demo, on_done)

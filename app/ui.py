@@ -4,6 +4,10 @@ The GUI is shared by every connected browser (all see the same sliders, plots an
 browser at a time holds the controls (``AppState.controls``). A change from a watcher is undone
 and answered with a notification, so a second browser cannot move the arm. Callbacks run on
 viser's thread pool; they only call ``AppState``/``LiveSim`` methods, which take the locks.
+
+Every other thread reaches the panel through the UI thread (``LiveSim.events``): the physics
+thread's frames and sequence ends, and the jobs' and HTTP handlers' ``on_job``/``on_dataset``/
+``on_policy`` are posted there, so viser is only ever called from its own handler threads and that one.
 """
 
 from __future__ import annotations
@@ -306,16 +310,21 @@ class AppUI:
         obj = self.state.object_spec(self.shape.value, self.size_mm.value / 1000.0)
         self.sim.reset(obj=obj)
 
-    # -- demos -----------------------------------------------------------------------------------------
+    # -- what other threads tell the panel (run on the UI thread) ---------------------------------------
     def on_dataset(self) -> None:
-        self.demos.refresh()
+        """The dataset changed (from any thread): the Demos tab is refreshed on the UI thread."""
+        self.sim.events.post(self.demos.refresh)
 
-    # -- policy ----------------------------------------------------------------------------------------
     def on_policy(self) -> None:
-        self.learn.refresh_policy()
+        """The policy list or the policy in use changed (from any thread)."""
+        self.sim.events.post(self.learn.refresh_policy)
 
     def on_job(self, status: Any) -> None:
-        """A job's progress (from its thread): the extend job here, training in the Train tab."""
+        """A job's progress (from its thread), shown on the UI thread."""
+        self.sim.events.post(self._show_job, status)
+
+    def _show_job(self, status: Any) -> None:
+        """The extend job in the Demos tab, training in the Train tab."""
         if status.kind == "extend":
             self.demos.on_extend_job(status, status.state not in ACTIVE)
         else:

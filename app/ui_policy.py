@@ -34,6 +34,7 @@ class PolicyTabs:
         self._syncing_pick = False  # True while the panel itself sets the dropdown
         self._last_job_ui = 0.0  # when the training widgets were last updated (perf_counter s)
         self._sampling = threading.Lock()
+        self._grasps = 0  # grasps started from this panel: each verdict names its number
 
     def wire(self) -> None:
         """Connect the buttons and the dropdown (every callback behind the controls guard)."""
@@ -171,17 +172,19 @@ class PolicyTabs:
             o, s = self.state.sample(self.sim.target, 1, int(self.steps.value), seed=seed,
                                      noise_scale=float(self.noise.value))
         curve, duration = s.curve(0, self.state.cfg.f_max_n), float(s.durations[0])
+        self._grasps += 1
+        number = self._grasps
 
-        def done(res: Any) -> None:
+        def done(res: Any) -> None:  # on the UI thread, when the live run's hold ends
             verdict = "grasped" if res.enclosed else "did not grasp"
-            self.sample_md.content = (f"{head}Grasp at ({o[0]:.3f}, {o[1]:.3f}) m: **{verdict}** "
+            self.sample_md.content = (f"{head}Grasp {number} at ({o[0]:.3f}, {o[1]:.3f}) m: **{verdict}** "
                                       f"({res.links_in_contact} links in contact)")
             self.ui.notify(None, "Grasp " + ("succeeded" if res.enclosed else "failed"), self.sample_md.content,
                          color="green" if res.enclosed else "orange")
             self.ui.hold_sequence_end()
 
         self.sim.play(curve, duration, on_done=done)
-        self.sample_md.content = f"{head}executing a {duration:.2f} s sequence live…"
+        self.sample_md.content = f"{head}Grasp {number}: executing a {duration:.2f} s sequence live…"
 
     def _sample(self, event: Any) -> None:
         if not self._sampling.acquire(blocking=False):

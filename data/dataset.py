@@ -32,6 +32,7 @@ from data.schema import (
     SCHEMA_VERSION,
     DatasetError,
     attr,
+    check_members,
     demo_index,
     read_config,
     read_demo,
@@ -153,6 +154,7 @@ def read(path: str | Path) -> Dataset:
 
 
 def _read(f: h5py.File, path: Path) -> Dataset:
+    check_members(f)  # links, mapped and filtered storage: refused before any value is read
     cfg = read_config(f, path)
     names = sorted(f["data"].keys(), key=demo_index)
     demos = tuple(read_demo(f["data"][n], n, cfg) for n in names)

@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import json
 import math
+import posixpath
 import re
 from pathlib import Path
 from typing import Any
@@ -89,6 +90,70 @@ def write_demo(parent: h5py.Group, d: Demo, f_max_n: float) -> None:
     g.attrs["seed"] = int(d.seed)
     g.attrs["created_at"] = d.created_at
     g.attrs["grasp"] = json.dumps(d.grasp)
+
+
+# -- what a file may contain -----------------------------------------------------------------------
+MAX_DEPTH = 8
+"""Deepest member path a dataset may have (the layout's deepest is /data/demo_i/action_dict/forces,
+depth 4); a hard-link cycle would otherwise walk for ever."""
+
+
+def check_members(f: h5py.File) -> None:
+    """Refuse a file that carries anything but data of its own, before any value is read.
+
+    Every member is walked without following a link. Refused, naming the member: an external link
+    (it opens another file, e.g. ``/etc/passwd``, whenever the member is read); a soft link that
+    leaves its demo group (a demo would silently read another demo's or a foreign member's values);
+    a virtual dataset or a dataset with external raw storage (both map another file's bytes); and a
+    dataset stored through any filter, since spiroflow writes none and HDF5 loads unknown filters
+    as plugins, which run code.
+    """
+    _walk(f, "", 0)
+
+
+def _walk(g: h5py.Group, path: str, depth: int) -> None:
+    if depth >= MAX_DEPTH:
+        raise DatasetError(f"{path or '/'}: nested deeper than {MAX_DEPTH} levels; a dataset's layout is 4 deep")
+    for name in g:
+        full = f"{path}/{name}"
+        link = g.get(name, getlink=True)
+        if isinstance(link, h5py.ExternalLink):
+            raise DatasetError(f"{full}: an external link (to {link.filename}:{link.path}); a dataset carries its own data only")
+        if isinstance(link, h5py.SoftLink):
+            _check_soft_link(full, path, link.path)
+            continue
+        obj = g.get(name)
+        if isinstance(obj, h5py.Group):
+            _walk(obj, full, depth + 1)
+        elif isinstance(obj, h5py.Dataset):
+            _check_storage(obj, full)
+
+
+def _demo_of(path: str) -> str | None:
+    """The demo group a member path lies in (``/data/demo_3``), or None."""
+    parts = path.split("/")
+    return "/".join(parts[:3]) if len(parts) > 3 and parts[1] == "data" and DEMO_RE.match(parts[2]) else None
+
+
+def _check_soft_link(full: str, parent: str, target: str) -> None:
+    resolved = posixpath.normpath(target if target.startswith("/") else f"{parent or '/'}/{target}")
+    demo = _demo_of(full)
+    if demo is None or not resolved.startswith(demo + "/"):
+        raise DatasetError(f"{full}: a soft link to {target} outside its demo group; a link may only point "
+                           "within its own demo")
+
+
+def _check_storage(d: h5py.Dataset, full: str) -> None:
+    if d.is_virtual:
+        raise DatasetError(f"{full}: a virtual dataset (it maps other files' data); a dataset carries its own data only")
+    dcpl = d.id.get_create_plist()
+    if dcpl.get_external_count() > 0:
+        raise DatasetError(f"{full}: stored in an external raw file; a dataset carries its own data only")
+    if dcpl.get_nfilters() > 0:
+        names = ", ".join(str(dcpl.get_filter(i)[3].decode(errors="replace") or dcpl.get_filter(i)[0])
+                          for i in range(dcpl.get_nfilters()))
+        raise DatasetError(f"{full}: stored through HDF5 filters ({names}); spiroflow writes no filters and "
+                           "reads none (write the data uncompressed)")
 
 
 # -- reading and validation ----------------------------------------------------------------------

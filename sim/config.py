@@ -12,6 +12,10 @@ from sim.workspace import Workspace
 
 Shape = Literal["cylinder", "triangle", "square", "hexagon", "star"]
 SHAPES: tuple[str, ...] = get_args(Shape)
+Mount = Literal["block", "face"]
+MOUNTS: tuple[str, ...] = get_args(Mount)
+LEGACY_MOUNT: Mount = "block"
+"""The mount of every config stored before ``SimConfig.mount`` existed (datasets, plans, checkpoints)."""
 OBJECT_SIZE_RANGE_M = (0.010, 0.080)
 """Allowed object sizes [m]: 10–80 mm, the range the studies use and the arm can close around."""
 
@@ -110,6 +114,11 @@ class SimConfig:
         tendon_friction: Capstan friction μ of each cable in the units' holes [1/rad]: the tension
             reaching unit i is F·exp(−μ·Σ_{j<i}|q_j|) (:mod:`sim.capstan`); 0 is MuJoCo's
             frictionless tendon, the default chosen by R_val coverage (docs/adapt.md).
+        mount: What the base unit is hinged to. ``"block"``: a box 2 mm below the base hinge and
+            wider than the first unit, whose corner stops the base hinge at about 3.3° under any
+            tension (the model every number before 2026-12-18 was measured with); ``"face"``: the
+            mount ends in a unit's distal face, a roof whose two sides fall at Δθ from the hinge, so
+            the base turns to its joint limit like every other hinge (docs/design.md, "The mount").
         workspace: R_val, where targets may lie.
     """
 
@@ -129,6 +138,7 @@ class SimConfig:
     hold_s: float = 1.0
     init_noise_rad: float = 0.0
     tendon_friction: float = 0.0
+    mount: Mount = "block"
     workspace: Workspace = field(default_factory=Workspace)
 
     def __post_init__(self) -> None:
@@ -149,6 +159,8 @@ class SimConfig:
             "init_noise_rad": (self.init_noise_rad, 0.0, 0.5),
             "tendon_friction": (self.tendon_friction, 0.0, 1.0),
         }
+        if self.mount not in MOUNTS:
+            raise SimError(f"SimConfig.mount must be one of {', '.join(MOUNTS)}, got {self.mount!r}")
         for name, (val, lo, hi) in checks.items():
             if not (isinstance(val, (int, float)) and math.isfinite(val) and lo <= val <= hi):
                 raise SimError(f"SimConfig.{name} must be in [{lo}, {hi}], got {val!r}")
@@ -159,8 +171,10 @@ class SimConfig:
 
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> SimConfig:
-        """Inverse of :meth:`to_dict`; unknown keys are an error."""
+        """Inverse of :meth:`to_dict`; unknown keys are an error. A dict without ``mount`` was stored
+        before the field existed, with the block mount (:data:`LEGACY_MOUNT`)."""
         d = dict(d)
+        d.setdefault("mount", LEGACY_MOUNT)
         try:
             spiral = SpiralParams(**d.pop("spiral", {}))
             workspace = Workspace(**d.pop("workspace", {}))

@@ -49,6 +49,9 @@ TENDONS = ("tL", "tR")
 """Tendon names: index 0 is the left (−x) tendon, index 1 the right (+x) one."""
 PULL_ACTUATORS = ("pull_x", "pull_z")
 """In the release variant, motors on the object's slide joints apply the caging pull [N]."""
+MOUNT_GAP_M = 0.002
+"""How far below the base hinge the mount's top (the block's face, the roof's ridge) lies [m]."""
+MOUNT_RGBA = "0.3 0.3 0.3 1"
 ROBOT_RGBA = "0.93 0.55 0.20 1"
 OBJECT_RGBA = "0.25 0.55 0.85 1"
 OBSTACLE_RGBA = "0.45 0.45 0.50 1"
@@ -147,6 +150,31 @@ def _obstacle_xml(obstacles: tuple[Obstacle, ...], height_m: float) -> str:
     return "\n    ".join(out)
 
 
+def _mount_xml(cfg: SimConfig, geo: UnitGeometry) -> tuple[str, str]:
+    """The fixed mount the base unit is hinged to, as (asset, geom) MJCF text (``SimConfig.mount``).
+
+    Both shapes lie 2 mm below the hinge and are 1.2× the base unit's proximal width, so the cable
+    anchors and the rest pose are the same. The block's flat top meets the first unit's corner after
+    about 3.3° of base rotation; the face is a roof whose sides fall at Δθ ≥ the joint limit on both
+    sides of the ridge, the shape a unit's distal face gives its neighbour, so the joint limit stops
+    the base as it stops every other hinge.
+    """
+    depth = float(geo.depth[0])
+    half_w = 0.6 * float(geo.width_prox[0])
+    if cfg.mount == "block":
+        geom = (
+            f'<geom name="mount" type="box" size="{half_w:.6g} {depth / 2:.6g} 0.015" '
+            f'pos="0 {depth / 2:.6g} {-MOUNT_GAP_M - 0.015:.6g}" rgba="{MOUNT_RGBA}"/>'
+        )
+        return "", geom
+    drop = half_w * math.tan(cfg.spiral.dtheta_rad)  # fall of the roof from the ridge to its edge [m]
+    bottom = -MOUNT_GAP_M - drop - 0.01
+    section = [(0.0, -MOUNT_GAP_M), (half_w, -MOUNT_GAP_M - drop), (half_w, bottom), (-half_w, bottom),
+               (-half_w, -MOUNT_GAP_M - drop)]  # (x, z) [m], a convex pentagon
+    verts = " ".join(f"{x:.6g} {y:.6g} {z:.6g}" for y in (0.0, depth) for x, z in section)
+    return f'<mesh name="mount_mesh" vertex="{verts}"/>', f'<geom name="mount" type="mesh" mesh="mount_mesh" rgba="{MOUNT_RGBA}"/>'
+
+
 def model_xml(
     cfg: SimConfig,
     obj: ObjectSpec | None = None,
@@ -172,8 +200,7 @@ def model_xml(
     ys = _site_y(geo)
     base_hole = geo.hole_prox[0]
     mount_inset = base_hole * math.tan(cfg.spiral.face_angle_rad)
-    mount_depth = float(geo.depth[0])
-    mount_half_w = 0.6 * float(geo.width_prox[0])
+    mount_asset, mount_geom = _mount_xml(cfg, geo)
     mu = cfg.friction
     h = cfg.object_height_m
     obj_xml, assets = "", ""
@@ -211,13 +238,13 @@ def model_xml(
   </default>
   <asset>
     {assets}
+    {mount_asset}
   </asset>
   <worldbody>
     <light pos="0 1.5 0.2" dir="0 -1 0" directional="true"/>
     <geom name="table" type="plane" size="0.6 0.6 0.01" zaxis="0 1 0" pos="0 0 0.1"
           contype="0" conaffinity="0" rgba="0.92 0.92 0.88 1"/>
-    <geom name="mount" type="box" size="{mount_half_w:.6g} {mount_depth / 2:.6g} 0.015"
-          pos="0 {mount_depth / 2:.6g} -0.017" rgba="0.3 0.3 0.3 1"/>
+    {mount_geom}
     <site name="mountL" pos="{-base_hole:.8g} {ys:.6g} {-mount_inset:.8g}" size="0.0015"/>
     <site name="mountR" pos="{base_hole:.8g} {ys:.6g} {-mount_inset:.8g}" size="0.0015"/>
     {chain}

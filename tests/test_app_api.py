@@ -10,6 +10,7 @@ import pytest
 from app import state as app_state
 from app.server import ServeError, start
 from data import dataset
+from tests.hostile import HOSTILE, craft
 
 
 def wait_job(http, job_id, timeout=300):
@@ -54,6 +55,18 @@ def test_bad_uploads_are_refused_and_the_dataset_is_untouched(http, app, monkeyp
     r = http.post("/api/dataset", content=b"x" * 5000)
     assert r.status_code == 413 and "limit" in r.json()["detail"]
     assert app.state.dataset_path == path_before and path_before.read_bytes() == before
+
+
+def test_uploads_with_links_or_mapped_storage_are_refused_and_nothing_is_written(http, app, tmp_path):
+    before = app.state.dataset_path.read_bytes()
+    workdir_before = sorted(p.name for p in app.state.workdir.rglob("*"))
+    for kind in sorted(HOSTILE):
+        member = craft(dataset.DEFAULT_DATASET, tmp_path / "hostile.h5", kind)
+        r = http.post("/api/dataset", content=(tmp_path / "hostile.h5").read_bytes())
+        assert r.status_code == 422, kind
+        assert member in r.json()["detail"] and str(app.state.workdir) not in r.json()["detail"]
+    assert app.state.dataset_path.read_bytes() == before
+    assert sorted(p.name for p in app.state.workdir.rglob("*")) == workdir_before  # no partial, no backup
 
 
 def test_upload_a_valid_dataset_becomes_current(http, app, tmp_path):

@@ -245,9 +245,30 @@ def test_pick_a_policy_and_grasp_with_verification(app, page):
     until(lambda: app.ui.learn.verify_n.value == 4, what="N")
     page.get_by_role("button", name="Grasp", exact=True).click()
     page.get_by_text(re.compile(r"4 of 4 grasp in simulation; executing the best")).first.wait_for(timeout=120_000)
-    page.get_by_text(re.compile(r"Grasp at \(.*\) m: grasped")).first.wait_for(timeout=60_000)
+    page.get_by_text(re.compile(r"Grasp \d+ at \(.*\) m: grasped")).first.wait_for(timeout=60_000)
     close_webgl_notice(page)
     page.screenshot(path=str(SHOTS / "grasp_verified.png"))
+
+
+def test_twenty_grasps_in_a_row_each_get_their_verdict(app, page):
+    """Every live grasp's verdict reaches the page: the physics thread hands it to the UI thread,
+    which alone talks to viser (a verdict pushed from the physics thread was once lost with the
+    thread itself). One sample each, the live arm at 4x real time to keep the test short."""
+    page.get_by_role("tab", name="Grasp").click()
+    set_number(page, "Candidates N", 1)
+    until(lambda: app.ui.learn.verify_n.value == 1, what="N = 1")
+    speed, app.state.sim.speed = app.state.sim.speed, 4.0
+    errors = app.state.sim.listener_errors
+    try:
+        first = app.ui.learn._grasps + 1
+        for k in range(first, first + 20):
+            page.get_by_role("button", name="Grasp", exact=True).click()
+            page.get_by_text(re.compile(rf"Grasp {k} at \(.*\) m: (grasped|did not grasp)")).first.wait_for(
+                timeout=60_000)
+    finally:
+        app.state.sim.speed = speed
+    assert app.state.sim.listener_errors == errors
+    assert app.state.sim.mode == "teleop"
 
 
 def test_a_second_browser_cannot_take_the_controls(app, page, pw):

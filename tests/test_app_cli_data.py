@@ -12,6 +12,7 @@ from app import cli
 from data import dataset as D
 from data.demo import record_demo
 from sim import RampSchedule
+from tests.hostile import craft
 
 
 @pytest.fixture(scope="module")
@@ -87,6 +88,13 @@ def test_validate_names_the_bad_demo(h5, tmp_path):
         f["data/demo_1"].attrs["target"] = [0.0, 0.0]
     proc = _run("dataset", "validate", str(bad))
     assert proc.returncode == 2 and "demo_1 attribute target" in proc.stderr
+
+
+def test_validate_refuses_an_external_link_in_one_line(tmp_path):
+    member = craft(D.DEFAULT_DATASET, tmp_path / "linked.h5", "external link")
+    proc = _run("dataset", "validate", str(tmp_path / "linked.h5"))
+    assert proc.returncode == 2 and member in proc.stderr and "external link" in proc.stderr
+    assert len(proc.stderr.strip().splitlines()) == 1
 
 
 def _generate(out, n: int, *extra: str) -> D.Dataset:

@@ -32,7 +32,7 @@ def test_teleop_forces_move_the_arm_and_bad_forces_are_refused():
 
 
 def test_a_failing_frame_listener_does_not_stop_the_simulation_thread():
-    """A listener that raises (as the UI library can, updated from the sim thread) costs its frame,
+    """A listener that raises (as the UI library can when updated from two threads) costs its frame,
     not the physics: the thread keeps stepping and the other listeners keep receiving frames."""
     sim = LiveSim()
     seen = []
@@ -95,7 +95,8 @@ def test_play_runs_a_force_function_and_reports_the_grasp():
     sim.play(sched, sched.duration, on_done=results.append)
     assert sim.mode == "play"
     sim.advance(int((sched.duration + sim.cfg.hold_s) / sim.cfg.timestep_s) + 5)
-    assert sim.mode == "teleop" and len(results) == 1
+    assert sim.mode == "teleop" and results == []  # the verdict waits for the UI thread, never runs on the physics'
+    assert sim.events.drain() >= 1 and len(results) == 1
     # The same schedule through Env.execute gives the same verdict.
     assert results[0].enclosed == sim.env.execute(sched, sched.duration).enclosed
 
@@ -165,3 +166,47 @@ def test_app_state_works_on_a_copy_and_validates(tmp_path):
     for bad in (1.5, True, "3", float("nan")):
         with pytest.raises(RequestError):
             check_int(bad, "n", 1, 10)
+
+
+def test_sequence_ends_and_frames_reach_the_ui_thread_and_a_raising_callback_never_stops_the_physics():
+    """The physics thread calls no UI code: a grasp's verdict and every frame run on the UI thread.
+    A verdict callback that raises there is logged and counted; the physics keeps real time and the
+    next grasp's verdict still arrives."""
+    import threading
+
+    sim = LiveSim()
+    target = (-0.144, 0.317)
+    sim.reset(target=target)
+    sched = scripted_grasp(target)
+    threads: set[str] = set()
+    verdicts = []
+    sim.add_listener(lambda _f: threads.add(threading.current_thread().name))
+
+    def raising(res):
+        threads.add(threading.current_thread().name)
+        raise RuntimeError("deque mutated during iteration")
+
+    def kept(res):
+        threads.add(threading.current_thread().name)
+        verdicts.append(res.enclosed)
+
+    sim.speed = 4.0  # sim seconds per wall second, to keep the test short
+    sim.start()
+    try:
+        for on_done in (raising, kept):
+            sim.play(sched, sched.duration, on_done=on_done)
+            deadline = time.monotonic() + 60
+            while sim.mode == "play" and time.monotonic() < deadline:
+                time.sleep(0.05)
+            assert sim.mode == "teleop"
+        deadline = time.monotonic() + 10
+        while not verdicts and time.monotonic() < deadline:
+            time.sleep(0.05)
+        t0 = sim.frame().time_s
+        time.sleep(0.5)
+        assert sim.frame().time_s > t0  # the physics thread is alive and stepping
+    finally:
+        sim.stop()
+    assert verdicts == [True]
+    assert sim.listener_errors == 1
+    assert threads == {"spiroflow-ui"}

@@ -20,6 +20,7 @@ from data import dataset as D
 from data import schema
 from data.demo import Demo, DemoError, record_demo
 from sim import RampSchedule, SimConfig
+from tests.hostile import HOSTILE, craft
 
 
 @pytest.fixture(scope="module")
@@ -289,3 +290,23 @@ def test_kill_during_saves_never_loses_earlier_demos(h5, tmp_path):
         for d in ds.demos:
             np.testing.assert_array_equal(d.states, reference.states)
         committed = set(ds.names)
+
+
+# -- a file carries nothing but its own data ---------------------------------------------------------
+@pytest.mark.parametrize("kind", sorted(HOSTILE))
+def test_links_mapped_storage_and_filters_are_refused_naming_the_member(kind, tmp_path):
+    member = craft(D.DEFAULT_DATASET, tmp_path / "hostile.h5", kind)
+    with pytest.raises(D.DatasetError) as e:
+        D.validate(tmp_path / "hostile.h5")
+    assert str(e.value).startswith(member + ":")
+    with pytest.raises(D.DatasetError, match=member):  # merge reads through the same check
+        D.merge([D.DEFAULT_DATASET, tmp_path / "hostile.h5"], tmp_path / "merged.h5")
+    assert not (tmp_path / "merged.h5").exists()
+
+
+def test_a_soft_link_within_its_own_demo_is_data(tmp_path):
+    dst = tmp_path / "linked.h5"
+    shutil.copy(D.DEFAULT_DATASET, dst)
+    with h5py.File(dst, "a") as f:
+        f["data/demo_0/forces_again"] = h5py.SoftLink("action_dict/forces")  # relative, inside demo_0
+    assert len(D.validate(dst)) == 30

@@ -129,3 +129,62 @@ def test_an_unmeasured_mujoco_release_is_named_in_a_warning():
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         _warn_if_unmeasured.__wrapped__(MEASURED_MUJOCO)
+
+
+def _held_pose(env: Env, forces: tuple[float, float], steps: int = 1500) -> tuple[np.ndarray, set[str]]:
+    """Hold ``forces`` [N] from rest; the joint angles then and the geoms touching the mount."""
+    env.reset()
+    env.step(forces, n=steps)
+    m, d = env.model, env.data
+    mount = m.geom("mount").id
+    touching = {m.geom(c.geom1 + c.geom2 - mount).name for c in d.contact[: d.ncon] if mount in (c.geom1, c.geom2)}
+    return env.data.qpos[: env.n_units].copy(), touching
+
+
+@pytest.mark.parametrize("side", [0, 1])
+def test_the_block_mount_stops_the_base_hinge_at_a_few_degrees(side):
+    # The model every number before 2026-12-18 was measured with: its first unit's corner meets the
+    # block after ~3.3°, whatever the tension, and that is the only contact.
+    env = Env(SimConfig(mount="block"))
+    env.reset(target=(0.24, -0.09))
+    for f in (2.0, 15.0):
+        q, touching = _held_pose(env, (f, 0.0) if side == 0 else (0.0, f))
+        assert np.radians(2.5) < abs(q[0]) < np.radians(4.5)
+        assert touching == {"g0"}
+
+
+@pytest.mark.parametrize("side", [0, 1])
+def test_the_face_mount_lets_the_base_hinge_reach_its_limit(side):
+    cfg = SimConfig(mount="face")
+    env = Env(cfg)
+    env.reset(target=(0.24, -0.09) if side == 0 else (-0.24, -0.09))  # the object out of the curl's way
+    q, _ = _held_pose(env, (cfg.f_max_n, 0.0) if side == 0 else (0.0, cfg.f_max_n))
+    assert abs(q[0]) == pytest.approx(cfg.joint_limit_rad, abs=STEADY_TOL_RAD)
+    assert np.sign(q[0]) == (-1 if side == 0 else 1)
+
+
+def test_the_face_mount_leaves_the_free_pose_as_without_a_mount():
+    # Below the forces that coil the arm onto its own base, nothing touches the face mount: the pose
+    # is the one of the same arm whose mount collides with nothing.
+    cfg = SimConfig(mount="face")
+    free = Env(cfg)
+    mount = free.model.geom("mount").id
+    free.model.geom_contype[mount] = free.model.geom_conaffinity[mount] = 0
+    env = Env(cfg)
+    for e in (env, free):
+        e.reset(target=(0.24, -0.09))
+    for f in (1.0, 2.0, 4.0):
+        q, touching = _held_pose(env, (f, 0.0))
+        q_free, _ = _held_pose(free, (f, 0.0))
+        assert not touching
+        np.testing.assert_allclose(q, q_free, atol=1e-9)
+    assert abs(q[0]) > np.radians(15)  # 4 N turns the base far past the block's 3.3°
+
+
+def test_a_stored_config_without_a_mount_is_the_block():
+    d = SimConfig(mount="face").to_dict()
+    assert SimConfig.from_dict(d).mount == "face"
+    del d["mount"]
+    assert SimConfig.from_dict(d).mount == "block"
+    with pytest.raises(Exception, match="mount must be one of block, face"):
+        SimConfig(mount="plate")  # type: ignore[arg-type]
