@@ -2,7 +2,8 @@
 
 Runs ``spiroflow basin`` (K plans spread over the band, each played unchanged under every
 perturbation) and prints the share enclosed per perturbation beside its goal: ≥ 90 % within
-±20 mm, ≥ 70 % for 20/40/60 mm cylinders and each prism, ≥ 80 % at 0.5·T and 2·T.
+±20 mm, ≥ 70 % for 20/40/60 mm cylinders and each prism, ≥ 80 % at 0.5·T and 2·T, ≥ 90 % at 1.5·T,
+≥ 90 % under 0.3 N of hand noise and ≥ 70 % under 1 N.
 
     .venv/bin/python -m benchmarks.basin [--plans COVERAGE.json] [--n-plans 10] [-o runs/basin]
 """
@@ -20,7 +21,8 @@ from experiments.basin import PERTURBATIONS, BasinConfig, basin, load_plans, wri
 from experiments.plans import SHIPPED_EXPERT_PLANS
 
 GOALS = {"shift_10mm": None, "shift_20mm": 0.90, "size_20mm": 0.70, "size_40mm": 0.70, "size_60mm": 0.70,
-         "triangle": 0.70, "square": 0.70, "hexagon": 0.70, "star": 0.70, "time_0.5": 0.80, "time_2": 0.80}
+         "triangle": 0.70, "square": 0.70, "hexagon": 0.70, "star": 0.70, "time_0.5": 0.80, "time_0.8": None,
+         "time_1.5": 0.90, "time_2": 0.80, "force_noise_0.3N": 0.90, "force_noise_1N": 0.70}
 """The issue's goal per perturbation (share enclosed, mean over plans); None: reported only."""
 
 

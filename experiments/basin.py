@@ -14,8 +14,12 @@ shift_10mm     the object moved over a 5 × 5 grid over ±10 mm in x and z (5 mm
 shift_20mm     the same over ±20 mm (10 mm pitch)
 size_Nmm       a cylinder of N mm at the target (20, 40, 60)
 triangle, …    each prism (the nominal size) at the target
-time_0.5, _2   the schedule played over 0.5·T and 2·T, object at the target
+time_S         the schedule played over S·T (0.5, 0.8, 1.5, 2), object at the target
+force_noise_X  the schedule with smooth hand-like force noise of sd X N on each tendon (0.3, 1):
+               a per-tendon offset plus a slow wobble (``sim.controls.hand_noise``), 8 draws
 =============  ================================================================================
+
+A grasp a person can repeat at the sliders is one that survives the last two rows.
 
 Grid points outside R_val are dropped. A plan's grid points are strongly correlated, so the
 effective sample size is nearer the number of plans than the number of rollouts: the interval given
@@ -40,6 +44,7 @@ from experiments.reporting import Log, Progress, hardware, plt, write_result
 from sim.backends import make_runner
 from sim.config import SHAPES, ObjectSpec, Shape, SimConfig
 from sim.contact_timed import ContactPlan, ContactTiming, calibrate
+from sim.controls import hand_noise, perturbed_controls
 from sim.env import Env
 from sim.errors import SpiroflowError
 from sim.limits import BACKENDS, EXECUTORS
@@ -49,9 +54,13 @@ SHIFTS_MM = {"shift_10mm": 10.0, "shift_20mm": 20.0}
 """Half-width [mm] of each shift grid (at 5 × 5 points: pitch 5 and 10 mm)."""
 SIZES_MM = (20, 40, 60)
 PRISMS = cast(tuple[Shape, ...], tuple(s for s in SHAPES if s != "cylinder"))
-TIME_SCALES = (0.5, 2.0)
+TIME_SCALES = (0.5, 0.8, 1.5, 2.0)
+FORCE_NOISE_N = {"force_noise_0.3N": 0.3, "force_noise_1N": 1.0}
+"""Standard deviation [N] of each hand-noise level."""
+NOISE_DRAWS = 8
+"""Noise draws per plan and level (seeded by plan, level and draw)."""
 PERTURBATIONS: tuple[str, ...] = (
-    *SHIFTS_MM, *(f"size_{d}mm" for d in SIZES_MM), *PRISMS, *(f"time_{s:g}" for s in TIME_SCALES)
+    *SHIFTS_MM, *(f"size_{d}mm" for d in SIZES_MM), *PRISMS, *(f"time_{s:g}" for s in TIME_SCALES), *FORCE_NOISE_N
 )
 """Every perturbation, in table order (the keys of ``share``)."""
 MAX_PLANS = 200
@@ -148,7 +157,17 @@ def _cases(plan: Plan, cfg: SimConfig, grid: int) -> list[tuple[str, tuple[float
     out += [(f"size_{d}mm", plan.target, ObjectSpec("cylinder", d / 1000), 1.0) for d in SIZES_MM]
     out += [(s, plan.target, ObjectSpec(s, plan.obj.size_m), 1.0) for s in PRISMS]
     out += [(f"time_{s:g}", plan.target, plan.obj, s) for s in TIME_SCALES]
+    out += [(name, plan.target, plan.obj, 1.0) for name in FORCE_NOISE_N for _ in range(NOISE_DRAWS)]
     return [c for c in out if bool(cfg.workspace.contains(*c[1]))]
+
+
+def _noisy(tr: Trial, name: str, plan_i: int, draw: int, cfg: SimConfig) -> Trial:
+    """The trial with hand noise of level ``name`` (draw ``draw``), or unchanged for other perturbations."""
+    if name not in FORCE_NOISE_N:
+        return tr
+    rng = np.random.default_rng([plan_i, list(FORCE_NOISE_N).index(name), draw])
+    noise = hand_noise(len(tr.controls), cfg.timestep_s, FORCE_NOISE_N[name], rng)
+    return replace(tr, controls=perturbed_controls(tr.controls, noise, cfg))
 
 
 def basin(
@@ -170,8 +189,10 @@ def basin(
     for i, plan in enumerate(chosen):
         curve = expert.curve(np.asarray(plan.params), plan.target)
         contact: dict[float, ContactPlan] = {}
+        draws: dict[str, int] = {}
         for name, pos, obj, ts in _cases(plan, cfg, bcfg.grid):
-            tr = make_trial(curve, curve.duration_s, pos, cfg, obj, ts)
+            draws[name] = draws.get(name, -1) + 1
+            tr = _noisy(make_trial(curve, curve.duration_s, pos, cfg, obj, ts), name, i, draws[name], cfg)
             if twin is not None:
                 if ts not in contact:  # the twin knows the plan's target, object and speed, not the perturbation
                     twin.reset(target=plan.target, obj=plan.obj)

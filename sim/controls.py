@@ -61,3 +61,35 @@ def force_controls(force_fn: ForceFn, duration_s: float, time_scale: float, cfg:
     last = np.asarray(force_fn(np.array([float(duration_s)])), dtype=float).reshape(1, 2)
     ctrl = np.vstack([run, np.repeat(last, n_hold, axis=0)])
     return validate_forces(ctrl, cfg, "force function values")
+
+
+HAND_WOBBLE_HZ = (0.2, 1.5)
+"""Frequency band of the slow part of hand-like force noise [Hz]: a person's slider hand drifts and
+corrects over seconds, not at the physics rate."""
+HAND_WOBBLE_PARTIALS = 6
+
+
+def hand_noise(n_steps: int, dt_s: float, sd_n: float, rng: np.random.Generator) -> np.ndarray:
+    """Smooth, hand-like force noise (n_steps, 2) [N]: per tendon a constant offset plus a slow wobble.
+
+    Offset and wobble each carry half the variance, so each tendon's noise has standard deviation
+    ``sd_n`` over a draw. The wobble is a sum of sinusoids at random frequencies in
+    :data:`HAND_WOBBLE_HZ` with random phases, normalised to unit variance.
+    """
+    t = np.arange(n_steps) * dt_s  # (n,)
+    out = np.empty((n_steps, 2))
+    lo, hi = HAND_WOBBLE_HZ
+    for k in range(2):
+        freq = rng.uniform(lo, hi, HAND_WOBBLE_PARTIALS)  # (m,)
+        phase = rng.uniform(0.0, 2 * np.pi, HAND_WOBBLE_PARTIALS)
+        amp = rng.normal(0.0, 1.0, HAND_WOBBLE_PARTIALS)
+        wobble = (amp[None, :] * np.sin(2 * np.pi * freq[None, :] * t[:, None] + phase[None, :])).sum(axis=1)
+        wobble /= math.sqrt(0.5 * float(np.sum(amp**2))) or 1.0  # E[sin²] = 1/2: unit variance
+        out[:, k] = sd_n * (rng.normal() + wobble) / math.sqrt(2.0)
+    return out
+
+
+def perturbed_controls(controls: np.ndarray, noise: np.ndarray, cfg: SimConfig) -> np.ndarray:
+    """``controls`` (n, 2) [N] plus ``noise`` (n, 2) [N], clipped to 0..F_max; the noise runs through the
+    hold too (a holding hand still wobbles)."""
+    return np.clip(np.asarray(controls, dtype=float) + noise, 0.0, cfg.f_max_n)

@@ -52,8 +52,8 @@ def test_one_plan_reproduces_its_own_grasp_and_the_table_counts_every_rollout():
     assert cfg == SimConfig()
     r = basin(plans, cfg, BasinConfig(n_plans=1, grid=3))
     recs = r["records"]
-    # 9 + 9 shift points (fewer when the grid leaves R_val), 3 sizes, 4 prisms, 2 time scales
-    assert 9 <= len(recs) <= 27 and len(recs) == r["rollouts"]
+    # 9 + 9 shift points (fewer when the grid leaves R_val), 3 sizes, 4 prisms, 4 time scales, 2 x 8 noise draws
+    assert 2 + 27 <= len(recs) <= 18 + 27 and len(recs) == r["rollouts"]
     assert [row["perturbation"] for row in r["table"]] == list(PERTURBATIONS)
     target = r["plans"][0]["target"]
     centre = [q for q in recs if q["perturbation"] == "shift_10mm" and np.allclose(q["object_xz"], target)]
@@ -77,3 +77,17 @@ def test_the_cli_writes_the_table_figure_and_a_json_share_per_perturbation(tmp_p
     assert "| shift_20mm |" in (out / "basin.md").read_text()
     saved = json.loads((out / "basin.json").read_text())
     assert len(saved["records"]) == saved["rollouts"] == last["rollouts"]
+
+
+def test_hand_noise_is_smooth_seeded_and_of_the_stated_size():
+    from sim.controls import hand_noise, perturbed_controls
+
+    dt = SimConfig().timestep_s
+    draws = np.stack([hand_noise(2000, dt, 0.3, np.random.default_rng(k)) for k in range(400)])  # (400, n, 2)
+    assert np.std(draws) == pytest.approx(0.3, rel=0.1)
+    assert np.abs(np.diff(draws, axis=1)).max() < 0.3 * 0.05  # slow: a 2 ms step moves it by < 5 % of sd
+    np.testing.assert_array_equal(hand_noise(50, dt, 1.0, np.random.default_rng(3)),
+                                  hand_noise(50, dt, 1.0, np.random.default_rng(3)))
+    ctrl = np.full((2000, 2), 0.1)
+    noisy = perturbed_controls(ctrl, draws[0] * 10, SimConfig())
+    assert noisy.min() >= 0.0 and noisy.max() <= SimConfig().f_max_n and not np.array_equal(noisy, ctrl)
