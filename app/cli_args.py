@@ -11,9 +11,11 @@ import argparse
 import importlib.util
 import math
 from collections.abc import Callable
+from dataclasses import replace
 from pathlib import Path
 
 from sim.config import MOUNTS, SimConfig
+from sim.errors import SimError, UsageError
 
 SEED_MAX = 2**31 - 1
 """Seeds are 31-bit so every generator (NumPy, torch, MuJoCo's reset) accepts them."""
@@ -88,9 +90,28 @@ def policy_arg(text: str) -> Path:
     return path
 
 
-def mount_arg(sp: argparse.ArgumentParser, default: str | None = SimConfig.mount, what: str = "") -> None:
-    """``--mount block|face``: what the base unit is hinged to (``SimConfig.mount``)."""
-    said = f"default {default}" if default else "default: the physics the plans were found in"
-    sp.add_argument("--mount", default=default, choices=MOUNTS,
-                    help=f"{what}block: the box that stops the base hinge at ~3°; face: the base turns to its "
-                         f"joint limit ({said})")
+def physics_args(sp: argparse.ArgumentParser, keep: bool = False) -> None:
+    """``--mount block|face`` and ``--motor-tau S``: the physics options beside the nominal arm.
+
+    With ``keep`` (a command that replays stored plans) an option left out keeps the stored physics.
+    """
+    said = "default: the physics the plans were found in" if keep else f"default {SimConfig.mount}"
+    sp.add_argument("--mount", default=None if keep else SimConfig.mount, choices=MOUNTS,
+                    help=f"what the base hinges on: block, the box that stops the base hinge at ~3°; face, the base "
+                         f"turns to its joint limit ({said})")
+    sp.add_argument("--motor-tau", type=float_in(0.0, 2.0), default=None if keep else SimConfig.motor_tau_s,
+                    metavar="S", help="time constant [s] of the tendon tension following its command, 0..2 "
+                                      f"(0: at once; {'default: as stored' if keep else 'default 0'})")
+
+
+def physics_cfg(a: argparse.Namespace, base: SimConfig) -> SimConfig:
+    """``base`` with the physics options that were given (see :func:`physics_args`)."""
+    changes: dict[str, object] = {}
+    if a.mount is not None:
+        changes["mount"] = a.mount
+    if a.motor_tau is not None:
+        changes["motor_tau_s"] = a.motor_tau
+    try:
+        return replace(base, **changes)  # type: ignore[arg-type]
+    except SimError as e:
+        raise UsageError(str(e)) from None

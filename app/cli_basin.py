@@ -10,7 +10,7 @@ from pathlib import Path
 
 from tqdm import tqdm
 
-from app.cli_args import float_in, int_in, mount_arg, seed_int
+from app.cli_args import float_in, int_in, physics_args, physics_cfg, seed_int
 from data.expert import ExpertConfig
 from sim.errors import UsageError
 from sim.limits import BACKENDS, DESIGN_PARAMS, EXECUTORS, MAX_TARGETS
@@ -30,8 +30,7 @@ def _cmd_basin(a: argparse.Namespace) -> None:
     plans, cfg = load_plans(path)
     if a.tendon_friction is not None:
         cfg = replace(cfg, tendon_friction=a.tendon_friction)
-    if a.mount is not None:
-        cfg = replace(cfg, mount=a.mount)
+    cfg = physics_cfg(a, cfg)
     bar = tqdm(desc="basin", unit="rollout", dynamic_ncols=True, disable=a.json)
     try:
         r = basin(plans, cfg, bcfg=bcfg, progress=bar.update)
@@ -75,7 +74,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     b.add_argument("--grid", type=int_in(1, 11), default=5, metavar="N", help="points per axis of each shift grid (odd; default 5)")
     b.add_argument("--tendon-friction", type=float_in(0.0, 1.0), metavar="MU",
                    help="replay under this cable friction μ [1/rad] (0..1; default: the physics the plans were found in)")
-    mount_arg(b, None, "replay with this mount; ")
+    physics_args(b, keep=True)
     b.add_argument("--executor", default="open", choices=EXECUTORS,
                    help="open: each schedule open loop (the paper's protocol, default); contact: its wrap starts "
                         "when contact is sensed through the tendon lengths")

@@ -9,7 +9,7 @@ from typing import Any
 
 from tqdm import tqdm
 
-from app.cli_args import float_in, int_in, mount_arg, policy_arg, seed_int
+from app.cli_args import float_in, int_in, physics_args, physics_cfg, policy_arg, seed_int
 from data import dataset
 from data.expert import ExpertConfig, ExpertResult
 from data.generate import DEMO_ROBUST_M, generate_demos
@@ -129,9 +129,10 @@ def _cmd_generate(a: argparse.Namespace) -> None:
     reg = region(a.region)
     obj = ObjectSpec.parse(a.object)
     ecfg = _expert_cfg(a, False)
+    cfg = physics_cfg(a, SimConfig())
     bar, cb = _expert_bar(a.n, f"expert demos in '{reg.name}'", "demo")
     with bar:
-        s = generate_demos(a.output, a.n, reg, a.seed, obj, cfg=SimConfig(mount=a.mount), expert_cfg=ecfg,
+        s = generate_demos(a.output, a.n, reg, a.seed, obj, cfg=cfg, expert_cfg=ecfg,
                            n_threads=a.threads, on_target=cb)
     payload = {"path": str(s.path), "num_demos": len(s.names), "attempts": s.attempts,
                "failed_targets": s.failed_targets, "rollouts": s.rollouts, "wall_s": round(s.wall_s, 1),
@@ -184,11 +185,12 @@ def _cmd_extend(a: argparse.Namespace) -> None:
 def _cmd_coverage(a: argparse.Namespace) -> None:
     obj = ObjectSpec.parse(a.object)
     ecfg = _expert_cfg(a, True)
+    cfg = physics_cfg(a, SimConfig(tendon_friction=a.tendon_friction))
     bar, cb = _expert_bar(a.n, "expert coverage", "target")
     with bar:
         from experiments.coverage import expert_coverage
 
-        s = expert_coverage(a.output, a.n, a.seed, obj, cfg=SimConfig(tendon_friction=a.tendon_friction, mount=a.mount),
+        s = expert_coverage(a.output, a.n, a.seed, obj, cfg=cfg,
                             expert_cfg=ecfg, n_threads=a.threads, on_target=cb,
                             region=region(a.region))
     lo, hi = s["ci95"]
@@ -266,7 +268,7 @@ def _add_demos(sub: argparse._SubParsersAction, parser_class: type[argparse.Argu
     gen.add_argument("--robust-mm", type=float_in(0.0, 50.0), default=DEMO_ROBUST_M * 1000,
                      help="score schedules over the target and four neighbours this far away, so demos grasp "
                           f"with the object a little off (default {DEMO_ROBUST_M * 1000:g} mm; 0 = target only)")
-    mount_arg(gen)
+    physics_args(gen)
     gen.set_defaults(func=_cmd_generate)
 
     ext = gsub.add_parser("extend", help="add K expert demos where a policy fails, to a copy of a dataset",
@@ -298,5 +300,5 @@ def _add_coverage(sub: argparse._SubParsersAction) -> None:
     _expert_args(c, ExpertConfig.iterations, ExpertConfig.population, ExpertConfig.restarts)
     c.add_argument("--tendon-friction", type=float_in(0.0, 1.0), default=SimConfig.tendon_friction, metavar="MU",
                    help=f"capstan friction μ of the cables [1/rad], 0..1 (default {SimConfig.tendon_friction:g})")
-    mount_arg(c)
+    physics_args(c)
     c.set_defaults(func=_cmd_coverage)

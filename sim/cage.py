@@ -60,6 +60,8 @@ def cage_inputs(
     scratch.qpos[:n_units] = robot_qpos
     scratch.qvel[:n_units] = robot_qvel
     scratch.qpos[n_units : n_units + 2] = target
+    if release_model.na:
+        scratch.act[:2] = forces  # lagged tendons (SimConfig.motor_tau_s): the pulls start at the held tensions
     state = state_of(release_model, scratch)
     dirs = pull_directions()
     states = np.repeat(state[None, :], len(dirs), axis=0)

@@ -119,6 +119,9 @@ class SimConfig:
             tension (the model every number before 2026-12-18 was measured with); ``"face"``: the
             mount ends in a unit's distal face, a roof whose two sides fall at Δθ from the hinge, so
             the base turns to its joint limit like every other hinge (docs/design.md, "The mount").
+        motor_tau_s: Time constant of each tendon's tension following its command [s]: a
+            first-order lag (MuJoCo actuator dynamics ``filterexact``), as a winch motor that
+            cannot step its pull; 0 (default) applies each commanded tension at once.
         workspace: R_val, where targets may lie.
     """
 
@@ -139,6 +142,7 @@ class SimConfig:
     init_noise_rad: float = 0.0
     tendon_friction: float = 0.0
     mount: Mount = "block"
+    motor_tau_s: float = 0.0
     workspace: Workspace = field(default_factory=Workspace)
 
     def __post_init__(self) -> None:
@@ -158,7 +162,11 @@ class SimConfig:
             "hold_s": (self.hold_s, 0.0, 60.0),
             "init_noise_rad": (self.init_noise_rad, 0.0, 0.5),
             "tendon_friction": (self.tendon_friction, 0.0, 1.0),
+            "motor_tau_s": (self.motor_tau_s, 0.0, 2.0),
         }
+        if self.motor_tau_s > 0 and self.tendon_friction > 0:
+            raise SimError("SimConfig.motor_tau_s > 0 with tendon_friction > 0 is not supported: the cable-friction "
+                           "loop applies the commanded tension directly; use one of the two")
         if self.mount not in MOUNTS:
             raise SimError(f"SimConfig.mount must be one of {', '.join(MOUNTS)}, got {self.mount!r}")
         for name, (val, lo, hi) in checks.items():

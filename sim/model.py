@@ -150,6 +150,18 @@ def _obstacle_xml(obstacles: tuple[Obstacle, ...], height_m: float) -> str:
     return "\n    ".join(out)
 
 
+def _tendon_actuators_xml(cfg: SimConfig) -> str:
+    """The two tendon pulls ``fL``/``fR``: ctrl = commanded tension [N]. With ``motor_tau_s`` > 0 the
+    tension is the actuator's activation, which follows ctrl with that time constant (exactly
+    integrated, so the lag is the same at any timestep)."""
+    lim = f'ctrlrange="0 {cfg.f_max_n:.6g}"'
+    if cfg.motor_tau_s <= 0:
+        return "\n    ".join(f'<motor name="f{s}" tendon="t{s}" gear="-1" {lim}/>' for s in ("L", "R"))
+    return "\n    ".join(
+        f'<general name="f{s}" tendon="t{s}" gear="-1" {lim} dyntype="filterexact" dynprm="{cfg.motor_tau_s:.6g}" '
+        f'gainprm="1"/>' for s in ("L", "R"))
+
+
 def _mount_xml(cfg: SimConfig, geo: UnitGeometry) -> tuple[str, str]:
     """The fixed mount the base unit is hinged to, as (asset, geom) MJCF text (``SimConfig.mount``).
 
@@ -255,8 +267,7 @@ def model_xml(
     {tendons}
   </tendon>
   <actuator>
-    <motor name="fL" tendon="tL" gear="-1" ctrlrange="0 {cfg.f_max_n:.6g}"/>
-    <motor name="fR" tendon="tR" gear="-1" ctrlrange="0 {cfg.f_max_n:.6g}"/>
+    {_tendon_actuators_xml(cfg)}
     {pull}
   </actuator>
 </mujoco>

@@ -145,3 +145,11 @@ def test_coverage_small(tmp_path, capsys):
                      "-o", str(tmp_path / "plain"), "--json"]) == 0
     plain = json.loads((tmp_path / "plain" / "coverage.json").read_text())
     assert plain["expert_config"]["tighten"] is False and len(plain["trials"][0]["params"]) == 8
+
+
+def test_physics_options_that_cannot_go_together_are_one_line_and_exit_2(tmp_path):
+    proc = _run("coverage", "--n", "1", "--motor-tau", "0.2", "--tendon-friction", "0.4", "-o", str(tmp_path / "c"))
+    assert proc.returncode == 2 and len(proc.stderr.strip().splitlines()) == 1
+    assert "motor_tau_s" in proc.stderr and not (tmp_path / "c").exists()
+    proc = _run("demos", "generate", "--n", "1", "--mount", "plate", "-o", str(tmp_path / "d.h5"))
+    assert proc.returncode == 2 and "--mount" in proc.stderr

@@ -188,3 +188,21 @@ def test_a_stored_config_without_a_mount_is_the_block():
     assert SimConfig.from_dict(d).mount == "block"
     with pytest.raises(Exception, match="mount must be one of block, face"):
         SimConfig(mount="plate")  # type: ignore[arg-type]
+
+
+def test_a_lagged_motor_follows_its_command_with_the_time_constant():
+    cfg = SimConfig(motor_tau_s=0.2)
+    env = Env(cfg)
+    env.reset()
+    env.step((6.0, 0.0), n=100)  # 0.2 s: one time constant
+    np.testing.assert_allclose(env.data.act[:2], [6.0 * (1 - np.exp(-1.0)), 0.0], rtol=1e-9)
+    # The tension that acted in the last step is the activation before it (forces, then integration).
+    np.testing.assert_allclose(env.data.actuator_force[0], 6.0 * (1 - np.exp(-0.99)), rtol=1e-9)
+    env.step((6.0, 0.0), n=1000)
+    assert env.data.act[0] == pytest.approx(6.0, rel=1e-4)
+    ideal = Env(SimConfig())
+    ideal.reset()
+    ideal.step((6.0, 0.0), n=1)
+    assert ideal.model.na == 0 and ideal.data.actuator_force[0] == pytest.approx(6.0)
+    with pytest.raises(Exception, match="not supported"):
+        SimConfig(motor_tau_s=0.2, tendon_friction=0.4)

@@ -70,3 +70,19 @@ def test_per_trial_obstacles_equal_an_env_with_them(cfg):
         env.reset(target=DEFAULT_TARGET)
         assert got == env.execute(grasp, grasp.duration)
     assert batched[0].links_in_contact != batched[2].links_in_contact  # the near post changes the wrap
+
+
+@pytest.mark.parametrize("variant", [{"motor_tau_s": 0.2}, {"mount": "face"}])
+def test_batched_equals_single_env_with_motor_lag_or_the_face_mount(cases, variant):
+    """Actuator dynamics and the mount are in the model, so every path steps them alike."""
+    from sim import SimConfig
+
+    cfg = SimConfig(**variant)
+    trials = [make_trial(fn, fn.duration, t, cfg, obj=o, time_scale=s) for fn, t, o, s in cases]
+    batched = BatchRunner(cfg, n_threads=2).run(trials)
+    env = Env(cfg)
+    single = []
+    for fn, target, obj, scale in cases:
+        env.reset(target=target, obj=obj)
+        single.append(env.execute(fn, fn.duration, time_scale=scale))
+    assert batched == single
