@@ -120,9 +120,19 @@ def test_demos_generate_is_deterministic_and_in_region(tmp_path, capsys):
 
 @pytest.mark.slow
 def test_demos_generate_reproduces_the_shipped_dataset(tmp_path):
-    """The README's command regenerates the shipped default dataset exactly (about 70 min)."""
+    """The README's command regenerates the shipped default dataset (about 70 min): exactly on the CPU
+    kind that made it (the golden reference's), elsewhere the same draw of targets for nearly every
+    demo (a search that rounds differently may skip or keep another target) and all of them grasps."""
+    from tests.golden import machine
+    from tests.test_golden import MAX_FLIP_SHARE, REF
+
     made = _generate(tmp_path / "demos.h5", 30, "--tighten")
     shipped = D.read(D.DEFAULT_DATASET)
+    if machine() != REF["machine"]:
+        same = len({d.target for d in made.demos} & {d.target for d in shipped.demos})
+        assert len(made) == len(shipped) and same >= (1 - MAX_FLIP_SHARE) * len(shipped)
+        assert all(d.success for d in made.demos)
+        return
     assert made.names == shipped.names and made.masks == shipped.masks
     for x, y in zip(made.demos, shipped.demos, strict=True):
         assert x.target == y.target and x.duration_s == y.duration_s
