@@ -194,7 +194,9 @@ def _data_routes(state: AppState) -> APIRouter:
 
     @r.get("/api/health")
     def health() -> dict[str, Any]:
+        cur = state.policies.current
         return {"status": "ok", "demos": state.num_demos(), "policy": state.policy is not None,
+                "policy_in_use": None if cur is None else {"id": cur.id, "label": cur.label, "source": cur.source},
                 "sim_time_s": state.sim.frame().time_s, "realtime_factor": state.sim.rtf,
                 "training": state.jobs.running() is not None}
 

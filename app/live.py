@@ -23,6 +23,7 @@ from dataclasses import dataclass, field
 import mujoco
 import numpy as np
 
+from app.checks import RequestError
 from app.events import EventPump
 from data.demo import RECORD_RATE_HZ, Demo, now_iso
 from sim.config import ObjectSpec, SimConfig
@@ -278,10 +279,15 @@ class LiveSim:
                 self._version += 1
             self._mode, self._play, self._replay, self._rec = "teleop", None, None, None
 
+    def _refuse_while_recording(self, what: str) -> None:
+        if self._rec is not None:
+            raise RequestError(f"a recording is running: press Stop first ({what} would end it)", 409)
+
     def start_recording(self) -> None:
-        """Reset the arm to rest at the current target and start sampling the teleop forces."""
+        """Reset the arm to rest at 0 N at the current target and start sampling the teleop forces."""
         with self.lock:
             self.reset()
+            self._forces = np.zeros(2)
             self._rec = _Recording()
             self._steps_since_sample = 0
 
@@ -326,6 +332,7 @@ class LiveSim:
             raise ValueError(f"duration must be a positive number of seconds, got {duration_s!r}")
         ctrl = force_controls(force_fn, float(duration_s), time_scale, self.cfg)
         with self.lock:
+            self._refuse_while_recording("a grasp")
             self.reset()
             self._play = _Play(ctrl, on_done)
             self._mode = "play"
@@ -334,6 +341,7 @@ class LiveSim:
         """Show a saved demo's states in real time at its target and object; ``on_done()`` runs on the
         UI thread at its end."""
         with self.lock:
+            self._refuse_while_recording("a replay")
             self.reset(target=demo.target, obj=demo.obj)
             self._replay = _Replay(demo, on_done)
             self._mode = "replay"

@@ -78,3 +78,8 @@ def loss_data(history: np.ndarray, val: np.ndarray) -> tuple[np.ndarray, np.ndar
     steps, loss = history[:, 0], np.maximum(history[:, 1], 1e-6)
     v = np.interp(steps, val[:, 0], val[:, 1]) if len(val) else loss
     return steps, loss, np.maximum(v, 1e-6)
+
+
+def links_phrase(n: int) -> str:
+    """'1 link', '3 links': the count of links in contact as the page says it."""
+    return f"{n} link" if n == 1 else f"{n} links"

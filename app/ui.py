@@ -21,6 +21,7 @@ import viser
 from app.checks import RequestError
 from app.jobs import ACTIVE
 from app.live import Frame
+from app.plots import links_phrase
 from app.scene import SceneView, table_point
 from app.state import AppState
 from app.ui_demos import DemosTab
@@ -29,6 +30,8 @@ from sim.config import SHAPES
 from sim.errors import SpiroflowError
 
 STATUS_HZ = 5.0
+
+
 HOWTO = """1. **Teleop**: move the two tendon sliders; the arm uncurls and curls.
 2. **Place the object**: click on the table (or type x, z and press Place target). The green area is
    R_val, the workspace where a target may lie; the orange strip is the training band, where the
@@ -225,13 +228,16 @@ class AppUI:
         self._set_sliders(f)
 
     def _reset(self, event: Any) -> None:
+        if self.sim.recording:
+            raise RequestError("a recording is running: press Stop first (Reset would end it without a demo)", 409)
         self.sim.reset()
         self._set_sliders(np.zeros(2))
         self._recording_buttons()
 
     def _record(self, event: Any) -> None:
         self.state.set_pending(None)
-        self.sim.start_recording()
+        self.sim.start_recording()  # from rest at 0 N, whatever the arm was doing
+        self._set_sliders(np.zeros(2))
         self._recording_buttons()
         self.notify(event, "Recording", "the arm is back at rest; drive the sliders, then press Stop", seconds=3.0)
 
@@ -244,7 +250,7 @@ class AppUI:
             demo, res = out
             verdict = "encloses the object" if res.enclosed else "does not enclose the object"
             self.record_md.content = (f"Recorded **{demo.duration_s:.2f} s** at target ({demo.target[0]:.3f}, "
-                                      f"{demo.target[1]:.3f}) m: {verdict} ({res.links_in_contact} links). "
+                                      f"{demo.target[1]:.3f}) m: {verdict} ({links_phrase(res.links_in_contact)}). "
                                       "Save or Discard.")
         self._recording_buttons()
 
@@ -307,6 +313,10 @@ class AppUI:
     def _object(self, event: Any) -> None:
         if event.client is None:
             return
+        if self.sim.recording:
+            o = self.sim.obj  # the boxes go back to the object being recorded
+            self.shape.value, self.size_mm.value = o.shape, o.size_m * 1000
+            raise RequestError("stop the recording before changing the object", 409)
         obj = self.state.object_spec(self.shape.value, self.size_mm.value / 1000.0)
         self.sim.reset(obj=obj)
 
@@ -339,6 +349,6 @@ class AppUI:
             rec = f" · **REC {frame.record_s:.1f} s**" if frame.recording else ""
             self.status.content = (
                 f"t = {frame.time_s:6.2f} s · {frame.rtf:.2f}× real time · {frame.mode} · "
-                f"F = ({frame.forces[0]:.2f}, {frame.forces[1]:.2f}) N · {frame.contact_links} links in contact · "
+                f"F = ({frame.forces[0]:.2f}, {frame.forces[1]:.2f}) N · {links_phrase(frame.contact_links)} in contact · "
                 f"enclosed: **{'yes' if frame.enclosed else 'no'}**{rec}"
             )

@@ -17,7 +17,16 @@ from viser import uplot
 
 from app.checks import RequestError
 from app.jobs import ACTIVE
-from app.plots import SAMPLE_N, band_data, band_fills, band_series, loss_data, policy_label, sample_legend
+from app.plots import (
+    SAMPLE_N,
+    band_data,
+    band_fills,
+    band_series,
+    links_phrase,
+    loss_data,
+    policy_label,
+    sample_legend,
+)
 from sim.errors import SpiroflowError
 from sim.limits import APP_ITERS, MAX_ITERS, MAX_NOISE_SCALE, MAX_VERIFY, MODELS, PAGE_VERIFY
 
@@ -158,6 +167,8 @@ class PolicyTabs:
                 self.ui.notify(None, f"Training {status.state}", f"{status.id}: step {status.step}", color="green")
 
     def _grasp(self, event: Any) -> None:
+        if self.sim.recording:  # checked before the candidates are drawn: a grasp would end the recording
+            raise RequestError("a recording is running: press Stop first (a grasp would end it)", 409)
         n_verify = int(self.verify_n.value) if self.verify_on.value else 1
         seed = int(time.time()) % 100000
         head = ""
@@ -166,8 +177,15 @@ class PolicyTabs:
             o, v = self.state.verified(self.sim.target, 1, n_verify, int(self.steps.value), seed,
                                        float(self.noise.value))
             s, k = v.samples, int(v.grasped[0])
-            head = (f"{k} of {n_verify} grasp in simulation; executing the best. " if k else
-                    f"none of {n_verify} grasp in simulation; executing the closest one. ")
+            touching = sum(r.links_in_contact > 0 for r in v.candidates[0])
+            if k:
+                head = f"{k} of {n_verify} grasp in simulation; executing the best. "
+            elif touching:
+                head = (f"none of {n_verify} grasp in simulation ({touching} touch the object); executing the one "
+                        "with the most links in contact. ")
+            else:
+                head = (f"none of {n_verify} sampled sequences even touches the object in simulation: this target is "
+                        "likely out of the policy's reach; executing one of them to show it. ")
         else:
             o, s = self.state.sample(self.sim.target, 1, int(self.steps.value), seed=seed,
                                      noise_scale=float(self.noise.value))
@@ -178,7 +196,7 @@ class PolicyTabs:
         def done(res: Any) -> None:  # on the UI thread, when the live run's hold ends
             verdict = "grasped" if res.enclosed else "did not grasp"
             self.sample_md.content = (f"{head}Grasp {number} at ({o[0]:.3f}, {o[1]:.3f}) m: **{verdict}** "
-                                      f"({res.links_in_contact} links in contact)")
+                                      f"({links_phrase(res.links_in_contact)} in contact)")
             self.ui.notify(None, "Grasp " + ("succeeded" if res.enclosed else "failed"), self.sample_md.content,
                          color="green" if res.enclosed else "orange")
             self.ui.hold_sequence_end()

@@ -258,3 +258,26 @@ def test_after_a_replay_the_sliders_show_the_forces_the_arm_is_under(app, page):
     page.get_by_role("tab", name="Teleop").click()
     until(lambda: (box_value(page, "Left tendon"), box_value(page, "Right tendon")) == tuple(end.tolist()),
           what="the sliders to show the forces the arm is under")
+
+
+def test_a_grasp_during_a_recording_is_refused_and_the_recording_goes_on(app, page):
+    """Grasp, Replay and Reset would each end a recording: each is refused with a notification, and
+    the recording keeps sampling (it starts from rest at 0 N)."""
+    app.state.sim.set_forces(np.array([5.0, 0.0]))
+    page.get_by_role("button", name="Record", exact=True).click()
+    until(lambda: app.state.sim.recording, what="recording")
+    assert app.state.sim.forces.tolist() == [0.0, 0.0]
+    page.get_by_role("tab", name="Grasp").click()
+    page.get_by_role("button", name="Grasp", exact=True).click()
+    page.get_by_text(re.compile(r"recording is running: press Stop first \(a grasp would end it\)")).first.wait_for(
+        timeout=20_000)
+    page.get_by_role("tab", name="Teleop").click()
+    page.get_by_role("button", name="Reset", exact=True).click()
+    page.get_by_text(re.compile(r"Reset would end it")).first.wait_for(timeout=20_000)
+    assert app.state.sim.recording and app.state.sim.mode == "teleop"
+    time.sleep(0.5)
+    page.get_by_role("button", name="Stop", exact=True).click()
+    until(lambda: app.state.pending is not None, what="the stopped recording")
+    demo, _ = app.state.pending
+    assert demo.duration_s > 0.5 and demo.forces.max() == 0.0  # one recording, from before the refusals on
+    page.get_by_role("button", name="Discard", exact=True).click()

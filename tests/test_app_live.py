@@ -63,15 +63,18 @@ def test_recording_samples_at_the_dataset_rate_from_rest_and_replays_exactly(tmp
     sim.advance(300)  # the arm moves before Record: the recording must still start at rest
     sim.start_recording()
     assert np.allclose(sim.env.data.qpos, 0.0)
+    sim.advance(250)  # at 0 N: Record starts from rest with the tendons slack
+    sim.set_forces(np.array([2.0, 1.0]))
     sim.advance(250)
     sim.set_forces(np.array([5.0, 0.5]))
     sim.advance(250)
     demo, result = sim.stop_recording()
     assert not sim.recording
     assert demo.source == "teleop" and demo.target == (-0.144, 0.317)
-    assert demo.duration_s == pytest.approx(1.0)
+    assert demo.duration_s == pytest.approx(1.5)
     assert np.allclose(np.diff(demo.t), 0.02)  # 50 Hz
-    assert demo.forces[0].tolist() == [2.0, 1.0] and demo.forces[-1].tolist() == [5.0, 0.5]
+    assert demo.forces[0].tolist() == [0.0, 0.0] and demo.forces[-1].tolist() == [5.0, 0.5]
+    assert [2.0, 1.0] in demo.forces.tolist()
     assert demo.success == result.enclosed
     # Saved and read back, the demo is the same; replaying it shows its recorded states.
     path = tmp_path / "d.h5"
@@ -82,7 +85,7 @@ def test_recording_samples_at_the_dataset_rate_from_rest_and_replays_exactly(tmp
     sim.advance(int(0.5 / sim.cfg.timestep_s))
     k = int(np.searchsorted(back.t, sim.env.data.time, side="right")) - 1
     assert np.allclose(sim.env.get_state(PHYSICS_STATE)[1:], back.states[k][1:])
-    sim.advance(int(0.6 / sim.cfg.timestep_s))
+    sim.advance(int(1.1 / sim.cfg.timestep_s))  # past the 1.5 s demo's end
     assert sim.mode == "teleop"
 
 
@@ -210,3 +213,23 @@ def test_sequence_ends_and_frames_reach_the_ui_thread_and_a_raising_callback_nev
     assert verdicts == [True]
     assert sim.listener_errors == 1
     assert threads == {"spiroflow-ui"}
+
+
+def test_play_and_replay_are_refused_while_recording_and_the_recording_stays():
+    sim = LiveSim()
+    sim.set_forces(np.array([6.0, 0.0]))
+    sim.advance(100)
+    sim.start_recording()
+    assert sim.forces.tolist() == [0.0, 0.0]  # Record starts from rest at 0 N
+    sim.advance(50)
+    sched = scripted_grasp()
+    with pytest.raises(RequestError, match="a grasp would end it") as e:
+        sim.play(sched, sched.duration)
+    assert e.value.status == 409
+    sim.advance(50)
+    demo, _ = sim.stop_recording()
+    with pytest.raises(RequestError, match="a replay would end it"):
+        sim.start_recording()
+        sim.replay(demo)
+    assert sim.recording and sim.mode == "teleop"
+    assert demo.duration_s == pytest.approx(0.2, abs=0.03)
