@@ -31,7 +31,7 @@ from app.checks import MAX_DEMO_SAMPLES, MAX_EXTEND, MAX_UPLOAD_BYTES, RequestEr
 from app.state import AppState
 from data.demo import RECORD_RATE_HZ
 from sim.errors import SpiroflowError
-from sim.limits import APP_ITERS, MAX_ITERS, MAX_NOISE_SCALE, MAX_VERIFY
+from sim.limits import APP_ITERS, LIVE_SPEED_RANGE, MAX_ITERS, MAX_NOISE_SCALE, MAX_VERIFY
 
 STATIC = Path(__file__).resolve().parent.parent / "static"
 VIEWER_HTML = Path(viser.__file__).parent / "client" / "build" / "index.html"
@@ -69,6 +69,11 @@ class GraspRequest(SampleRequest):
 
 class ForcesRequest(BaseModel):
     forces: list[Finite] = Field(..., min_length=2, max_length=2, description="(left, right) tensions in N, 0..F_max")
+
+
+class SpeedRequest(BaseModel):
+    speed: float = Field(..., ge=LIVE_SPEED_RANGE[0], le=LIVE_SPEED_RANGE[1], allow_inf_nan=False,
+                         description="live arm speed, × real time (slow motion for teleoperation)")
 
 
 class DemoRequest(BaseModel):
@@ -197,7 +202,7 @@ def _data_routes(state: AppState) -> APIRouter:
         cur = state.policies.current
         return {"status": "ok", "demos": state.num_demos(), "policy": state.policy is not None,
                 "policy_in_use": None if cur is None else {"id": cur.id, "label": cur.label, "source": cur.source},
-                "sim_time_s": state.sim.frame().time_s, "realtime_factor": state.sim.rtf,
+                "sim_time_s": state.sim.frame().time_s, "realtime_factor": state.sim.rtf, "speed": state.sim.speed,
                 "training": state.jobs.running() is not None}
 
     @r.get("/api/dataset.h5", response_class=Response,
@@ -233,6 +238,11 @@ def _data_routes(state: AppState) -> APIRouter:
         """Teleoperate the live arm: set both tendon tensions, as the two sliders do."""
         f = state.set_forces(req.forces)
         return {"forces": f.tolist(), "sim_time_s": state.sim.frame().time_s}
+
+    @r.post("/api/speed")
+    def speed(req: SpeedRequest) -> dict[str, Any]:
+        """Run the live arm in slow motion (0.1..1 × real time); recordings keep simulated time."""
+        return {"speed": state.sim.set_speed(req.speed)}
 
     @r.post("/api/demos", status_code=201)
     def add_demo(req: DemoRequest) -> dict[str, Any]:

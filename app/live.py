@@ -29,6 +29,7 @@ from data.demo import RECORD_RATE_HZ, Demo, now_iso
 from sim.config import ObjectSpec, SimConfig
 from sim.controls import ForceFn, force_controls, validate_forces
 from sim.env import Env
+from sim.limits import LIVE_SPEED_RANGE
 from sim.metrics import GraspResult, enclosure, is_enclosed
 from sim.model import PHYSICS_STATE
 
@@ -263,6 +264,16 @@ class LiveSim:
     @property
     def recording(self) -> bool:
         return self._rec is not None
+
+    def set_speed(self, speed: float) -> float:
+        """Run the live arm at ``speed`` sim seconds per wall second (slow motion for teleoperation),
+        within ``LIVE_SPEED_RANGE``; a recording keeps simulated time, so a demo recorded at 0.25× replays
+        and trains as one recorded at 1×."""
+        lo, hi = LIVE_SPEED_RANGE
+        if not (isinstance(speed, (int, float)) and math.isfinite(speed) and lo <= speed <= hi):
+            raise RequestError(f"speed must be {lo:g}..{hi:g} (× real time), got {speed!r}", 422)
+        self.speed = float(speed)
+        return self.speed
 
     def set_forces(self, forces: np.ndarray) -> None:
         """Teleop tensions (2,) [N]; validated (0..F_max). Ignored by play/replay until they end."""

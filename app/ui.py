@@ -28,6 +28,7 @@ from app.ui_demos import DemosTab
 from app.ui_policy import PolicyTabs
 from sim.config import SHAPES
 from sim.errors import SpiroflowError
+from sim.limits import LIVE_SPEED_RANGE
 
 STATUS_HZ = 5.0
 
@@ -95,6 +96,9 @@ class AppUI:
                                      hint="tension of tL, on the -x side: curls the arm toward -x")
         self.f_right = gui.add_slider("Right tendon [N]", min=0.0, max=fmax, step=SLIDER_STEP_N, initial_value=0.0,
                                       hint="tension of tR, on the +x side: curls the arm toward +x")
+        lo, hi = LIVE_SPEED_RANGE
+        self.speed = gui.add_slider("Speed [× real time]", min=lo, max=hi, step=0.05, initial_value=self.sim.speed,
+                                    hint="slow motion while you teleoperate and record; a demo keeps simulated time")
         self.reset_btn = gui.add_button("Reset", icon=viser.Icon.REFRESH, hint="arm back to rest, forces to 0")
         self.record_btn = gui.add_button("Record", icon=viser.Icon.PLAYER_RECORD, color="red",
                                          hint="reset the arm to rest and record the forces from now")
@@ -121,6 +125,7 @@ class AppUI:
                         (self.place_btn, self._place)):
             btn.on_click(self.guarded(fn))
         self.shape.on_update(self.guarded(self._object))
+        self.speed.on_update(self._speed_changed)
         self.size_mm.on_update(self.guarded(self._object))
         self.demos.wire()
         self.learn.wire()
@@ -215,6 +220,12 @@ class AppUI:
             self.notify(event, "Force limited", f"tendon forces are 0–{fmax:g} N; typed ({typed[0]:g}, {typed[1]:g}) N, "
                          f"applied ({f[0]:g}, {f[1]:g}) N", color="yellow", seconds=4.0)
         self.sim.set_forces(f)
+
+    def _speed_changed(self, event: Any) -> None:
+        if not self._allowed(event):
+            self.speed.value = self.sim.speed  # undo the watcher's change
+            return
+        self.sim.set_speed(float(self.speed.value))
 
     def _set_sliders(self, forces: np.ndarray) -> None:
         self.f_left.value, self.f_right.value = float(forces[0]), float(forces[1])
@@ -347,8 +358,9 @@ class AppUI:
         if now - self._last_status >= 1.0 / STATUS_HZ:
             self._last_status = now
             rec = f" · **REC {frame.record_s:.1f} s**" if frame.recording else ""
+            slow = f" (slow motion {self.sim.speed:g}×)" if self.sim.speed < 1 else ""
             self.status.content = (
-                f"t = {frame.time_s:6.2f} s · {frame.rtf:.2f}× real time · {frame.mode} · "
+                f"t = {frame.time_s:6.2f} s · {frame.rtf:.2f}× real time{slow} · {frame.mode} · "
                 f"F = ({frame.forces[0]:.2f}, {frame.forces[1]:.2f}) N · {links_phrase(frame.contact_links)} in contact · "
                 f"enclosed: **{'yes' if frame.enclosed else 'no'}**{rec}"
             )

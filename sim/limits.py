@@ -45,6 +45,9 @@ MAX_NOISE_SCALE = 2.0
 """Largest std of the flow's starting noise (1 = the trained distribution)."""
 TIME_SCALE_RANGE = (0.05, 20.0)
 """Allowed s in "play the sequence over s·T"."""
+LIVE_SPEED_RANGE = (0.1, 1.0)
+"""Speeds of the page's live arm a person may choose [sim s per wall s]: slow motion for
+teleoperation down to 0.1×, never faster than real time."""
 MAX_TARGETS = 100_000
 """Most targets (or demos) one command evaluates or makes."""
 MAX_VERIFY = 100

@@ -238,3 +238,17 @@ def test_post_a_demo_records_and_saves_it(http, app):
         r = http.post("/api/demos", json=b)
         assert r.status_code == 422 and isinstance(r.json()["detail"], str), (b, r.text)
     assert http.get("/api/demos").json()["num_demos"] == before + 1
+
+
+def test_slow_motion_is_set_and_reported_and_out_of_range_speeds_are_refused(http, app):
+    try:
+        assert http.post("/api/speed", json={"speed": 0.25}).json() == {"speed": 0.25}
+        assert http.get("/api/health").json()["speed"] == 0.25 and app.state.sim.speed == 0.25
+        for bad in (0.05, 2.0, "fast"):
+            r = http.post("/api/speed", json={"speed": bad})
+            assert r.status_code == 422 and "speed" in str(r.json()["detail"])
+        assert app.state.sim.speed == 0.25
+    finally:
+        http.post("/api/speed", json={"speed": 1.0})
+    with pytest.raises(Exception, match="speed must be 0.1..1"):
+        app.state.sim.set_speed(float("nan"))
