@@ -14,6 +14,7 @@ from data import dataset
 from data.expert import ExpertConfig, ExpertResult
 from data.generate import DEMO_ROBUST_M, generate_demos
 from data.region import REGIONS, TRAINING_BAND, region
+from data.schedule_family import FAMILIES
 from sim import ObjectSpec, SimConfig
 from sim.errors import UsageError
 from sim.limits import DEFAULT_OBJECT, MAX_TARGETS
@@ -120,7 +121,7 @@ def _expert_cfg(a: argparse.Namespace, stop_when_caged: bool) -> ExpertConfig:
     try:
         return ExpertConfig(iterations=a.iters, population=a.population, seed=a.seed, stop_when_caged=stop_when_caged,
                             elites=min(8, a.population), restarts=a.restarts, robust_m=robust_mm / 1000.0,
-                            tighten=a.tighten)
+                            tighten=a.tighten, family=a.family)
     except ValueError as e:
         raise UsageError(str(e)) from None
 
@@ -218,6 +219,9 @@ def _expert_args(sp: argparse.ArgumentParser, iters: int, pop: int, restarts: in
     sp.add_argument("--tighten", action=argparse.BooleanOptionalAction, default=ExpertConfig.tighten,
                     help="search schedules that end by tightening the wrap (10 parameters: its level and duration; "
                          "on by default, --no-tighten: the 8-parameter family)")
+    sp.add_argument("--family", default=ExpertConfig.family, choices=sorted(FAMILIES),
+                    help="schedule tempo: fast, the swings CEM finds best (default); slow, phases of 0.5-3 s and "
+                         "tendons no faster than 4 N/s, as a hand at the sliders")
     _json_flag(sp)
 
 

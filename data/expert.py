@@ -22,7 +22,14 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from data.curves import ForceCurve
-from data.schedule_family import N_PARAMS, TIGHTEN_PARAMS, decode, hand_seeds, schedule_curve, with_tightening
+from data.schedule_family import (
+    FAMILIES,
+    N_PARAMS,
+    TIGHTEN_PARAMS,
+    hand_seeds,
+    plan_curve,
+    with_tightening,
+)
 from sim.config import ObjectSpec, SimConfig
 from sim.metrics import GraspResult
 from sim.rollout import BatchRunner, Trial, make_trial
@@ -66,6 +73,8 @@ class ExpertConfig:
             parameters get the default tightening. On by default: it widens each plan's basin
             and raises R_val coverage (docs/adapt.md); False is the 8-parameter family that made
             the golden tests' reference results.
+        family: The schedule family's tempo, a key of :data:`data.schedule_family.FAMILIES`:
+            ``fast`` (default) or ``slow`` (stretched phases, tendon rates a hand can follow).
     """
 
     iterations: int = 4
@@ -82,8 +91,11 @@ class ExpertConfig:
     robust_m: float = 0.0
     seed: int = 0
     tighten: bool = True
+    family: str = "fast"
 
     def __post_init__(self) -> None:
+        if self.family not in FAMILIES:
+            raise ValueError(f"unknown schedule family {self.family!r}; choose one of {', '.join(FAMILIES)}")
         if self.iterations < 1 or self.population < 2 or not (1 <= self.elites <= self.population):
             raise ValueError("ExpertConfig needs iterations >= 1, population >= 2 and 1 <= elites <= population")
         if not (0 < self.init_std and 0 < self.min_std and 0 <= self.keep < 1 and self.verify_top >= 1 and self.restarts >= 0):
@@ -141,7 +153,7 @@ class Expert:
 
     def curve(self, u: np.ndarray, target: tuple[float, float]) -> ForceCurve:
         """U*(t) for parameters u at ``target``: the ramp schedule, sampled by I^-1 and fitted by I."""
-        return schedule_curve(decode(u, target[0] < 0, self.cfg.f_max_n), self.cfg.f_max_n)
+        return plan_curve(u, target, self.cfg.f_max_n, self.ecfg.family)
 
     def _trials(self, us: np.ndarray, target: tuple[float, float], obj: ObjectSpec) -> list[Trial]:
         out = []

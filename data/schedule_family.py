@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -29,13 +30,46 @@ SETTLE_S = 0.3
 """Constant-force tail inside T, so the sampled sequence ends flat before the simulator's hold."""
 
 
+@dataclass(frozen=True)
+class Tempo:
+    """How fast a schedule of the family moves.
+
+    Attributes:
+        stretch: Every ramp phase lasts this many times its decoded duration (the settle tail
+            excepted).
+        max_rate_n_s: No tendon's force changes faster than this [N/s]: a phase lasts at least its
+            largest force change over it. ``inf``: no limit.
+    """
+
+    stretch: float = 1.0
+    max_rate_n_s: float = math.inf
+
+
+FAMILIES = {"fast": Tempo(), "slow": Tempo(stretch=2.5, max_rate_n_s=4.0)}
+"""The expert's schedule families. ``fast``: the swings CEM finds best (phases of 0.2–1.2 s, force
+steps as quick as 0.2 s). ``slow``: the same four phases as a person at the sliders would play them
+(an assumption, not a measurement: phases of 0.5–3 s and no tendon faster than 4 N/s, the whole
+0–15 N range in about 4 s): approach, then wrap and tighten, with monotone ramps."""
+
+
+def _paced(near_far: list[tuple[float, float, float]], tempo: Tempo) -> list[tuple[float, float, float]]:
+    """The phases (duration, near, far) stretched and rate-limited by ``tempo``, from rest at 0 N."""
+    out, prev = [], (0.0, 0.0)
+    for d, n, f in near_far:
+        change = max(abs(n - prev[0]), abs(f - prev[1]))
+        out.append((max(tempo.stretch * d, change / tempo.max_rate_n_s), n, f))
+        prev = (n, f)
+    return out
+
+
 def _signed_sq(u: float) -> float:
     s = 2.0 * u - 1.0
     return math.copysign(s * s, s)
 
 
-def decode(u: Sequence[float] | np.ndarray, near_is_left: bool, f_max_n: float) -> RampSchedule:
-    """Map a parameter vector u ∈ [0, 1]^8 (or ^10, with tightening) to a schedule.
+def decode(u: Sequence[float] | np.ndarray, near_is_left: bool, f_max_n: float,
+           tempo: Tempo = FAMILIES["fast"]) -> RampSchedule:
+    """Map a parameter vector u ∈ [0, 1]^8 (or ^10, with tightening) to a schedule, paced by ``tempo``.
 
     Forces use F = F_max·u² (fine resolution at low force: the arm already curls 275° at 0.2 N).
 
@@ -67,6 +101,7 @@ def decode(u: Sequence[float] | np.ndarray, near_is_left: bool, f_max_n: float) 
     if v.size > N_PARAMS:
         level, t4 = f_max_n * u[8] ** 2, PHASE_MIN_S + 0.8 * u[9]
         near_far.append((t4, level, 0.0) if a3 >= rho * bf else (t4, 0.0, level))
+    near_far = _paced(near_far, tempo)
     near_far.append((SETTLE_S, *near_far[-1][1:]))
     rows = [(d, n, f) if near_is_left else (d, f, n) for d, n, f in near_far]
     return RampSchedule.of(rows)
@@ -128,3 +163,9 @@ def schedule_curve(sched: RampSchedule, f_max_n: float) -> ForceCurve:
     (raw 0.2 s ramps do not survive the fit, and some grasps are lost with them).
     """
     return fit(None, sample(sched, sched.duration), sched.duration, f_max_n)
+
+
+def plan_curve(u: np.ndarray, target: tuple[float, float], f_max_n: float, family: str = "fast") -> ForceCurve:
+    """U*(t) of parameters ``u`` at ``target`` in ``family``: the ramp schedule, sampled by I^-1 and
+    fitted by I (what the expert executes and a plans file's ``params`` mean)."""
+    return schedule_curve(decode(u, target[0] < 0, f_max_n, FAMILIES[family]), f_max_n)

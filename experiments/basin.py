@@ -38,7 +38,7 @@ from typing import Any, cast
 
 import numpy as np
 
-from data.expert import Expert
+from data.schedule_family import FAMILIES, plan_curve
 from data.stats import wilson_interval
 from experiments.reporting import Log, Progress, hardware, plt, write_result
 from sim.backends import make_runner
@@ -108,11 +108,13 @@ class BasinConfig:
 
 @dataclass(frozen=True)
 class Plan:
-    """One expert plan: its target [m], its schedule parameters and the object it was searched for."""
+    """One expert plan: its target [m], its schedule parameters, the object it was searched for and
+    its schedule family (``data.schedule_family.FAMILIES``)."""
 
     target: tuple[float, float]
     params: tuple[float, ...]
     obj: ObjectSpec = ObjectSpec()
+    family: str = "fast"
 
 
 def load_plans(path: str | Path) -> tuple[list[Plan], SimConfig]:
@@ -123,7 +125,10 @@ def load_plans(path: str | Path) -> tuple[list[Plan], SimConfig]:
         d = json.loads(path.read_text())
         cfg = SimConfig.from_dict(d["sim_config"]) if "sim_config" in d else SimConfig()
         obj = ObjectSpec(d["object"]["shape"], float(d["object"]["size"])) if "object" in d else ObjectSpec()
-        plans = [Plan((float(t["target"][0]), float(t["target"][1])), tuple(float(u) for u in t["params"]), obj)
+        family = str(d.get("expert_config", {}).get("family", "fast"))
+        if family not in FAMILIES:
+            raise ValueError(f"unknown schedule family {family!r}")
+        plans = [Plan((float(t["target"][0]), float(t["target"][1])), tuple(float(u) for u in t["params"]), obj, family)
                  for t in d["trials"] if t.get("params") is not None and t.get("enclosed", t.get("success"))]
     except (ValueError, KeyError, TypeError, IndexError, AttributeError) as e:  # SimError is a ValueError
         raise BasinError(f"{path}: not a coverage JSON with expert plans ({type(e).__name__}: {e})") from None
@@ -182,12 +187,11 @@ def basin(
     """
     cfg = cfg or SimConfig()
     chosen = spread(plans, bcfg.n_plans)
-    expert = Expert(cfg)
     trials: list[Trial] = []
     meta: list[dict[str, Any]] = []
     twin = Env(cfg) if bcfg.executor == "contact" else None
     for i, plan in enumerate(chosen):
-        curve = expert.curve(np.asarray(plan.params), plan.target)
+        curve = plan_curve(np.asarray(plan.params), plan.target, cfg.f_max_n, plan.family)
         contact: dict[float, ContactPlan] = {}
         draws: dict[str, int] = {}
         for name, pos, obj, ts in _cases(plan, cfg, bcfg.grid):
@@ -210,7 +214,8 @@ def basin(
     return {
         "share": {row["perturbation"]: row["share"] for row in table},
         "table": table,
-        "plans": [{"target": list(p.target), "params": list(p.params), "object": p.obj.to_dict()} for p in chosen],
+        "plans": [{"target": list(p.target), "params": list(p.params), "object": p.obj.to_dict(), "family": p.family}
+                  for p in chosen],
         "config": asdict(bcfg),
         "rollouts": len(trials),
         "wall_s": round(wall, 2),

@@ -13,7 +13,7 @@ import numpy as np
 
 from data.curves import ForceCurve
 from data.dataset import DEFAULT_DATASET
-from data.expert import Expert
+from data.schedule_family import plan_curve
 from experiments.conditions import StudyConfig, StudyError
 from policy.policy import Policy
 from sim.config import SimConfig
@@ -74,7 +74,7 @@ def load_expert_plans(path: str | Path, targets: np.ndarray, sim_cfg: SimConfig)
         d, table = _plan_table(path)
     except (OSError, ValueError, KeyError, TypeError) as e:
         raise StudyError(f"{path}: not a coverage JSON ({type(e).__name__})") from None
-    expert = Expert(sim_cfg)
+    family = str(d.get("expert_config", {}).get("family", "fast"))
     out = []
     for x, z in targets:
         params = table.get(_key(x, z))
@@ -84,7 +84,7 @@ def load_expert_plans(path: str | Path, targets: np.ndarray, sim_cfg: SimConfig)
                 f"(region {d.get('region', 'all')!r}, n {d.get('n')}, seed {d.get('seed')}); make one with "
                 "`spiroflow coverage --region R --n N --seed S` matching the study"
             )
-        curve = expert.curve(np.asarray(params, dtype=float), (float(x), float(z)))
+        curve = plan_curve(np.asarray(params, dtype=float), (float(x), float(z)), sim_cfg.f_max_n, family)
         out.append((curve, curve.duration_s))
     return out
 

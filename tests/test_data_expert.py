@@ -154,3 +154,21 @@ def encode_phys(s, u):
     p1 = f[0, 1] if f[0, 1] > 0 else -f[0, 0]
     rho = f[2, 1] / f[1, 1] if f[1, 1] > 0 else u[6]
     return (p1, t1, f[1, 0], f[1, 1], t2, f[2, 0], rho, t3)
+
+
+def test_the_slow_family_stretches_phases_and_limits_tendon_rates():
+    from data.schedule_family import FAMILIES, SETTLE_S
+
+    slow = FAMILIES["slow"]
+    rng = np.random.default_rng(0)
+    for u in rng.uniform(0, 1, (50, N_PARAMS + TIGHTEN_PARAMS)):
+        fast_s, slow_s = decode(u, True, 15.0), decode(u, True, 15.0, slow)
+        np.testing.assert_array_equal(fast_s.forces, slow_s.forces)  # the same set points, paced slower
+        for d_fast, d_slow in zip(fast_s.durations[:-1], slow_s.durations[:-1], strict=True):
+            assert d_slow >= slow.stretch * d_fast - 1e-12
+        assert slow_s.durations[-1] == SETTLE_S
+        f = np.vstack([[0.0, 0.0], slow_s.forces])
+        rates = np.abs(np.diff(f, axis=0)).max(axis=1) / np.array(slow_s.durations)
+        assert rates.max() <= slow.max_rate_n_s * (1 + 1e-9)
+    with pytest.raises(ValueError, match="unknown schedule family"):
+        ExpertConfig(family="medium")
