@@ -52,6 +52,8 @@ class Demo:
         created_at: ISO time stamp (UTC).
         grasp: The GraspResult as a dict, when it was judged.
         name: ``demo_<i>`` once stored in a dataset, else "".
+        provenance: Where it came from beyond ``source`` (e.g. a policy demo's improve round and
+            parent policy); stored as the JSON attribute ``provenance`` when not empty.
     """
 
     t: np.ndarray = field(repr=False)
@@ -67,6 +69,7 @@ class Demo:
     created_at: str = ""
     grasp: dict[str, Any] | None = None
     name: str = ""
+    provenance: dict[str, Any] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         n = len(np.asarray(self.t))

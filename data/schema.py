@@ -90,6 +90,8 @@ def write_demo(parent: h5py.Group, d: Demo, f_max_n: float) -> None:
     g.attrs["seed"] = int(d.seed)
     g.attrs["created_at"] = d.created_at
     g.attrs["grasp"] = json.dumps(d.grasp)
+    if d.provenance:
+        g.attrs["provenance"] = json.dumps(d.provenance)
 
 
 # -- what a file may contain -----------------------------------------------------------------------
@@ -249,11 +251,18 @@ def read_demo(g: h5py.Group, name: str, cfg: SimConfig) -> Demo:
         grasp = json.loads(grasp_raw.decode() if isinstance(grasp_raw, bytes) else grasp_raw)
     except (TypeError, json.JSONDecodeError):
         raise DatasetError(f"{w} attribute grasp: not valid JSON") from None
+    prov_raw = g.attrs.get("provenance", "{}")
+    try:
+        provenance = json.loads(prov_raw.decode() if isinstance(prov_raw, bytes) else prov_raw)
+    except (TypeError, json.JSONDecodeError):
+        raise DatasetError(f"{w} attribute provenance: not valid JSON") from None
+    if not isinstance(provenance, dict):
+        raise DatasetError(f"{w} attribute provenance: expected a JSON object")
     try:
         return Demo(
             t=t, forces=forces, target=target_t, duration_s=duration, obj=obj, qpos=qpos, states=states,
             source=source, success=bool(attr(g, "success", w)), seed=int(attr(g, "seed", w)),
-            created_at=str(attr(g, "created_at", w)), grasp=grasp, name=name,
+            created_at=str(attr(g, "created_at", w)), grasp=grasp, name=name, provenance=provenance,
         )
     except DemoError as e:
         raise DatasetError(f"{w}/{e}") from None

@@ -146,14 +146,20 @@ def load_demos(path: str | Path, max_demos: int = 0) -> tuple[dataset.Dataset, l
 class Trainer:
     """Owns the network, its EMA copy, the optimiser and the RNG of one training run."""
 
-    def __init__(self, data_path: str | Path, cfg: TrainConfig, out_dir: str | Path) -> None:
+    def __init__(self, data_path: str | Path, cfg: TrainConfig, out_dir: str | Path, init: Policy | None = None) -> None:
+        """``init``: start from this policy's weights and keep its normalisation (a fine-tune); it must
+        be the model ``cfg`` trains and act in the dataset's simulator."""
         self.cfg = cfg
         self.data_path = str(data_path)
         self.out = Path(out_dir)
         self.ds, train, valid = load_demos(data_path, cfg.max_demos)
         f_max = self.ds.cfg.f_max_n
         acts, tgts = demo_actions(train, f_max), np.array([d.target for d in train])
-        self.norm = Normalizer.fit(acts, self.ds.cfg.workspace, f_max)
+        if init is not None and (init.kind != cfg.kind or init.model_config != cfg.model_config() or init.net is None
+                                 or init.sim_config != self.ds.cfg):
+            raise TrainError(f"cannot fine-tune a {init.kind} policy as a {cfg.model} run on {data_path} "
+                             "(another model, size, patch or simulator configuration)")
+        self.norm = init.norm if init is not None else Normalizer.fit(acts, self.ds.cfg.workspace, f_max)
         self.train_set = build_set(acts, tgts, self.norm, cfg.mirror)
         self.valid_set = build_set(demo_actions(valid, f_max), np.array([d.target for d in valid]), self.norm, False)
         self.n_train, self.n_valid = len(train), len(valid)
@@ -164,6 +170,8 @@ class Trainer:
         torch.manual_seed(cfg.seed)
         self.gen = torch.Generator().manual_seed(cfg.seed)
         self.net = build_net(cfg.kind, cfg.model_config())
+        if init is not None and self.net is not None and init.net is not None:
+            self.net.load_state_dict(init.net.state_dict())
         self.ema = copy.deepcopy(self.net) if self.net is not None else None
         self.opt = torch.optim.Adam(self.net.parameters(), lr=cfg.lr) if self.net is not None else None
         self.state = TrainState()

@@ -1,0 +1,231 @@
+"""A policy that learns from its own verified grasps (rejection-sampling fine-tuning, with the
+simulator as the judge).
+
+At most targets one of the policy's own samples grasps; the single sample often does not. Each
+round turns that search into data:
+
+1. draw K fresh uniform targets (their own seed per round, never an evaluation seed);
+2. sample N candidates per target and run them all in one batch (``policy.verify``);
+3. keep up to M verified grasps per target (best first, by the verification's rank) and record each
+   exactly as a saved demo is recorded (forces, target, duration, states at the dataset rate),
+   ``source = "policy"``, with the round and the parent policy in its ``provenance``;
+4. append them to a copy of the dataset (the input file is never written; the original demos stay);
+5. train the next policy (a fine-tune of the previous weights by default, or from scratch) and
+   measure it: one open-loop sample over uniform R_val targets.
+
+Every phase leaves its output in the round's folder, so a killed run goes on where it stopped:
+``kept.json`` (after the batch), ``demos.h5`` (after the append), ``train/last.pt`` (training
+resumes exactly), ``eval.json``; ``improve.json`` sums the rounds up.
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+import time
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from data import dataset
+from data.demo import record_demo
+from data.region import REGIONS
+from experiments.extend import check_compatible
+from experiments.reporting import hardware, jsonable
+from policy.evaluate import evaluate
+from policy.policy import Policy, Samples, load
+from policy.train import TrainConfig, Trainer
+from policy.verify import grasp_rank, verify
+from sim.env import Env
+from sim.errors import SpiroflowError
+from sim.limits import MAX_VERIFY
+from sim.rollout import BatchRunner
+
+TARGET_SEED_SALT = 7_919_000
+"""Added to the run's seed (and the round) for each round's targets: evaluations draw with seeds 0
+and 1, so a round never learns at the targets it is measured on."""
+MAX_TARGETS_PER_ROUND = 5000
+Log = Callable[[str], None]
+
+
+class ImproveError(SpiroflowError):
+    """A setting or input that an improvement run cannot use (bad input)."""
+
+
+@dataclass(frozen=True)
+class ImproveConfig:
+    """One improvement run.
+
+    Attributes:
+        rounds: Rounds of verify → keep → train.
+        targets: K fresh uniform targets per round.
+        verify: N candidates sampled and checked per target.
+        keep: M verified grasps kept per target at most (best first).
+        region: Where the targets are drawn (a key of ``data.region.REGIONS``).
+        iters: Optimiser steps of each round's training.
+        lr: Adam learning rate of each round's training.
+        warm: Fine-tune the previous round's weights (True) or train from scratch (False).
+        steps: Euler steps of the sampler.
+        eval_n: Uniform R_val targets of each round's one-sample measurement (0: skip it).
+        eval_seed: Their seed (an evaluation seed: 0 as the README's numbers).
+        seed: Seeds the round targets and the candidate draws.
+        n_threads: Rollout threads.
+    """
+
+    rounds: int = 3
+    targets: int = 200
+    verify: int = 32
+    keep: int = 1
+    region: str = "all"
+    iters: int = 2000
+    lr: float = 1e-3
+    warm: bool = True
+    steps: int = 30
+    eval_n: int = 1000
+    eval_seed: int = 0
+    seed: int = 0
+    n_threads: int = 2
+
+    def __post_init__(self) -> None:
+        checks = {"rounds": (self.rounds, 1, 100), "targets": (self.targets, 1, MAX_TARGETS_PER_ROUND),
+                  "verify": (self.verify, 1, MAX_VERIFY), "keep": (self.keep, 1, MAX_VERIFY),
+                  "iters": (self.iters, 0, 1_000_000), "steps": (self.steps, 1, 1000), "eval_n": (self.eval_n, 0, 100_000),
+                  "n_threads": (self.n_threads, 1, 256)}
+        for name, (v, lo, hi) in checks.items():
+            if isinstance(v, bool) or not isinstance(v, int) or not lo <= v <= hi:
+                raise ImproveError(f"{name} must be an integer in {lo}..{hi}, got {v!r}")
+        if self.keep > self.verify:
+            raise ImproveError(f"keep ({self.keep}) cannot exceed verify ({self.verify}): it keeps verified candidates")
+        if self.region not in REGIONS:
+            raise ImproveError(f"unknown region {self.region!r}; choose one of {', '.join(sorted(REGIONS))}")
+        if not (0 < self.lr <= 1):
+            raise ImproveError(f"lr must be in (0, 1], got {self.lr!r}")
+
+
+def round_targets(cfg: ImproveConfig, r: int) -> np.ndarray:
+    """Round ``r``'s K uniform targets (K, 2) [m]."""
+    return REGIONS[cfg.region].sample(cfg.targets, seed=TARGET_SEED_SALT + 1000 * cfg.seed + r, spread=False)
+
+
+def kept_grasps(policy: Policy, targets: np.ndarray, cfg: ImproveConfig, r: int,
+                progress: Callable[[int], None] | None = None) -> dict[str, Any]:
+    """Sample N candidates per target, run them in one batch, keep up to M grasps per target.
+
+    Returns what ``kept.json`` holds: per kept grasp its target, forces (80, 2) [N], duration [s]
+    and verdict; and the round's counts (targets with a grasp, rollouts)."""
+    reps = np.repeat(targets, cfg.verify, axis=0)  # (K·N, 2): a target's candidates are adjacent
+    s = policy.sample(reps, steps=cfg.steps, seed=cfg.seed * 1000 + r)
+    v = verify(policy, targets, cfg.verify, steps=cfg.steps, samples=s,
+               runner=BatchRunner(policy.sim_config, n_threads=cfg.n_threads), progress=progress)
+    kept = []
+    for i, group in enumerate(v.candidates):
+        order = sorted((k for k, res in enumerate(group) if res.enclosed), key=lambda k: grasp_rank(group[k]),
+                       reverse=True)
+        for k in order[: cfg.keep]:
+            row = i * cfg.verify + k
+            kept.append({"target": targets[i].tolist(), "forces": s.forces[row].tolist(),
+                         "duration_s": float(s.durations[row]), "result": group[k].to_dict()})
+    return {"round": r, "targets": len(targets), "grasped_targets": int((v.grasped > 0).sum()),
+            "candidates_grasped": int(v.grasped.sum()), "rollouts": len(targets) * cfg.verify, "kept": kept}
+
+
+def record_kept(policy: Policy, kept: dict[str, Any], parent: str) -> list:
+    """Each kept grasp recorded as a saved demo is (the same physics; its verdict checked again)."""
+    env = Env(policy.sim_config)
+    f_max = policy.sim_config.f_max_n
+    demos = []
+    for g in kept["kept"]:
+        s = Samples(np.array([g["forces"]]), np.array([g["duration_s"]]), 0, 0)
+        demo, res = record_demo(s.curve(0, f_max), g["duration_s"], tuple(g["target"]), env=env, source="policy")
+        if not res.enclosed:  # the batch and the single Env step the same controls: this would be a bug
+            raise ImproveError(f"a verified grasp at {g['target']} did not enclose when recorded")
+        demos.append(replace(demo, provenance={"improve_round": kept["round"], "parent": parent}))
+    return demos
+
+
+def _train(data: Path, parent: Policy, cfg: ImproveConfig, out: Path, log: Log) -> Path:
+    """The round's training (resumed from ``out/last.pt`` when a killed run left one); returns its last.pt."""
+    tc_parent = parent.meta.get("train_config", {})
+    tc = TrainConfig(model=str(tc_parent.get("model", "light")), patch=int(tc_parent.get("patch", 4)), iters=cfg.iters,
+                     lr=cfg.lr, seed=cfg.seed, val_every=max(1, min(500, cfg.iters or 1)))
+    trainer = Trainer(data, tc, out, init=parent if cfg.warm else None)
+    if (out / "last.pt").is_file():
+        trainer.resume(out / "last.pt")
+        log(f"  training resumed at step {trainer.state.step} of {cfg.iters}")
+    st = trainer.run()
+    if not (out / "last.pt").is_file():  # iters = 0: nothing was saved by the loop
+        trainer.save("last.pt", True)
+    log(f"  trained {st.step} steps ({'fine-tune' if cfg.warm else 'from scratch'}); validation MSE {st.best_val:.4f}")
+    return out / "last.pt"
+
+
+def _counter(phase: str, total: int, progress: Callable[[str, int, int], None] | None) -> Callable[[int], None]:
+    """A rollout-count callback that reports ``(phase, done, total)``."""
+    done = [0]
+
+    def tick(k: int) -> None:
+        done[0] += k
+        if progress is not None:
+            progress(phase, done[0], total)
+    return tick
+
+
+def improve(policy_path: str | Path, data: str | Path, out_dir: str | Path, cfg: ImproveConfig = ImproveConfig(),
+            log: Log = print, progress: Callable[[str, int, int], None] | None = None) -> dict[str, Any]:
+    """Run ``cfg.rounds`` rounds from ``policy_path`` on a copy of ``data``; returns the summary
+    (``improve.json``). ``progress(phase, done, total)`` reports each phase's rollouts or steps."""
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    src = dataset.validate(data)
+    policy = load(policy_path)
+    check_compatible(policy, src)
+    if policy.kind != "flow":
+        raise ImproveError(f"improve fine-tunes a flow policy; {policy_path} is a {policy.kind} policy")
+    rows: list[dict[str, Any]] = []
+    parent_path, data_path = Path(policy_path), Path(data)
+    for r in range(cfg.rounds):
+        rd = out / f"round_{r}"
+        rd.mkdir(exist_ok=True)
+        t0 = time.perf_counter()
+        kept_file = rd / "kept.json"
+        if not kept_file.is_file():
+            tick = _counter(f"round {r}: verify", cfg.targets * cfg.verify, progress)
+            kept = kept_grasps(policy, round_targets(cfg, r), cfg, r, progress=tick)
+            tmp = kept_file.with_suffix(".partial")
+            tmp.write_text(json.dumps(kept))
+            tmp.replace(kept_file)
+        kept = json.loads(kept_file.read_text())
+        log(f"round {r}: {kept['grasped_targets']} of {kept['targets']} targets grasped by one of "
+            f"{cfg.verify} candidates; keeping {len(kept['kept'])} grasps")
+        round_data = rd / "demos.h5"
+        if not round_data.is_file():
+            tmp_data = rd / ".demos.h5.building"
+            shutil.copyfile(data_path, tmp_data)
+            dataset.append(tmp_data, record_kept(policy, kept, parent_path.name), cfg=src.cfg)
+            tmp_data.replace(round_data)
+        n_demos = len(dataset.read(round_data))
+        last = _train(round_data, policy, cfg, rd / "train", log)
+        policy = load(last)
+        ev: dict[str, Any] | None = None
+        if cfg.eval_n:
+            ev_file = rd / "eval.json"
+            if not ev_file.is_file():
+                e = evaluate(policy, cfg.eval_n, cfg.eval_seed, cfg.steps, n_threads=cfg.n_threads)
+                e.pop("trials", None)
+                ev_file.write_text(json.dumps(jsonable(e)))
+            ev = json.loads(ev_file.read_text())
+            log(f"  one sample over {cfg.eval_n} R_val targets (seed {cfg.eval_seed}): {100 * ev['success_rate']:.1f} %")
+        rows.append({"round": r, "targets": kept["targets"], "grasped_targets": kept["grasped_targets"],
+                     "kept": len(kept["kept"]), "demos": n_demos, "rollouts": kept["rollouts"],
+                     "policy": str(last.relative_to(out)), "one_sample": None if ev is None else
+                     {k: ev[k] for k in ("n", "success_rate", "ci95")},
+                     "wall_s_this_run": round(time.perf_counter() - t0, 1)})
+        parent_path, data_path = last, round_data
+    summary = {"what": "rounds of learning from the policy's own verified grasps", "config": asdict(cfg),
+               "start_policy": Path(policy_path).name, "start_data": Path(data).name, "rounds": rows,
+               "hardware": hardware()}
+    (out / "improve.json").write_text(json.dumps(jsonable(summary), indent=1))
+    return summary

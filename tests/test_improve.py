@@ -1,0 +1,110 @@
+"""Learning from the policy's own verified grasps: one tiny round through the library and the CLI,
+its demos, a resume after a kill, and bad input."""
+
+import hashlib
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+from data import dataset
+from data.demo import record_demo
+from experiments.improve import ImproveConfig, ImproveError, improve, round_targets
+from policy.policy import load
+from sim import SimConfig
+
+SHIPPED = dataset.DEFAULT_DATASET
+
+
+def _sha(p) -> str:
+    return hashlib.sha256(p.read_bytes()).hexdigest()
+
+
+def _cli(*argv, **kw):
+    return subprocess.Popen([sys.executable, "-m", "app.cli", "improve", *argv], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, **kw)
+
+
+@pytest.fixture(scope="module")
+def one_round(tmp_path_factory):
+    """One round of the shipped policy at 3 band targets, 4 candidates each, 2 fine-tune steps."""
+    from app.cli_args import policy_arg
+
+    out = tmp_path_factory.mktemp("improve")
+    before = _sha(SHIPPED)
+    cfg = ImproveConfig(rounds=1, targets=3, verify=4, region="train", iters=2, eval_n=2)
+    s = improve(policy_arg("default"), SHIPPED, out, cfg, log=lambda _m: None)
+    assert _sha(SHIPPED) == before  # the input dataset is never written
+    return out, s
+
+
+def test_a_round_keeps_verified_grasps_as_policy_demos_that_replay_to_their_verdict(one_round):
+    out, s = one_round
+    row = s["rounds"][0]
+    ds = dataset.validate(out / "round_0" / "demos.h5")
+    new = [d for d in ds.demos if d.source == "policy"]
+    assert row["kept"] == len(new) >= 1 and len(ds) == 30 + len(new) and row["rollouts"] == 12
+    targets = {tuple(t) for t in round_targets(ImproveConfig(rounds=1, targets=3, verify=4, region="train"), 0)}
+    for d in new:
+        assert d.provenance == {"improve_round": 0, "parent": "default.pt"} and d.success
+        assert d.target in targets
+        replay, res = record_demo(d.curve(SimConfig().f_max_n), d.duration_s, d.target, source="policy")
+        assert res.enclosed  # recorded as a saved demo is, it grasps again
+        np.testing.assert_allclose(replay.forces, d.forces, atol=0.02)  # I refitted to 50 Hz samples: mN apart
+    pol = load(out / row["policy"])
+    assert pol.meta["step"] == 2 and row["one_sample"]["n"] == 2
+    assert json.loads((out / "improve.json").read_text())["rounds"][0]["kept"] == row["kept"]
+
+
+def test_the_cli_resumes_a_killed_round_without_adding_its_grasps_twice(tmp_path):
+    out = tmp_path / "run"
+    args = ["--policy", "default", "--rounds", "1", "--targets", "3", "--verify", "4", "--region", "train",
+            "--iters", "400", "--eval-n", "0", "-o", str(out)]
+    p = _cli(*args, start_new_session=True)
+    deadline = time.monotonic() + 240
+    while not (out / "round_0" / "train").is_dir() and time.monotonic() < deadline:
+        time.sleep(0.1)
+    time.sleep(1.0)
+    os.killpg(p.pid, signal.SIGKILL)  # mid-training (400 steps): kept.json and demos.h5 are there, no policy yet
+    p.wait()
+    kept = json.loads((out / "round_0" / "kept.json").read_text())
+    assert not (out / "improve.json").exists() and (out / "round_0" / "demos.h5").is_file()
+    args[args.index("400")] = "4"  # the rest of the run, on a budget already passed: it only finishes
+    done = _cli(*args, "--json")
+    stdout, stderr = done.communicate(timeout=300)
+    assert done.returncode == 0, stderr
+    s = json.loads(stdout.strip().splitlines()[-1])
+    assert s["rounds"][0]["kept"] == len(kept["kept"])
+    assert len(dataset.read(out / "round_0" / "demos.h5")) == 30 + len(kept["kept"])
+
+
+@pytest.mark.parametrize("argv, says", [
+    (["--policy", "nope.pt"], "no such checkpoint"),
+    (["--policy", "default", "--targets", "0"], "--targets"),
+    (["--policy", "default", "--verify", "4", "--keep", "5"], "keep (5) cannot exceed verify (4)"),
+])
+def test_bad_input_is_one_line_and_exit_2(tmp_path, argv, says):
+    p = _cli(*argv, "-o", str(tmp_path / "o"))
+    _, err = p.communicate(timeout=120)
+    assert p.returncode == 2 and says in err and len(err.strip().splitlines()) == 1
+    assert not (tmp_path / "o" / "round_0").exists()
+
+
+def test_an_output_that_cannot_be_written_is_refused(tmp_path):
+    blocker = tmp_path / "a_file"
+    blocker.write_text("not a folder")
+    p = _cli("--policy", "default", "-o", str(blocker / "out"))
+    _, err = p.communicate(timeout=120)
+    assert p.returncode == 2 and "cannot write there" in err and len(err.strip().splitlines()) == 1
+
+
+def test_settings_out_of_range_are_refused():
+    with pytest.raises(ImproveError, match="targets must be an integer"):
+        ImproveConfig(targets=0)
+    with pytest.raises(ImproveError, match="unknown region"):
+        ImproveConfig(region="moon")
