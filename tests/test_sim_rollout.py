@@ -21,8 +21,8 @@ def cases():
     ]
 
 
-def _single(cases):
-    env = Env()
+def _single(cases, cfg=None):
+    env = Env(cfg)
     out = []
     for fn, target, obj, scale in cases:
         env.reset(target=target, obj=obj)
@@ -79,10 +79,4 @@ def test_batched_equals_single_env_with_motor_lag_or_the_face_mount(cases, varia
 
     cfg = SimConfig(**variant)
     trials = [make_trial(fn, fn.duration, t, cfg, obj=o, time_scale=s) for fn, t, o, s in cases]
-    batched = BatchRunner(cfg, n_threads=2).run(trials)
-    env = Env(cfg)
-    single = []
-    for fn, target, obj, scale in cases:
-        env.reset(target=target, obj=obj)
-        single.append(env.execute(fn, fn.duration, time_scale=scale))
-    assert batched == single
+    assert BatchRunner(cfg, n_threads=2).run(trials) == _single(cases, cfg)
