@@ -106,7 +106,8 @@ def test_record_save_writes_one_more_demo_with_the_target(app, page):
     assert len(ds) == n0 + 1
     new = ds.demos[-1]
     assert new.source == "teleop" and new.target == pytest.approx(target)
-    assert new.duration_s > 0.8 and new.forces[-1].tolist() == [6.0, 4.0]
+    # Record starts from rest at 0 N: the left tendon's 6 N of the test before is not carried over.
+    assert new.duration_s > 0.8 and new.forces[0].tolist() == [0.0, 0.0] and new.forces[-1].tolist() == [0.0, 4.0]
 
 
 def _pixel(page, point_xz):
