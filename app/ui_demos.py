@@ -7,6 +7,7 @@ updates to it; a save in the Teleop tab asks it to select the new demo (``select
 
 from __future__ import annotations
 
+import threading
 from typing import TYPE_CHECKING, Any
 
 import viser
@@ -29,6 +30,9 @@ class DemosTab:
         self.select_next: str | None = None  # select this demo at the next refresh (the one just saved)
         self._demo_names: tuple[str, ...] = ()
         self._syncing_demo = False  # True while the panel itself sets the dropdown
+        # A refresh runs on the UI thread (posted by a dataset change) and on viser's handler thread
+        # (right after a save): one at a time, or the two could each take half of the selection.
+        self._refreshing = threading.RLock()
 
     def wire(self) -> None:
         """Connect the buttons, the picker and the page number (every action behind the controls guard)."""
@@ -60,6 +64,10 @@ class DemosTab:
             self.extend_md = gui.add_markdown("")
 
     def refresh(self) -> None:
+        with self._refreshing:
+            self._refresh()
+
+    def _refresh(self) -> None:
         rows = self.state.demo_summaries()
         names = tuple(r["name"] for r in rows) or ("-",)
         pages = max(1, -(-len(rows) // TABLE_ROWS))

@@ -44,6 +44,7 @@ class PolicyTabs:
         self._last_job_ui = 0.0  # when the training widgets were last updated (perf_counter s)
         self._sampling = threading.Lock()
         self._grasps = 0  # grasps started from this panel: each verdict names its number
+        self._refreshing = threading.RLock()  # refresh_policy runs on the UI thread and on viser's
 
     def wire(self) -> None:
         """Connect the buttons and the dropdown (every callback behind the controls guard)."""
@@ -100,6 +101,10 @@ class PolicyTabs:
         self.sample_legend = gui.add_markdown("", visible=False)
 
     def refresh_policy(self) -> None:
+        with self._refreshing:
+            self._refresh_policy()
+
+    def _refresh_policy(self) -> None:
         listed = self.state.policy_list()
         labels = {e["id"]: policy_label(e) for e in listed["policies"]}
         self._policy_ids = {v: k for k, v in labels.items()}
