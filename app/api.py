@@ -135,7 +135,7 @@ def create_app(state: AppState, viser_port: int, token: str | None = None) -> Fa
 
     _error_handlers(app)
     _pages(app, auth, token, viser_port)
-    for routes in (_data_routes(state), _job_routes(state), _policy_routes(state)):
+    for routes in (_live_routes(state), _data_routes(state), _job_routes(state), _policy_routes(state)):
         app.include_router(routes, dependencies=[Depends(auth)])
     return app
 
@@ -194,16 +194,8 @@ def _pages(app: FastAPI, auth: Callable[[Request], None], token: str | None, vis
 
 
 def _data_routes(state: AppState) -> APIRouter:
-    """Health, the dataset (download, upload), demos (list, record, delete) and teleoperation."""
+    """The dataset (download, upload) and its demos (list, record, delete)."""
     r = APIRouter()
-
-    @r.get("/api/health")
-    def health() -> dict[str, Any]:
-        cur = state.policies.current
-        return {"status": "ok", "demos": state.num_demos(), "policy": state.policy is not None,
-                "policy_in_use": None if cur is None else {"id": cur.id, "label": cur.label, "source": cur.source},
-                "sim_time_s": state.sim.frame().time_s, "realtime_factor": state.sim.rtf, "speed": state.sim.speed,
-                "training": state.jobs.running() is not None}
 
     @r.get("/api/dataset.h5", response_class=Response,
              responses={200: {"content": {"application/x-hdf5": {"schema": {"type": "string", "format": "binary"}}},
@@ -233,6 +225,31 @@ def _data_routes(state: AppState) -> APIRouter:
         rows = state.demo_summaries()
         return {"num_demos": len(rows), "dataset": state.dataset_path.name, "demos": rows}
 
+    @r.post("/api/demos", status_code=201)
+    def add_demo(req: DemoRequest) -> dict[str, Any]:
+        """Execute the forces from rest at the target, record them as a demonstration and save it."""
+        name, count, result = state.record_demo(req.target, req.forces, req.rate_hz)
+        return {"name": name, "num_demos": count, **result.to_dict()}
+
+    @r.delete("/api/demos/{name}")
+    def delete(name: str) -> dict[str, Any]:
+        return {"deleted": name, "num_demos": state.delete_demo(name)}
+
+    return r
+
+
+def _live_routes(state: AppState) -> APIRouter:
+    """The live arm: health (with its speed), teleop forces and slow motion."""
+    r = APIRouter()
+
+    @r.get("/api/health")
+    def health() -> dict[str, Any]:
+        cur = state.policies.current
+        return {"status": "ok", "demos": state.num_demos(), "policy": state.policy is not None,
+                "policy_in_use": None if cur is None else {"id": cur.id, "label": cur.label, "source": cur.source},
+                "sim_time_s": state.sim.frame().time_s, "realtime_factor": state.sim.rtf, "speed": state.sim.speed,
+                "training": state.jobs.running() is not None}
+
     @r.post("/api/forces")
     def forces(req: ForcesRequest) -> dict[str, Any]:
         """Teleoperate the live arm: set both tendon tensions, as the two sliders do."""
@@ -244,15 +261,6 @@ def _data_routes(state: AppState) -> APIRouter:
         """Run the live arm in slow motion (0.1..1 × real time); recordings keep simulated time."""
         return {"speed": state.sim.set_speed(req.speed)}
 
-    @r.post("/api/demos", status_code=201)
-    def add_demo(req: DemoRequest) -> dict[str, Any]:
-        """Execute the forces from rest at the target, record them as a demonstration and save it."""
-        name, count, result = state.record_demo(req.target, req.forces, req.rate_hz)
-        return {"name": name, "num_demos": count, **result.to_dict()}
-
-    @r.delete("/api/demos/{name}")
-    def delete(name: str) -> dict[str, Any]:
-        return {"deleted": name, "num_demos": state.delete_demo(name)}
     return r
 
 

@@ -205,6 +205,15 @@ def read_config(f: h5py.File, path: Path) -> SimConfig:
         raise DatasetError(f"/data attribute env_args.env_kwargs: {e}") from None
 
 
+def _json_attr(g: h5py.Group, key: str, default: str, where: str) -> Any:
+    """An optional JSON attribute, parsed (``default`` when absent), or DatasetError naming it."""
+    raw = g.attrs.get(key, default)
+    try:
+        return json.loads(raw.decode() if isinstance(raw, bytes) else raw)
+    except (TypeError, json.JSONDecodeError):
+        raise DatasetError(f"{where} attribute {key}: not valid JSON") from None
+
+
 def read_demo(g: h5py.Group, name: str, cfg: SimConfig) -> Demo:
     """The demo stored in group ``g``, checked field by field; DatasetError names the first bad one."""
     w = f"/data/{name}"
@@ -246,16 +255,8 @@ def read_demo(g: h5py.Group, name: str, cfg: SimConfig) -> Demo:
     source = str(attr(g, "source", w))
     if source not in SOURCES:
         raise DatasetError(f"{w} attribute source: must be one of {', '.join(SOURCES)}, got {source!r}")
-    grasp_raw = g.attrs.get("grasp", "null")
-    try:
-        grasp = json.loads(grasp_raw.decode() if isinstance(grasp_raw, bytes) else grasp_raw)
-    except (TypeError, json.JSONDecodeError):
-        raise DatasetError(f"{w} attribute grasp: not valid JSON") from None
-    prov_raw = g.attrs.get("provenance", "{}")
-    try:
-        provenance = json.loads(prov_raw.decode() if isinstance(prov_raw, bytes) else prov_raw)
-    except (TypeError, json.JSONDecodeError):
-        raise DatasetError(f"{w} attribute provenance: not valid JSON") from None
+    grasp = _json_attr(g, "grasp", "null", w)
+    provenance = _json_attr(g, "provenance", "{}", w)
     if not isinstance(provenance, dict):
         raise DatasetError(f"{w} attribute provenance: expected a JSON object")
     try:
