@@ -19,6 +19,7 @@ import sys
 from pathlib import Path
 
 from data.dataset import DEFAULT_DATASET
+from experiments.reporting import file_identity
 
 
 def sh(args: list[str], log: Path) -> None:
@@ -84,7 +85,7 @@ def main() -> None:
             sh(["train", "--data", str(data), "--model", "light", "--patch", a.patch, "--lr", a.lr, "--iters",
                 str(a.iters), "--seed", a.seed, "-o", str(run), "--json", *resume], log)
         trained = last_json(run / "log.json")
-        row = {"demos": n_demos, "data": str(data), "policy": str(run / "best.pt"),
+        row = {"demos": n_demos, "data": file_identity(data), "policy": str(run / "best.pt"),
                "training": {k: trained.get(k) for k in ("step", "best_step", "best_val", "wall_s")}}
         if r > 0:
             row["extend"] = extend_summary(log, data)

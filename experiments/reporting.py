@@ -3,6 +3,7 @@ that ran it, JSON-safe copies, headless figures, and the log callback type."""
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 import platform
@@ -32,6 +33,12 @@ def pct(r: dict[str, Any]) -> str:
 def jsonable(x: Any) -> Any:
     """A copy of ``x`` that ``json.dumps`` accepts (paths, numpy scalars and the like as strings)."""
     return json.loads(json.dumps(x, default=str))
+
+
+def file_identity(path: str | Path) -> dict[str, str]:
+    """An input file as a record names it: its file name and SHA-256, never a machine's path."""
+    p = Path(path)
+    return {"file": p.name, "sha256": hashlib.sha256(p.read_bytes()).hexdigest()}
 
 
 def hardware() -> dict[str, Any]:

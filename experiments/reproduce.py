@@ -27,7 +27,7 @@ import torch
 
 from data.dataset import DEFAULT_DATASET
 from data.region import TRAINING_BAND, WHOLE
-from experiments.reporting import Log, pct
+from experiments.reporting import Log, file_identity, pct
 from policy.evaluate import evaluate
 from policy.policy import Policy
 from policy.train import TrainConfig, Trainer
@@ -98,7 +98,9 @@ def reproduce(out_dir: str | Path, cfg: ReproduceConfig = ReproduceConfig(), log
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     t_all = time.perf_counter()
-    report: dict[str, Any] = {"config": {k: (str(v) if isinstance(v, Path) else v) for k, v in asdict(cfg).items()},
+    # Input files by name and SHA-256: a record never carries the path of the machine that made it.
+    report: dict[str, Any] = {"config": {k: (Path(v).name if isinstance(v, Path) else v) for k, v in asdict(cfg).items()},
+                              "inputs": {k: file_identity(v) for k, v in asdict(cfg).items() if isinstance(v, Path)},
                               "machine": {"cpu_threads": torch.get_num_threads(), "platform": platform.platform()}}
 
     log(f"1/3 baseline table: {cfg.table_demos} demos, {cfg.iters} steps each, {cfg.table_trials} R_val targets")
@@ -136,7 +138,7 @@ def reproduce(out_dir: str | Path, cfg: ReproduceConfig = ReproduceConfig(), log
     if cfg.coverage is not None and Path(cfg.coverage).exists():
         cov = json.loads(Path(cfg.coverage).read_text())
         report["expert"] = {k: cov[k] for k in ("n", "success_rate", "ci95", "caged_rate") if k in cov}
-        report["expert"]["source"] = str(cfg.coverage)
+        report["expert"]["source"] = Path(cfg.coverage).name
     report["wall_s"] = round(time.perf_counter() - t_all, 1)
     (out / "reproduce.json").write_text(json.dumps(report, indent=1, default=float))
     (out / "reproduce.md").write_text(markdown(report))
