@@ -18,6 +18,7 @@ import numpy as np
 
 from app import cli_basin, cli_data, cli_improve, cli_policy, cli_serve, cli_study
 from app.cli_args import finite
+from app.cli_records import stamp_output
 from sim import DEFAULT_TARGET, Env, ObjectSpec, SimConfig, scripted_grasp
 from sim.controls import force_controls
 from sim.errors import SpiroflowError
@@ -149,6 +150,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         return e.code if isinstance(e.code, int) else EXIT_BAD_INPUT
     try:
         args.func(args)
+        stamp_output(args, None if argv is None else ["spiroflow", *argv])  # its result file becomes a record
     except SpiroflowError as e:  # every refusal of every layer: one line, exit 2
         sys.stderr.write(f"spiroflow {args.command}: error: {e}\n")
         return EXIT_BAD_INPUT

@@ -84,19 +84,41 @@ def _cmd_export(a: argparse.Namespace) -> None:
 
 
 def _cmd_report(a: argparse.Namespace) -> None:
-    from experiments.report import build_report
+    from experiments.report import ReportError, build_report
 
+    if not a.runs:
+        _records_page(a)
+        return
+    if a.output is None:
+        raise ReportError("a report of run folders needs -o DIR")
     r = build_report(a.runs, a.output)
     _emit(r, a.json, [f"{len(r['results'])} results: " + ", ".join(x.get("study", x["kind"]) for x in r["results"]),
                       f"wrote {r['report_md']} and {r['report_html']}"])
 
 
+def _records_page(a: argparse.Namespace) -> None:
+    from experiments import records, results_page
+
+    folder = Path(a.results) if a.results else records.RESULTS
+    if not folder.is_dir():
+        raise records.RecordError(f"{folder}: no such folder of result records")
+    out = results_page.write(folder, Path(a.output) if a.output else results_page.PAGE)
+    n = len(list(folder.glob("*.json")))
+    _emit({"page": str(out), "records": n}, a.json, [f"wrote {out} from {n} records in {folder}"])
+
+
+def jflag(sp: argparse.ArgumentParser) -> None:
+    sp.add_argument("--json", action="store_true", help="print one JSON object as the last line of stdout")
+
+
 def register(sub: argparse._SubParsersAction) -> None:
     """Add ``study``, ``export`` and ``report`` to the ``spiroflow`` parser."""
+    _add_study(sub)
+    _add_export(sub)
+    _add_report(sub)
 
-    def jflag(sp: argparse.ArgumentParser) -> None:
-        sp.add_argument("--json", action="store_true", help="print one JSON object as the last line of stdout")
 
+def _add_study(sub: argparse._SubParsersAction) -> None:
     s = sub.add_parser("study", help="a robustness study of a policy: size, shape, timescale, friction, obstacles, "
                                      "distribution",
                        description="Run the policy, nearest-demo replay and the expert's nominal plans on the same "
@@ -124,6 +146,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     jflag(s)
     s.set_defaults(func=_cmd_study)
 
+
+def _add_export(sub: argparse._SubParsersAction) -> None:
     e = sub.add_parser("export", help="force function and tendon displacements Δl(t) for the robot, optional ONNX",
                        description="Sample one force sequence at the target, execute it in MuJoCo and write the "
                                    "force function and the tendon displacement profiles Δl(t) (CSV + JSON + PNG) "
@@ -143,10 +167,16 @@ def register(sub: argparse._SubParsersAction) -> None:
     jflag(e)
     e.set_defaults(func=_cmd_export)
 
-    r = sub.add_parser("report", help="one Markdown + HTML report of the reproduce tables and every study",
-                       description="Collect every reproduce.json and study.json under the given folders (with their "
-                                   "figures) into DIR/report.md and DIR/report.html.")
-    r.add_argument("runs", nargs="*", default=["runs"], metavar="FOLDER", help="where to look (default runs)")
-    r.add_argument("-o", "--output", required=True, metavar="DIR")
+
+def _add_report(sub: argparse._SubParsersAction) -> None:
+    r = sub.add_parser("report", help="docs/results.md from the result records; or a report of run folders",
+                       description="With no folder: rebuild docs/results.md from every result record in results/ "
+                                   "(--results, -o to change either). With folders: collect every reproduce.json "
+                                   "and study.json under them (with their figures) into DIR/report.md and "
+                                   "DIR/report.html.")
+    r.add_argument("runs", nargs="*", metavar="FOLDER", help="run folders to report on (default: the result records)")
+    r.add_argument("--results", metavar="DIR", help="the records' folder (default results/ of this checkout)")
+    r.add_argument("-o", "--output", metavar="PATH", help="DIR for a run report (required with folders); the page "
+                                                          "for the records (default docs/results.md)")
     jflag(r)
     r.set_defaults(func=_cmd_report)

@@ -1,7 +1,7 @@
 """Where the expert found nothing: search again behind the base plane and in the inner pocket.
 
 Takes the targets a ``spiroflow coverage`` run failed (default: the shipped R_val coverage,
-docs/coverage_seed0.json), either behind the base plane (z < 0) or in the inner pocket beside the
+results/coverage_seed0.json), either behind the base plane (z < 0) or in the inner pocket beside the
 excluded band (z ≥ 0), and searches each again under several expert variants: the coverage run's
 own expert (a check that the same budget fails again), the tightening family at that budget, and
 the tightening family with a larger budget (more CEM iterations, a larger population, more
@@ -38,7 +38,7 @@ from sim.env import Env
 from sim.rollout import BatchRunner
 from sim.schedule import RampSchedule
 
-DEFAULT_COVERAGE = Path(__file__).resolve().parent.parent / "docs" / "coverage_seed0.json"
+DEFAULT_COVERAGE = Path(__file__).resolve().parent.parent / "results" / "coverage_seed0.json"
 VARIANTS: dict[str, ExpertConfig] = {
     "8 parameters, coverage budget": ExpertConfig(tighten=False),
     "tighten": ExpertConfig(tighten=True),

@@ -1,6 +1,6 @@
 """The click as a person sees it: Grasp in the page → the arm starts moving, and → the verdict shows.
 
-    python -m benchmarks.click_grasp [--targets 5] [--repeats 2] [-o docs/bench_click_seed0.json]
+    python -m benchmarks.click_grasp [--targets 5] [--repeats 2] [-o results/bench_click_seed0.json]
 
 Headless Chromium (software WebGL, on the same 2 cores as the server) holds the controls; for each
 band target and N in (32, 1) it clicks *Grasp* in the Grasp tab and times two things from the
@@ -13,7 +13,6 @@ while the others are still being run (``app/ui_policy.py``). Goal: click → mot
 from __future__ import annotations
 
 import argparse
-import json
 import re
 import statistics
 import tempfile
@@ -28,7 +27,7 @@ from app.cli_args import default_policy_path
 from app.server import start
 from benchmarks.browser import open_viewer
 from data.region import TRAINING_BAND
-from experiments.reporting import hardware
+from experiments import records
 
 
 def _set(page: Any, label: str, value: float) -> None:
@@ -103,10 +102,8 @@ def main(argv: list[str] | None = None) -> None:
         print(f"| {n} | {s['clicks']} | {s['motion_s_median']:.2f} s ({s['motion_s_max']:.2f}) | {s['verdict_s_median']:.2f} s |")
     print("\ngoal: click → motion <= 3 s at N = 32")
     if a.output:
-        rec = {"what": "Grasp in the page: click → the arm moves, click → the verdict shows",
-               "command": f"python -m benchmarks.click_grasp --targets {a.targets} --repeats {a.repeats}",
-               "summary": summary, "clicks": rows, "machine": hardware()}
-        a.output.write_text(json.dumps(rec, indent=1) + "\n")
+        records.write(a.output, {"summary": summary, "clicks": rows}, "bench_click",
+                      "Grasp in the page: click → the arm moves, click → the verdict shows")
         print(f"wrote {a.output}")
 
 

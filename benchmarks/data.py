@@ -122,4 +122,6 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    from benchmarks import record
+
+    record.run(main, "bench_data", "The demonstration pipeline's speed: fit and resample, dataset save, append and read, the expert per demo")

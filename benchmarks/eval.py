@@ -97,4 +97,6 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    from benchmarks import record
+
+    record.run(main, "bench_eval", 'spiroflow eval against the bare rollouts of the same trials')

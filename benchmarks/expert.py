@@ -55,4 +55,6 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    from benchmarks import record
+
+    record.run(main, "bench_expert", "The expert's CEM at a fixed budget: wall time per target")

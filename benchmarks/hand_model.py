@@ -1,7 +1,7 @@
 """Can a person record a grasp? A hand model teleoperates the live app through ``/api/forces``.
 
     python -m benchmarks.hand_model [--data FILE.h5] [--n 50] [--speed 0.25] [--noise 0.5] [--lag 0.2] \\
-        [--seed 0] [--target-seed 1] [--workdir runs/hand_model] [-o docs/hand_model_seed0.json]
+        [--seed 0] [--target-seed 1] [--workdir runs/hand_model] [-o results/hand_model_seed0.json]
 
 The model of a person at the sliders: at each of 50 band targets (scrambled Halton, seeded) the app
 shows the ghost of the nearest enclosing demo (or its mirror image) and the hand follows it. Its
@@ -41,11 +41,12 @@ from data import dataset
 from data.refine import Refiner
 from data.region import TRAINING_BAND
 from data.stats import wilson_interval
-from experiments.reporting import hardware
-from policy.run_config import sha256
+from experiments import records
 from sim.controls import hand_noise
 
 HAND_HZ = 30.0
+WHAT = ("A hand model teleoperates the live app through /api/forces: it follows the nearest demo's ghost with smooth "
+        "noise and a lag, in slow motion, at band targets; Refine on the misses")
 
 
 def _follow(running: Any, target: tuple[float, float], a: argparse.Namespace, rng: np.random.Generator) -> dict[str, Any]:
@@ -167,11 +168,6 @@ def _report(rows: list[dict[str, Any]], refined: list[dict[str, Any]], a: argpar
     n, k = len(rows), sum(r["enclosed"] for r in rows)
     rescued = sum(r["rescued"] for r in refined)
     rec = {
-        "what": "a hand model teleoperates the live app through /api/forces: follow the nearest demo's ghost with "
-                "smooth noise and a lag, in slow motion, at band targets; Refine on the misses",
-        "command": "python -m benchmarks.hand_model " + (f"--data {a.data} " if a.data else "")
-                   + f"--n {a.n} --speed {a.speed:g} --noise {a.noise:g} --lag {a.lag:g} --seed {a.seed} --target-seed {a.target_seed}",
-        "inputs": {"dataset": src.name, "sha256": sha256(src)},
         "settings": {"n": a.n, "speed": a.speed, "noise_sd_n": a.noise, "lag_wall_s": a.lag, "hand_hz": HAND_HZ, "seed": a.seed,
                      "target_seed": a.target_seed},
         "enclosed": _rate(k, n), "caged": _rate(sum(r["caged"] for r in rows), n),
@@ -179,15 +175,14 @@ def _report(rows: list[dict[str, Any]], refined: list[dict[str, Any]], a: argpar
                    "enclosed_after_refine": _rate(k + rescued, n)},
         "sent_hz_median": float(np.median([r["sent_hz"] for r in rows])),
         "open_loop_replay_of_misses_enclosed": sum(r["open_loop_replay_enclosed"] for r in refined),
-        "machine": hardware(), "hand_wall_s": round(sum(r["wall_s"] for r in rows), 1),
+        "hand_wall_s": round(sum(r["wall_s"] for r in rows), 1),
         "this_run_wall_s": round(wall_s, 1), "trials": rows, "refined": refined,
     }
     print(f"\nhand model at {a.speed:g}× (noise {a.noise:g} N, lag {a.lag:g} s), {n} band targets: "
           f"{k} enclosed ({100 * k / n:.0f} %); Refine rescued {rescued} of {len(refined)} misses "
           f"-> {100 * (k + rescued) / n:.0f} % in all")
     if a.output:
-        a.output.parent.mkdir(parents=True, exist_ok=True)
-        a.output.write_text(json.dumps(rec, indent=1) + "\n")
+        records.write(a.output, rec, "hand_model", WHAT, [src])
         print(f"wrote {a.output}")
 
 

@@ -102,4 +102,6 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    from benchmarks import record
+
+    record.run(main, "bench_policy", 'Policy speed: sampling latency and training throughput')

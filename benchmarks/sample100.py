@@ -69,4 +69,6 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    from benchmarks import record
+
+    record.run(main, "bench_sample100", "The page's Sample 100: sample 100 sequences at one target and run them in batch")

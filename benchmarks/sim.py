@@ -104,4 +104,6 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    from benchmarks import record
+
+    record.run(main, "bench_sim", 'Simulator speed: steps/s, real-time factor, batched trials/s against a Python loop')

@@ -216,4 +216,6 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    from benchmarks import record
+
+    record.run(main, "bench_soak", "The app under a lab's day of use, compressed: memory, real time, latencies, errors")

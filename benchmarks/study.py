@@ -53,4 +53,6 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    from benchmarks import record
+
+    record.run(main, "bench_study", 'One robustness study as a user runs it, and where its wall time goes')

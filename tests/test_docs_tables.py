@@ -9,7 +9,7 @@ DOCS = Path(__file__).resolve().parent.parent / "docs"
 
 
 def test_the_physics_table_in_adapt_md_is_its_record():
-    rec = json.loads((DOCS / "physics_compare_seed0.json").read_text())
+    rec = json.loads((DOCS.parent / "results" / "physics_compare_seed0.json").read_text())
     doc = (DOCS / "adapt.md").read_text()
     assert P.splice(doc, P.markdown(rec), "physics_compare_seed0.json") == doc
     for row in rec["variants"]:  # each input is named by file and hash, never by a machine's path
@@ -18,7 +18,7 @@ def test_the_physics_table_in_adapt_md_is_its_record():
 
 
 def test_the_check_sees_an_edited_table():
-    rec = json.loads((DOCS / "physics_compare_seed0.json").read_text())
+    rec = json.loads((DOCS.parent / "results" / "physics_compare_seed0.json").read_text())
     doc = (DOCS / "adapt.md").read_text()
     edited = doc.replace(P.markdown(rec).splitlines()[2], P.markdown(rec).splitlines()[2].replace("%", "%%", 1))
     assert P.splice(edited, P.markdown(rec), "physics_compare_seed0.json") != edited
@@ -35,7 +35,7 @@ def test_the_readme_results_table_is_its_records():
 
 
 def test_a_merged_variant_keeps_what_was_measured_before():
-    rec = json.loads((DOCS / "physics_compare_seed0.json").read_text())
+    rec = json.loads((DOCS.parent / "results" / "physics_compare_seed0.json").read_text())
     name = rec["variants"][-1]["variant"]
     new = {"variants": [{"variant": name, "inputs": {"reproduce": {"file": "r.json", "sha256": "0" * 64}},
                          "reproduce": {"flow_light_30_steps": 0.5, "flow_n": 10, "nearest": 0.1, "nearest_n": 10}},

@@ -166,7 +166,7 @@ def test_reproduce_pipeline_writes_consistent_tables(tmp_path):
 
     from experiments.reproduce import ReproduceConfig, markdown, reproduce
 
-    coverage = Path(__file__).resolve().parent.parent / "docs" / "coverage_seed0.json"
+    coverage = Path(__file__).resolve().parent.parent / "results" / "coverage_seed0.json"
     cfg = ReproduceConfig(iters=3, table_demos=4, table_trials=3, eval_n=4, size_iters=2, step_counts=(2, 1),
                           table_models=("mlp", "nearest"), sizes=("light",), coverage=coverage)
     logs = []

@@ -1,0 +1,56 @@
+"""The measuring subcommands' result files become result records (``experiments.records``).
+
+Each command below writes its result file into its ``-o`` folder; after it finishes, the file gets
+the record envelope: what was measured, the command line, the commit, the machine, the date and
+its input files by name and SHA-256. Copy a record into ``results/`` to have the docs quote it
+(``spiroflow report`` builds docs/results.md from that folder).
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from experiments import records
+
+MEASURES: dict[str, tuple[str, str, str]] = {
+    # command: (result file in -o, record kind, what it measures)
+    "coverage": ("coverage.json", "coverage", "The expert demonstrator's reach: one CEM search per uniform target"),
+    "eval": ("eval.json", "eval", "A policy's success over uniform targets, one execution per target"),
+    "reproduce": ("reproduce.json", "reproduce", "The paper's protocol: train on the band demos, one sample per "
+                                                 "R_val target, with the baselines"),
+    "study": ("study.json", "study", "A robustness study of a policy, nearest-demo replay and the expert"),
+    "basin": ("basin.json", "basin", "The basin of the expert's plans: each replayed under perturbations"),
+    "design-sweep": ("sweep.json", "design_sweep", "Arm designs compared by the expert's coverage of R_val"),
+    "improve": ("improve.json", "improve", "Rounds of learning from the policy's own verified grasps"),
+}
+"""The subcommands that measure something, and the file each leaves in its ``-o`` folder."""
+
+INPUT_FLAGS = ("policy", "data", "plans", "expert", "coverage", "config", "file")
+"""Arguments that name an input file; the record names each by file name and SHA-256."""
+
+
+def _inputs(a: argparse.Namespace) -> list[Path]:
+    from app.cli_args import default_policy_path
+
+    out = []
+    for flag in INPUT_FLAGS:
+        v = getattr(a, flag, None)
+        if v == "default" and flag == "policy":
+            v = default_policy_path()
+        if isinstance(v, str | Path) and Path(v).is_file():
+            out.append(Path(v))
+    return out
+
+
+def stamp_output(a: argparse.Namespace, argv: list[str] | None = None) -> Path | None:
+    """Turn a measuring command's result file into a record (``argv``: the command line, default
+    ``sys.argv``); None for the other commands (or no -o)."""
+    spec = MEASURES.get(getattr(a, "command", ""))
+    out = getattr(a, "output", None)
+    if spec is None or out is None:
+        return None
+    path = Path(out) / spec[0]
+    if not path.is_file():  # e.g. eval without -o writes nothing, improve stopped before its summary
+        return None
+    return records.stamp_file(path, spec[1], spec[2], _inputs(a), argv)
