@@ -16,7 +16,7 @@ from typing import Any, NoReturn
 
 import numpy as np
 
-from app import cli_basin, cli_data, cli_improve, cli_policy, cli_serve, cli_study
+from app import cli_basin, cli_data, cli_improve, cli_policy, cli_research, cli_serve, cli_study
 from app.cli_args import finite
 from app.cli_records import stamp_output
 from sim import DEFAULT_TARGET, Env, ObjectSpec, SimConfig, scripted_grasp
@@ -137,6 +137,7 @@ def build_parser() -> argparse.ArgumentParser:
     cli_study.register(sub)
     cli_basin.register(sub)
     cli_improve.register(sub)
+    cli_research.register(sub)
     cli_serve.register(sub)
     return p
 

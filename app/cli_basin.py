@@ -16,7 +16,15 @@ from sim.limits import BACKENDS, DESIGN_PARAMS, EXECUTORS, MAX_TARGETS
 
 
 def _cmd_basin(a: argparse.Namespace) -> None:
-    from experiments.basin import PERTURBATIONS, BasinConfig, basin, load_plans, markdown, write
+    from experiments.basin import (
+        PERTURBATIONS,
+        BasinConfig,
+        basin,
+        load_plans,
+        markdown,
+        with_default_tightening,
+        write,
+    )
     from experiments.plans import SHIPPED_EXPERT_PLANS
 
     if a.address and a.backend != "ray":
@@ -27,6 +35,8 @@ def _cmd_basin(a: argparse.Namespace) -> None:
     bcfg = BasinConfig(n_plans=a.n_plans, grid=a.grid, n_threads=a.threads, backend=a.backend, address=a.address,
                        executor=a.executor, contact_threshold_m=a.contact_threshold_mm / 1000)
     plans, cfg = load_plans(path)
+    if a.tighten:
+        plans = with_default_tightening(plans)
     cfg = physics_cfg(a, cfg)
     bar = tqdm(desc="basin", unit="rollout", dynamic_ncols=True, disable=a.json)
     try:
@@ -69,6 +79,8 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="expert plans (`spiroflow coverage` output; default: the shipped training-band plans)")
     b.add_argument("--n-plans", type=int_in(1, 200), default=10, metavar="K", help="plans spread over the band (default 10)")
     b.add_argument("--grid", type=int_in(1, 11), default=5, metavar="N", help="points per axis of each shift grid (odd; default 5)")
+    b.add_argument("--tighten", action="store_true",
+                   help="append the default tightening (wrapping tendon to F_max over 0.6 s) to 8-parameter plans")
     physics_args(b, keep=True)
     b.add_argument("--executor", default="open", choices=EXECUTORS,
                    help="open: each schedule open loop (the paper's protocol, default); contact: its wrap starts "

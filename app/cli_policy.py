@@ -80,29 +80,24 @@ def run_sample(ckpt: str | Path, target: tuple[float, float], n: int = 100, step
     candidates checked in simulation (n·N rollouts; they are executed anyway)."""
     from policy.evaluate import force_band_plot
     from policy.policy import load
-    from policy.verify import execute, verify
+    from policy.verify import choose
 
     pol = load(ckpt)
     target = pol.sim_config.workspace.validate(target)
     targets = np.repeat(np.array([target]), n, axis=0)
-    checked = None
-    if verify_n > 1:
-        checked = verify(pol, targets, verify_n, steps=steps, seed=seed, noise_scale=noise_scale, check_cage=cage)
-        s = checked.samples
-    else:
-        s = pol.sample(targets, steps=steps, seed=seed, noise_scale=noise_scale)
+    s, checked = choose(pol, targets, verify_n, steps=steps, seed=seed, noise_scale=noise_scale, check_cage=cage,
+                        run_single=execute_them)
     payload: dict[str, Any] = {
         "target": list(target), "n": n, "steps": s.steps, "seed": seed, "noise_scale": noise_scale, "verify": verify_n,
         "forces": np.round(s.forces, 4).tolist(), "durations": np.round(s.durations, 4).tolist(),
     }
     grasped = None
-    if checked is not None:
+    if checked is not None and verify_n > 1:
         payload["candidates_grasped"] = int(checked.grasped.sum())
-    if execute_them or checked is not None:
-        results = checked.results if checked is not None else execute(pol, targets, s, check_cage=cage)
-        grasped = np.array([r.enclosed for r in results])
+    if checked is not None:
+        grasped = np.array([r.enclosed for r in checked.results])
         payload["grasped"] = int(grasped.sum())
-        payload["caged"] = int(sum(r.caged for r in results)) if cage else None
+        payload["caged"] = int(sum(r.caged for r in checked.results)) if cage else None
     if out is not None:
         title = (f"{n} samples at ({target[0]:.3f}, {target[1]:.3f}) m, {s.steps} steps"
                  + (f": {payload['grasped']}/{n} grasp" if grasped is not None else ""))

@@ -23,6 +23,14 @@ MEASURES: dict[str, tuple[str, str, str]] = {
     "basin": ("basin.json", "basin", "The basin of the expert's plans: each replayed under perturbations"),
     "design-sweep": ("sweep.json", "design_sweep", "Arm designs compared by the expert's coverage of R_val"),
     "improve": ("improve.json", "improve", "Rounds of learning from the policy's own verified grasps"),
+    "grow": ("grow.json", "grow", "Success against the number of demos: demos added where the policy fails"),
+    "verify-rates": ("verify_rates.json", "verify_rates", "Success against the number of verified candidates N"),
+    "behind-base": ("behind_base.json", "behind_base", "The expert's failures behind the base searched again, "
+                                                       "or the reach of held tension pairs"),
+    "post-behind": ("post_behind.json", "post_behind", "Band demos replayed with a post behind the object"),
+    "hand-model": ("hand_model.json", "hand_model", "A hand model teleoperates the live app through /api/forces: it "
+                                                   "follows the nearest demo's ghost with smooth noise and a lag, in "
+                                                   "slow motion, at band targets; Refine on the misses"),
 }
 """The subcommands that measure something, and the file each leaves in its ``-o`` folder."""
 
@@ -38,8 +46,9 @@ def _inputs(a: argparse.Namespace) -> list[Path]:
         v = getattr(a, flag, None)
         if v == "default" and flag == "policy":
             v = default_policy_path()
-        if isinstance(v, str | Path) and Path(v).is_file():
-            out.append(Path(v))
+        for one in v if isinstance(v, list) else [v]:
+            if isinstance(one, str | Path) and Path(one).is_file():
+                out.append(Path(one))
     return out
 
 

@@ -362,7 +362,7 @@ class AppState:
                  noise_scale: Any = 1.0, cage: bool = False) -> tuple[tuple[float, float], Any]:
         """``n`` sequences at ``target``, each the best of ``verify`` candidates run in batch (not in the
         live view); returns (target, ``policy.verify.Verified``). ``verify`` = 1 runs the samples unchecked."""
-        from policy.verify import verify as run_verify
+        from policy.verify import choose
 
         o = self.target(target)
         n = check_int(n, "n", 1, MAX_SAMPLES)
@@ -374,8 +374,10 @@ class AppState:
         noise_scale = check_float(noise_scale, "noise_scale", 0.0, MAX_NOISE_SCALE)
         pol = self._need_policy()
         runner = BatchRunner(pol.sim_config, nice=BATCH_NICE)  # the live simulation keeps real time
-        return o, run_verify(pol, np.tile(np.asarray(o), (n, 1)), k, steps=steps, seed=seed, noise_scale=noise_scale,
-                             obj=self.sim.obj, runner=runner, check_cage=bool(cage))
+        _, checked = choose(pol, np.tile(np.asarray(o), (n, 1)), k, steps=steps, seed=seed, noise_scale=noise_scale,
+                            obj=self.sim.obj, runner=runner, check_cage=bool(cage))
+        assert checked is not None  # run_single: every candidate is run
+        return o, checked
 
     def start_extend(self, n: Any = 10, seed: Any = 0, candidates: Any = None) -> JobStatus:
         """Background job: add ``n`` expert demos where the policy in use fails (see ``experiments.extend``)."""

@@ -38,7 +38,7 @@ from typing import Any, cast
 
 import numpy as np
 
-from data.schedule_family import FAMILIES, plan_curve
+from data.schedule_family import FAMILIES, N_PARAMS, TIGHTEN_PARAMS, plan_curve, with_tightening
 from data.stats import wilson_interval
 from experiments.reporting import Log, Progress, hardware, plt, write_result
 from sim.backends import make_runner
@@ -244,16 +244,36 @@ def _row(name: str, records: list[dict[str, Any]], n_plans: int) -> dict[str, An
             "per_plan": per_plan}
 
 
+GOALS = {"shift_10mm": None, "shift_20mm": 0.90, "size_20mm": 0.70, "size_40mm": 0.70, "size_60mm": 0.70,
+         "triangle": 0.70, "square": 0.70, "hexagon": 0.70, "star": 0.70, "time_0.5": 0.80, "time_0.8": None,
+         "time_1.5": 0.90, "time_2": 0.80, "force_noise_0.3N": 0.90, "force_noise_1N": 0.70}
+"""The goal per perturbation of a grasp that adapts (share enclosed, mean over plans); None: reported only."""
+
+
+def with_default_tightening(plans: list[Plan]) -> list[Plan]:
+    """8-parameter plans with the default tightening appended (the wrapping tendon to F_max over 0.6 s)."""
+    return [replace(p, params=tuple(with_tightening(np.array(p.params), N_PARAMS + TIGHTEN_PARAMS)[0])) for p in plans]
+
+
+def _goal(p: str, share: float | None) -> str:
+    goal = GOALS.get(p)
+    if goal is None:
+        return " |  |"
+    return f" ≥ {100 * goal:.0f} % | {'' if share is None else ('yes' if share >= goal else 'no')} |"
+
+
 def markdown(r: dict[str, Any]) -> str:
-    """The basin table as Markdown (share with its interval, pooled rollouts)."""
-    lines = ["| Perturbation | Enclosed (mean over plans) | 95 % CI (plans as n) | Rollouts enclosed |", "|---|---|---|---|"]
+    """The basin table as Markdown (share with its interval, pooled rollouts, the goal and whether it is met)."""
+    lines = ["| Perturbation | Enclosed (mean over plans) | 95 % CI (plans as n) | Rollouts enclosed | goal | met |",
+             "|---|---|---|---|---|---|"]
     for row in r["table"]:
+        p = row["perturbation"]
         if row["share"] is None:
-            lines.append(f"| {row['perturbation']} | – | – | 0 / 0 |")
+            lines.append(f"| {p} | – | – | 0 / 0 |" + _goal(p, None))
             continue
         lo, hi = row["ci95"]
-        lines.append(f"| {row['perturbation']} | {100 * row['share']:.1f} % | {100 * lo:.0f}–{100 * hi:.0f} % | "
-                     f"{row['enclosed']} / {row['rollouts']} |")
+        lines.append(f"| {p} | {100 * row['share']:.1f} % | {100 * lo:.0f}–{100 * hi:.0f} % | "
+                     f"{row['enclosed']} / {row['rollouts']} |" + _goal(p, row["share"]))
     hw = r["hardware"]
     executor = r["config"].get("executor", "open")
     how = "open loop" if executor == "open" else f"contact-timed (threshold {1000 * r['config']['contact_threshold_m']:g} mm)"

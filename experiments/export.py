@@ -25,7 +25,7 @@ from experiments.reporting import plt
 from policy.actions import Normalizer
 from policy.flow import euler_grid, euler_sample
 from policy.policy import Policy, PolicyError, Samples
-from policy.verify import verify
+from policy.verify import choose
 from sim.config import ObjectSpec
 from sim.controls import force_controls
 from sim.displacement import tendon_displacement, write_displacement_csv
@@ -110,10 +110,9 @@ def _one_sequence(policy: Policy, target: tuple[float, float], steps: int, seed:
                   time_scale: float, verify_n: int) -> tuple[Samples, int | None]:
     """The sequence to export: the best of ``verify_n`` checked in simulation (and how many of them
     grasped), or with N = 1 the single sample unchecked (None)."""
-    if verify_n > 1:
-        v = verify(policy, np.array([target]), verify_n, steps=steps, seed=seed, obj=obj, time_scale=time_scale)
-        return v.samples, int(v.grasped[0])
-    return policy.sample(np.array([target]), steps=steps, seed=seed), None
+    s, v = choose(policy, np.array([target]), verify_n, steps=steps, seed=seed, obj=obj, time_scale=time_scale,
+                  run_single=False)
+    return s, None if v is None else int(v.grasped[0])
 
 
 def _plot(tf: np.ndarray, f: np.ndarray, t: np.ndarray, dl: np.ndarray, out: Path, title: str) -> None:

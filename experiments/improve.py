@@ -38,7 +38,7 @@ from experiments.extend import check_compatible
 from experiments.reporting import hardware, jsonable
 from policy.evaluate import evaluate
 from policy.policy import Policy, Samples, load
-from policy.train import TrainConfig, Trainer
+from policy.train import TrainConfig, train_to
 from policy.verify import grasp_rank, verify
 from sim.env import Env
 from sim.errors import SpiroflowError
@@ -159,13 +159,7 @@ def _train(data: Path, parent: Policy, cfg: ImproveConfig, out: Path, log: Log) 
     tc_parent = parent.meta.get("train_config", {})
     tc = TrainConfig(model=str(tc_parent.get("model", "light")), patch=int(tc_parent.get("patch", 4)), iters=cfg.iters,
                      lr=cfg.lr, seed=cfg.seed, val_every=max(1, min(500, cfg.iters or 1)))
-    trainer = Trainer(data, tc, out, init=parent if cfg.warm else None)
-    if (out / "last.pt").is_file():
-        trainer.resume(out / "last.pt")
-        log(f"  training resumed at step {trainer.state.step} of {cfg.iters}")
-    st = trainer.run()
-    if not (out / "last.pt").is_file():  # iters = 0: nothing was saved by the loop
-        trainer.save("last.pt", True)
+    st = train_to(data, tc, out, init=parent if cfg.warm else None).state
     log(f"  trained {st.step} steps ({'fine-tune' if cfg.warm else 'from scratch'}); validation MSE {st.best_val:.4f}")
     return out / "last.pt"
 

@@ -50,7 +50,7 @@ ROWS = (
     Row("Best of 32 samples checked in simulation (a click in the page)", "verify_rates_shipped_seed0.json",
         _verified("32")),
     Row("A hand model teleoperating the page's arm at 0.25× through `/api/forces` (the nearest demo's ghost, "
-        "0.5 N smooth noise, 0.2 s lag), 50 new band targets (`python -m benchmarks.hand_model`)",
+        "0.5 N smooth noise, 0.2 s lag), 50 new band targets (`spiroflow hand-model`)",
         "hand_model_seed0.json", lambda r: r["enclosed"]),
     Row("The same, then *Refine* on each miss (`spiroflow demos refine`)", "hand_model_seed0.json",
         lambda r: r["refine"]["enclosed_after_refine"]),

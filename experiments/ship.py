@@ -4,8 +4,9 @@
 checkpoint (the last one by default; see ``CHECKPOINT``) the way the README reports it (one open-loop sample over 1000 uniform R_val targets and
 200 training-band targets; the best of 32 verified over 200 R_val targets), and writes
 ``policy/assets/default.pt`` with ``default.json`` beside it (the settings, the training time and the
-measured rates, which the app shows next to the policy). Every step is a ``spiroflow`` command
-whose output stays in ``--work``, so an interrupted run goes on where it stopped.
+measured rates, which the app shows next to the policy). Every phase is a step of
+``experiments.steps`` in ``--work`` (training resumes from its last checkpoint), so an interrupted
+run goes on where it stopped.
 
     .venv/bin/python -m experiments.ship [--data FILE] [--iters 20000] [--checkpoint last] [--work runs/ship]
 """
@@ -15,12 +16,14 @@ from __future__ import annotations
 import argparse
 import json
 import shutil
-import subprocess
-import sys
 from pathlib import Path
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
+from data.region import REGIONS
+from experiments.steps import Steps
+from policy.evaluate import evaluate
 from policy.policy import load as load_policy
+from policy.train import TrainConfig, train_to
 
 ASSETS = Path(__file__).resolve().parent.parent / "policy" / "assets"
 SHIPPED = ASSETS / "default.pt"
@@ -31,20 +34,24 @@ CHECKPOINT = "last"
 wrong one: on the grown dataset it is lowest at step 4500, while the last weights of longer runs grasp
 far more (band 63.0 % at 4500, 74.0 % at 6000, 85.0 % at 20 000, 84.5 % at 30 000; docs/grasping.md,
 "Training budget")."""
-EVALS = {  # name -> (targets, region, extra eval arguments)
-    "r_val": (1000, "all", []),
-    "band": (200, "train", []),
-    "r_val_verify": (200, "all", ["--verify", "32"]),
+EVALS = {  # name -> (targets, region, verified candidates)
+    "r_val": (1000, "all", 1),
+    "band": (200, "train", 1),
+    "r_val_verify": (200, "all", 32),
 }
 
 
-def spiroflow(args: list[str], quiet: bool = False) -> None:
-    """One CLI call; a failure stops the whole run with its exit code. ``quiet`` drops its stdout
-    (an evaluation's JSON holds every trial; the file it writes is what is read)."""
-    print("$ spiroflow " + " ".join(args), flush=True)
-    rc = subprocess.call([sys.executable, "-m", "app.cli", *args], stdout=subprocess.DEVNULL if quiet else None)
-    if rc != 0:
-        raise SystemExit(rc)
+def _train(data: str, iters: int, run: Path) -> dict[str, Any]:
+    cfg = TrainConfig(model=TRAIN["model"], patch=int(TRAIN["patch"]), lr=float(TRAIN["lr"]), iters=iters,
+                      seed=int(TRAIN["seed"]))
+    st = train_to(data, cfg, run).state
+    return {"step": st.step, "best_val": st.best_val, "best_step": st.best_step, "wall_s": round(st.wall_s, 1)}
+
+
+def _measure(policy: Path, n: int, where: str, verify: int) -> dict[str, Any]:
+    s = evaluate(load_policy(policy), n, 0, region=REGIONS[where], verify_n=verify)
+    return {"n": s["n"], "success_rate": s["success_rate"], "ci95": s["ci95"], "region": where,
+            "verify": s.get("verify", 1), "steps": s["steps"], "seed": s["seed"]}
 
 
 class Exported(NamedTuple):
@@ -82,22 +89,12 @@ def main(argv: list[str] | None = None) -> None:
     a = ap.parse_args(argv)
     work = Path(a.work)
     run = work / "train"
-    log = run / "log.json"
-    if not log.exists() or json.loads(log.read_text()).get("step", 0) < int(a.iters):
-        resume = ["--resume", str(run / "last.pt")] if (run / "last.pt").exists() else []
-        spiroflow(["train", "--data", a.data, "--model", TRAIN["model"], "--patch", TRAIN["patch"], "--lr", TRAIN["lr"],
-                   "--iters", a.iters, "--seed", TRAIN["seed"], "-o", str(run), "--json", *resume])
-    train_log = json.loads(log.read_text())
+    steps = Steps(work)
+    steps.run(f"train_{a.iters}", _train, a.data, int(a.iters), run)
+    train_log = json.loads((run / "log.json").read_text())
     chosen, step, val = export(run, a.checkpoint, work)
-    measured = {}
-    for name, (n, where, extra) in EVALS.items():
-        ev = work / f"eval_{name}_{a.checkpoint}_{step}"  # named by the weights, so a longer run never reuses it
-        if not (ev / "eval.json").exists():
-            spiroflow(["eval", "--policy", str(chosen), "--n", str(n), "--region", where, "--seed", "0",
-                       "-o", str(ev), "--json", *extra], quiet=True)
-        s = json.loads((ev / "eval.json").read_text())
-        measured[name] = {"n": s["n"], "success_rate": s["success_rate"], "ci95": s["ci95"], "region": where,
-                          "verify": s.get("verify", 1), "steps": s["steps"], "seed": s["seed"]}
+    measured = {name: steps.run(f"eval_{name}_{a.checkpoint}_{step}", _measure, chosen, n, where, k)  # named by the
+                for name, (n, where, k) in EVALS.items()}  # weights, so a longer run never reuses them
     out = Path(a.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     shutil.copyfile(chosen, out)

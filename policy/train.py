@@ -352,3 +352,18 @@ class TensorBoardCurves:
 
     def close(self) -> None:
         self.writer.close()
+
+
+def train_to(data: str | Path, cfg: TrainConfig, out: str | Path, init: Policy | None = None,
+             progress: Callable[[Progress], None] | None = None) -> Trainer:
+    """Train into ``out`` up to ``cfg.iters`` steps, resuming from ``out/last.pt`` when an interrupted
+    run left one (``init``: fine-tune from those weights). Returns the trainer (its ``state`` and
+    ``policy()``); ``out/last.pt`` exists afterwards even for ``iters`` = 0."""
+    out = Path(out)
+    trainer = Trainer(data, cfg, out, init=init)
+    if (out / "last.pt").is_file():
+        trainer.resume(out / "last.pt")
+    trainer.run(progress)
+    if not (out / "last.pt").is_file():  # iters = 0: the loop saved nothing
+        trainer.save("last.pt", True)
+    return trainer

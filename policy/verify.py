@@ -135,3 +135,30 @@ def verify(
         grasped=np.array([sum(r.enclosed for r in g) for g in groups], dtype=int),
         chosen=chosen, n_verify=n, candidates=groups, controls_s=controls_s,
     )
+
+
+def choose(
+    policy: Policy,
+    targets: np.ndarray,
+    n_verify: int = 1,
+    steps: int = 30,
+    seed: int = 0,
+    noise_scale: float = 1.0,
+    obj: ObjectSpec = ObjectSpec(),
+    time_scale: float = 1.0,
+    runner: BatchRunner | None = None,
+    check_cage: bool = False,
+    run_single: bool = True,
+) -> tuple[Samples, Verified | None]:
+    """The one sample-then-verify of the page, the API, ``spiroflow sample`` and ``spiroflow export``.
+
+    ``n_verify`` = N > 1: the best of N candidates per target row (M, 2) [m], checked in simulation
+    (:func:`verify`). N = 1 is the paper's single open-loop sample: it is executed (and judged) only
+    when ``run_single``; otherwise the second value is None. Returns the chosen sequences and the
+    verification."""
+    targets = np.asarray(targets, dtype=float).reshape(-1, 2)
+    if n_verify == 1 and not run_single:
+        return policy.sample(targets, steps=steps, seed=seed, noise_scale=noise_scale), None
+    v = verify(policy, targets, n_verify, steps=steps, seed=seed, noise_scale=noise_scale, obj=obj,
+               time_scale=time_scale, runner=runner, check_cage=check_cage)
+    return v.samples, v

@@ -6,11 +6,10 @@ excluded band (z ≥ 0), and searches each again under several expert variants: 
 own expert (a check that the same budget fails again), the tightening family at that budget, and
 the tightening family with a larger budget (more CEM iterations, a larger population, more
 restarts). Each variant starts from the grasped plans of the same coverage run nearest to the
-target when the file records plans (as coverage itself warm-starts). Prints a table of how many of the
-failed targets each variant encloses; ``--json`` prints the records.
+target when the file records plans (as coverage itself warm-starts).
 
-    .venv/bin/python -m benchmarks.behind_base [--where behind|pocket] [--n 10] [--coverage FILE]
-    .venv/bin/python -m benchmarks.behind_base --statics [--where behind|pocket]
+    spiroflow behind-base [--where behind|pocket] [--n 10] [--coverage FILE] -o DIR
+    spiroflow behind-base --statics [--where behind|pocket] -o DIR
 
 ``--statics`` measures what limits it: how close the equilibrium poses of held tension pairs come
 to those targets, for the nominal arm and a few designs.
@@ -18,7 +17,6 @@ to those targets, for the nominal arm and a few designs.
 
 from __future__ import annotations
 
-import argparse
 import json
 import time
 from dataclasses import replace
@@ -29,8 +27,10 @@ import mujoco
 import numpy as np
 
 from data.expert import Expert, ExpertConfig
+from data.schedule_family import N_PARAMS, TIGHTEN_PARAMS, with_tightening
 from data.stats import wilson_interval
 from experiments.design import design_config
+from experiments.reporting import Log
 from sim.config import SimConfig
 from sim.contact_timed import AWAY_M
 from sim.controls import force_controls
@@ -39,6 +39,7 @@ from sim.rollout import BatchRunner
 from sim.schedule import RampSchedule
 
 DEFAULT_COVERAGE = Path(__file__).resolve().parent.parent / "results" / "coverage_seed0.json"
+"""The R_val coverage record whose failures are searched again by default."""
 VARIANTS: dict[str, ExpertConfig] = {
     "8 parameters, coverage budget": ExpertConfig(tighten=False),
     "tighten": ExpertConfig(tighten=True),
@@ -65,6 +66,15 @@ def nearest_plans(coverage: dict[str, Any], target: tuple[float, float], k: int 
         return None
     d = [np.hypot(t["target"][0] - target[0], t["target"][1] - target[1]) for t in ok]
     return np.array([ok[i]["params"] for i in np.argsort(d)[:k]])
+
+
+def _warm_for(warm: np.ndarray | None, ecfg: ExpertConfig) -> np.ndarray | None:
+    """Warm-start plans in the variant's parameter count: tightening appended to 8-parameter plans,
+    or dropped from 10-parameter ones (it is the last two parameters)."""
+    if warm is None:
+        return None
+    n = N_PARAMS + (TIGHTEN_PARAMS if ecfg.tighten else 0)
+    return warm[:, :n] if warm.shape[1] > n else with_tightening(warm, n)
 
 
 DESIGNS: dict[str, dict[str, float]] = {
@@ -100,7 +110,7 @@ def equilibrium_reach(cfg: SimConfig, targets: np.ndarray, grid: int = 13) -> np
     return best
 
 
-def statics(coverage_path: Path, where: str) -> list[dict[str, Any]]:
+def statics(coverage_path: Path, where: str, log: Log = print) -> dict[str, Any]:
     """:func:`equilibrium_reach` of every failed target of ``where`` for each of ``DESIGNS``."""
     cov = json.loads(coverage_path.read_text())
     targets = np.array(failed_targets(cov, where, 10_000))
@@ -109,11 +119,12 @@ def statics(coverage_path: Path, where: str) -> list[dict[str, Any]]:
         d = equilibrium_reach(design_config(values), targets)
         rows.append({"design": name, "targets": len(targets), "median_m": float(np.median(d)), "min_m": float(d.min()),
                      "within_30mm": int((d < 0.03).sum())})
-        print(f"  {name}: closest unit {100 * np.median(d):.1f} cm (median), {100 * d.min():.1f} cm (min)", flush=True)
-    return rows
+        log(f"  {name}: closest unit {100 * np.median(d):.1f} cm (median), {100 * d.min():.1f} cm (min)")
+    return {"kind": "statics", "coverage": coverage_path.name, "where": where, "rows": rows}
 
 
-def run(coverage_path: Path, where: str, n: int, threads: int = 2) -> dict[str, Any]:
+def search_again(coverage_path: Path, where: str, n: int, threads: int = 2, log: Log = print) -> dict[str, Any]:
+    """Each expert variant of ``VARIANTS`` at the first ``n`` failed targets of ``where``."""
     cov = json.loads(coverage_path.read_text())
     cfg = SimConfig.from_dict(cov["sim_config"]) if "sim_config" in cov else SimConfig()
     targets = failed_targets(cov, where, n)
@@ -124,48 +135,29 @@ def run(coverage_path: Path, where: str, n: int, threads: int = 2) -> dict[str, 
         t0 = time.perf_counter()
         hits = 0
         for k, target in enumerate(targets):
-            res = expert.solve(target, warm=nearest_plans(cov, target), seed=int(cov["seed"]) * 100_003 + k)
+            res = expert.solve(target, warm=_warm_for(nearest_plans(cov, target), ecfg), seed=int(cov["seed"]) * 100_003 + k)
             hits += bool(res.result.enclosed)
             records.append({"variant": name, "target": list(target), "enclosed": res.result.enclosed,
                             "caged": res.result.caged, "links_in_contact": res.result.links_in_contact,
                             "rollouts": res.rollouts, "params": [float(v) for v in res.params]})
-            print(f"  {name}: ({target[0]:+.3f}, {target[1]:+.3f}) enclosed={res.result.enclosed} "
-                  f"links={res.result.links_in_contact} rollouts={res.rollouts}", flush=True)
+            log(f"  {name}: ({target[0]:+.3f}, {target[1]:+.3f}) enclosed={res.result.enclosed} "
+                f"links={res.result.links_in_contact} rollouts={res.rollouts}")
         lo, hi = wilson_interval(hits, len(targets))
         rows.append({"variant": name, "enclosed": hits, "n": len(targets), "ci95": [lo, hi],
                      "wall_s": round(time.perf_counter() - t0, 1)})
-    return {"coverage": str(coverage_path), "where": where, "rows": rows, "records": records}
+    return {"kind": "search", "coverage": coverage_path.name, "where": where, "rows": rows, "trials": records}
 
 
-def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--coverage", type=Path, default=DEFAULT_COVERAGE)
-    ap.add_argument("--where", choices=("behind", "pocket"), default="behind")
-    ap.add_argument("--n", type=int, default=10)
-    ap.add_argument("--threads", type=int, default=2)
-    ap.add_argument("--statics", action="store_true",
-                    help="instead: how close the equilibrium poses of held tension pairs come to every failed target, per design")
-    ap.add_argument("--json", action="store_true")
-    a = ap.parse_args()
-    if a.statics:
-        rows = statics(a.coverage, a.where)
-        print(f"\nfailed targets of {a.coverage.name} ({a.where}): closest unit centre over 13 × 13 held tension pairs\n")
-        print("| design | targets | closest (median) | closest (min) | within 30 mm |\n|---|---|---|---|---|")
-        for row in rows:
-            print(f"| {row['design']} | {row['targets']} | {100 * row['median_m']:.1f} cm | {100 * row['min_m']:.1f} cm | "
-                  f"{row['within_30mm']} |")
-        if a.json:
-            print(json.dumps(rows))
-        return
-    r = run(a.coverage, a.where, a.n, a.threads)
-    print(f"\nfailed targets of {a.coverage.name} ({a.where}), searched again:\n")
-    print("| expert variant | enclosed | 95 % CI | wall |\n|---|---|---|---|")
-    for row in r["rows"]:
-        lo, hi = row["ci95"]
-        print(f"| {row['variant']} | {row['enclosed']} / {row['n']} | {100 * lo:.0f}–{100 * hi:.0f} % | {row['wall_s']:.0f} s |")
-    if a.json:
-        print(json.dumps(r))
-
-
-if __name__ == "__main__":
-    main()
+def markdown(r: dict[str, Any]) -> str:
+    """The table of :func:`search_again` or :func:`statics`."""
+    if r["kind"] == "statics":
+        lines = [f"Failed targets of {r['coverage']} ({r['where']}): closest unit centre over 13 × 13 held tension "
+                 "pairs", "", "| design | targets | closest (median) | closest (min) | within 30 mm |", "|---|---|---|---|---|"]
+        lines += [f"| {row['design']} | {row['targets']} | {100 * row['median_m']:.1f} cm | {100 * row['min_m']:.1f} cm | "
+                  f"{row['within_30mm']} |" for row in r["rows"]]
+        return "\n".join(lines)
+    lines = [f"Failed targets of {r['coverage']} ({r['where']}), searched again:", "",
+             "| expert variant | enclosed | 95 % CI | wall |", "|---|---|---|---|"]
+    lines += [f"| {row['variant']} | {row['enclosed']} / {row['n']} | {100 * row['ci95'][0]:.0f}–{100 * row['ci95'][1]:.0f} % "
+              f"| {row['wall_s']:.0f} s |" for row in r["rows"]]
+    return "\n".join(lines)

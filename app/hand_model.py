@@ -1,7 +1,7 @@
 """Can a person record a grasp? A hand model teleoperates the live app through ``/api/forces``.
 
-    python -m benchmarks.hand_model [--data FILE.h5] [--n 50] [--speed 0.25] [--noise 0.5] [--lag 0.2] \\
-        [--seed 0] [--target-seed 1] [--workdir runs/hand_model] [-o results/hand_model_seed0.json]
+    spiroflow hand-model [--data FILE.h5] [--n 50] [--speed 0.25] [--noise 0.5] [--lag 0.2] \\
+        [--seed 0] [--target-seed 1] -o runs/hand_model
 
 The model of a person at the sliders: at each of 50 band targets (scrambled Halton, seeded) the app
 shows the ghost of the nearest enclosing demo (or its mirror image) and the hand follows it. Its
@@ -14,10 +14,10 @@ forces (noise included) for the simulator's hold time, then stops the recording;
 (``GraspResult.enclosed``) is the result.
 
 Each miss is then given to *Refine* (:mod:`data.refine`, as ``spiroflow demos refine``), and the share
-it rescues is reported. Targets are done one by one into ``WORKDIR/trials.jsonl``, so an interrupted
+it rescues is reported. Targets are done one by one into ``DIR/trials.jsonl``, so an interrupted
 run resumes where it stopped. The physics is the dataset's (``--data``; default the shipped
-30-demo dataset, the block mount). The record (-o) is written by this command; docs/app.md's table
-is generated from it.
+30-demo dataset, the block mount). The result is the record ``DIR/hand_model.json``; the README's
+rows come from its copies in results/.
 """
 
 from __future__ import annotations
@@ -41,13 +41,10 @@ from data import dataset
 from data.refine import Refiner
 from data.region import TRAINING_BAND
 from data.stats import wilson_interval
-from experiments import records
 from sim.controls import hand_noise
+from sim.errors import SpiroflowError
 
 HAND_HZ = 30.0
-WHAT = ("A hand model teleoperates the live app through /api/forces: it follows the nearest demo's ghost with smooth "
-        "noise and a lag, in slow motion, at band targets; Refine on the misses")
-
 
 def _follow(running: Any, target: tuple[float, float], a: argparse.Namespace, rng: np.random.Generator) -> dict[str, Any]:
     """One teleoperated recording at ``target``: the hand model through the HTTP API; returns its row."""
@@ -95,31 +92,23 @@ def _rate(k: int, n: int) -> dict[str, Any]:
     return {"successes": k, "n": n, "success_rate": k / n if n else math.nan, "ci95": [lo, hi]}
 
 
-def main(argv: list[str] | None = None) -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--data", type=Path, default=None, help="dataset whose demos are the ghosts (default: shipped)")
-    ap.add_argument("--n", type=int, default=50)
-    ap.add_argument("--speed", type=float, default=0.25)
-    ap.add_argument("--noise", type=float, default=0.5, help="hand noise sd per tendon [N]")
-    ap.add_argument("--lag", type=float, default=0.2, help="the hand's lag behind the ghost [wall s]")
-    ap.add_argument("--seed", type=int, default=0, help="seeds the hand noise")
-    ap.add_argument("--target-seed", type=int, default=1,
-                    help="seeds the band targets (default 1; 0 draws the shipped demos' own targets)")
-    ap.add_argument("--no-refine", action="store_true", help="skip Refine on the misses")
-    ap.add_argument("--workdir", type=Path, default=Path("runs/hand_model"))
-    ap.add_argument("-o", "--output", type=Path, default=None, help="the result record (.json)")
-    a = ap.parse_args(argv)
+def run(a: argparse.Namespace) -> None:
+    """The benchmark: follow at every target not done yet, Refine the misses, write the result."""
+    a.workdir = Path(a.output)
+    a.data = Path(a.data)
+    if not a.data.is_file():
+        raise SpiroflowError(f"--data {a.data}: no such file")
     a.workdir.mkdir(parents=True, exist_ok=True)
     log_path, miss_path = a.workdir / "trials.jsonl", a.workdir / "misses.h5"
-    rows = [json.loads(line) for line in log_path.read_text().splitlines()] if log_path.exists() else []
-    src = a.data or dataset.DEFAULT_DATASET
+    rows = [json.loads(line) for line in log_path.read_text().splitlines()][: a.n] if log_path.exists() else []
+    src = a.data
     cfg = dataset.read(src).cfg
     targets = TRAINING_BAND.sample(a.n, seed=a.target_seed)
     t0 = time.perf_counter()
     if len(rows) < a.n:
         app_dir = Path(tempfile.mkdtemp(prefix="hand_app_"))
         served = None
-        if a.data is not None:  # the app writes to its dataset: serve a copy
+        if a.data.resolve() != Path(dataset.DEFAULT_DATASET).resolve():  # the app writes to its dataset: a copy
             served = app_dir / "ghosts.h5"
             shutil.copyfile(a.data, served)
         running = start(port=0, dataset=served, workdir=app_dir)
@@ -138,7 +127,7 @@ def main(argv: list[str] | None = None) -> None:
         finally:
             running.stop()
     refined = _refine(rows, miss_path, cfg, a) if not a.no_refine else []
-    _report(rows, refined, a, src, time.perf_counter() - t0)
+    _report(rows, refined, a, time.perf_counter() - t0)
 
 
 def _refine(rows: list[dict[str, Any]], miss_path: Path, cfg: Any, a: argparse.Namespace) -> list[dict[str, Any]]:
@@ -164,7 +153,7 @@ def _refine(rows: list[dict[str, Any]], miss_path: Path, cfg: Any, a: argparse.N
     return [done[r["miss_demo"]] for r in misses]
 
 
-def _report(rows: list[dict[str, Any]], refined: list[dict[str, Any]], a: argparse.Namespace, src: Path, wall_s: float) -> None:
+def _report(rows: list[dict[str, Any]], refined: list[dict[str, Any]], a: argparse.Namespace, wall_s: float) -> None:
     n, k = len(rows), sum(r["enclosed"] for r in rows)
     rescued = sum(r["rescued"] for r in refined)
     rec = {
@@ -181,10 +170,7 @@ def _report(rows: list[dict[str, Any]], refined: list[dict[str, Any]], a: argpar
     print(f"\nhand model at {a.speed:g}× (noise {a.noise:g} N, lag {a.lag:g} s), {n} band targets: "
           f"{k} enclosed ({100 * k / n:.0f} %); Refine rescued {rescued} of {len(refined)} misses "
           f"-> {100 * (k + rescued) / n:.0f} % in all")
-    if a.output:
-        records.write(a.output, rec, "hand_model", WHAT, [src])
-        print(f"wrote {a.output}")
+    (a.workdir / "hand_model.json").write_text(json.dumps(rec, indent=1) + "\n")  # the CLI stamps it a record
+    print(f"wrote {a.workdir / 'hand_model.json'}")
 
 
-if __name__ == "__main__":
-    main()

@@ -7,18 +7,17 @@ at each gap (enclosed or not), and counts, with the post at the first gap, the r
 touches the post before it touches the object (a sweep that swings out past the gap meets the post
 before the wrap closes).
 
-    .venv/bin/python -m benchmarks.post_behind [--data A.h5 B.h5] [--gaps-mm 20 50]
+    spiroflow post-behind [--data A.h5 B.h5] [--gaps-mm 20 50] -o DIR
 """
 
 from __future__ import annotations
 
-import argparse
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
 from data import dataset
-from data.dataset import DEFAULT_DATASET
 from experiments.conditions import arm_touches_obstacle, obstacle_for
 from sim import BatchRunner, ObjectSpec, SimConfig
 from sim.config import Obstacle
@@ -26,7 +25,6 @@ from sim.controls import force_controls
 from sim.env import Env
 from sim.rollout import Trial
 
-GOLDEN_DEMOS = Path(__file__).resolve().parent.parent / "tests" / "golden_demos.h5"
 POST_M = 0.030
 """The obstacle study's post diameter [m]."""
 
@@ -54,7 +52,7 @@ def touched_first(cfg: SimConfig, controls: np.ndarray, target: tuple[float, flo
     return "none"
 
 
-def measure(path: Path, gaps_m: tuple[float, ...], cfg: SimConfig, obj: ObjectSpec) -> dict:
+def measure(path: Path, gaps_m: tuple[float, ...], cfg: SimConfig, obj: ObjectSpec) -> dict[str, Any]:
     """Enclosed counts without the post and at each gap, and how many runs meet the post (at the
     first gap) before they touch the object."""
     demos = dataset.read(path).demos
@@ -73,20 +71,20 @@ def measure(path: Path, gaps_m: tuple[float, ...], cfg: SimConfig, obj: ObjectSp
     return row
 
 
-def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--data", nargs="+", type=Path, default=[DEFAULT_DATASET, GOLDEN_DEMOS])
-    ap.add_argument("--gaps-mm", nargs="+", type=float, default=[20.0, 50.0])
-    a = ap.parse_args()
+def post_behind(paths: list[Path], gaps_mm: tuple[float, ...] = (20.0, 50.0)) -> dict[str, Any]:
+    """:func:`measure` for each dataset, at the study's cylinder and post, in the default physics."""
+    if not gaps_mm or any(not 0 < g <= 500 for g in gaps_mm):
+        raise ValueError(f"gaps must be in (0, 500] mm, got {gaps_mm}")
     cfg, obj = SimConfig(), ObjectSpec("cylinder", 0.030)
-    gaps = tuple(g / 1000 for g in a.gaps_mm)
-    rows = [measure(p, gaps, cfg, obj) for p in a.data]
-    cols = ["no post", *(f"post {g:.0f} mm" for g in a.gaps_mm)]
-    print("| demos | " + " | ".join(cols) + f" | runs that touch the post ({a.gaps_mm[0]:.0f} mm) before the object |")
-    print("|---" * (len(cols) + 2) + "|")
-    for r in rows:
-        print(f"| {r['data']} | " + " | ".join(f"{r[c]}/{r['n']}" for c in cols) + f" | {r['post_first']}/{r['n']} |")
+    rows = [measure(p, tuple(g / 1000 for g in gaps_mm), cfg, obj) for p in paths]
+    return {"gaps_mm": list(gaps_mm), "post_m": POST_M, "object": obj.to_dict(), "rows": rows}
 
 
-if __name__ == "__main__":
-    main()
+def markdown(r: dict[str, Any]) -> str:
+    """Enclosed without the post and at each gap, and the runs that meet the post first."""
+    cols = ["no post", *(f"post {g:.0f} mm" for g in r["gaps_mm"])]
+    lines = ["| demos | " + " | ".join(cols) + f" | runs that touch the post ({r['gaps_mm'][0]:.0f} mm) before the object |",
+             "|---" * (len(cols) + 2) + "|"]
+    lines += [f"| {row['data']} | " + " | ".join(f"{row[c]}/{row['n']}" for c in cols) + f" | {row['post_first']}/{row['n']} |"
+              for row in r["rows"]]
+    return "\n".join(lines)
