@@ -208,14 +208,14 @@ def _data_routes(state: AppState) -> APIRouter:
              responses={200: {"content": {"application/x-hdf5": {"schema": {"type": "string", "format": "binary"}}},
                               "description": "the current dataset (HDF5)"}})
     def download() -> Response:
-        return Response(state.dataset_bytes(), media_type="application/x-hdf5",
+        return Response(state.data.dataset_bytes(), media_type="application/x-hdf5",
                         headers={"Content-Disposition": f'attachment; filename="{state.dataset_path.name}"'})
 
     @r.get("/api/dataset.lerobot.zip", response_class=Response,
              responses={200: {"content": {"application/zip": {"schema": {"type": "string", "format": "binary"}}},
                               "description": "the current dataset as a zipped LeRobotDataset v3.0 folder"}})
     def download_lerobot() -> Response:
-        body = state.dataset_lerobot_zip()
+        body = state.data.dataset_lerobot_zip()
         return Response(body, media_type="application/zip", headers={
             "Content-Disposition": f'attachment; filename="{state.dataset_path.stem}_lerobot.zip"'})
 
@@ -232,29 +232,29 @@ def _data_routes(state: AppState) -> APIRouter:
             body += chunk
             if len(body) > MAX_UPLOAD_BYTES:
                 raise RequestError(f"upload is over the {MAX_UPLOAD_BYTES}-byte limit", 413)
-        count = await asyncio.to_thread(state.upload, bytes(body))
+        count = await asyncio.to_thread(state.data.upload, bytes(body))
         return {"demos": count, "dataset": state.dataset_path.name}
 
     @r.get("/api/demos")
     def demos() -> dict[str, Any]:
-        rows = state.demo_summaries()
+        rows = state.data.demo_summaries()
         return {"num_demos": len(rows), "dataset": state.dataset_path.name, "demos": rows}
 
     @r.post("/api/demos", status_code=201)
     def add_demo(req: DemoRequest) -> dict[str, Any]:
         """Execute the forces from rest at the target, record them as a demonstration and save it."""
-        name, count, result = state.record_demo(req.target, req.forces, req.rate_hz)
+        name, count, result = state.data.record_demo(req.target, req.forces, req.rate_hz)
         return {"name": name, "num_demos": count, **result.to_dict()}
 
     @r.post("/api/demos/{name}/label")
     def label(name: str, req: LabelRequest) -> dict[str, Any]:
         """Label one demo: its quality (bad ones can be left out of training), tags and a note."""
-        d = state.label_demo(name, req.quality, req.tags, req.note)
+        d = state.data.label_demo(name, req.quality, req.tags, req.note)
         return {"name": d.name, "quality": d.quality, "tags": list(d.tags), "note": d.note}
 
     @r.delete("/api/demos/{name}")
     def delete(name: str) -> dict[str, Any]:
-        return {"deleted": name, "num_demos": state.delete_demo(name)}
+        return {"deleted": name, "num_demos": state.data.delete_demo(name)}
 
     return r
 
@@ -266,7 +266,7 @@ def _live_routes(state: AppState) -> APIRouter:
     @r.get("/api/health")
     def health() -> dict[str, Any]:
         cur = state.policies.current
-        return {"status": "ok", "demos": state.num_demos(), "policy": state.policy is not None,
+        return {"status": "ok", "demos": state.data.num_demos(), "policy": state.policy is not None,
                 "policy_in_use": None if cur is None else {"id": cur.id, "label": cur.label, "source": cur.source},
                 "sim_time_s": state.sim.frame().time_s, "realtime_factor": state.sim.rtf, "speed": state.sim.speed,
                 "training": state.jobs.running() is not None}

@@ -7,7 +7,10 @@ import math
 import threading
 from typing import Any
 
-from sim.errors import SpiroflowError
+import numpy as np
+
+from sim.config import SimConfig
+from sim.errors import SimError, SpiroflowError
 
 MAX_UPLOAD_BYTES = 64 * 1024 * 1024
 """Largest dataset accepted by upload: ~900 demos with full states; bigger files go through the CLI."""
@@ -70,3 +73,15 @@ def check_float(value: Any, name: str, lo: float, hi: float) -> float:
     if not lo <= float(value) <= hi:
         raise RequestError(f"{name} must be in {lo}..{hi}, got {value}", 422)
     return float(value)
+
+
+def check_target(cfg: SimConfig, value: Any) -> tuple[float, float]:
+    """A target (x, z) [m] inside ``cfg``'s R_val, or RequestError (422)."""
+    try:
+        arr = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        raise RequestError(f"target must be two numbers [x, z] in m, got {value!r}", 422) from None
+    try:
+        return cfg.workspace.validate(arr)
+    except SimError as e:
+        raise RequestError(str(e), 422) from None

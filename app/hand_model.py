@@ -50,10 +50,10 @@ def _follow(running: Any, target: tuple[float, float], a: argparse.Namespace, rn
     """One teleoperated recording at ``target``: the hand model through the HTTP API; returns its row."""
     state, sim, url = running.state, running.state.sim, running.url.rstrip("/")
     sim.reset(target=target)
-    found = nearest(state.demo_summaries(), sim.target, sim.obj.to_dict())
+    found = nearest(state.data.demo_summaries(), sim.target, sim.obj.to_dict())
     if found is None:
         raise SystemExit("the dataset has no enclosing demo to follow")
-    ghost = ghost_of(state.demo(found[0]), found[1], found[2])
+    ghost = ghost_of(state.data.demo(found[0]), found[1], found[2])
     requests.post(f"{url}/api/speed", json={"speed": a.speed}, timeout=10).raise_for_status()
     run_sim_s = float(ghost.t[-1]) + sim.cfg.hold_s
     wall_s = run_sim_s / a.speed + a.lag + 1.0

@@ -1,40 +1,33 @@
 """The app's shared state and its operations: the one place both the REST API and the viser UI call.
 
-It owns the live simulation, the current dataset file, the trained policy (if any), the
-training jobs and who holds the controls. Every request value is validated here (targets against
-R_val, counts, step numbers, uploads), so the two front ends cannot disagree on what is allowed.
+It owns the live simulation, the working dataset (``self.data``, :mod:`app.working_data`), the
+policy list and the policy in use, the background jobs and who holds the controls. Every request
+value is validated here or in the dataset service (targets against R_val, counts, step numbers,
+uploads), so the two front ends cannot disagree on what is allowed.
 """
 
 from __future__ import annotations
 
-import os
-import shutil
-import threading
-from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from app.checks import (
-    MAX_DEMO_SAMPLES,
     MAX_EXTEND,
     MAX_SAMPLES,
     MAX_STEPS,
-    MAX_UPLOAD_BYTES,
     Controls,
     RequestError,
     check_float,
     check_int,
+    check_target,
 )
 from app.jobs import BATCH_NICE, JobManager, JobStatus
 from app.live import LiveSim
 from app.policies import SHIPPED_ID, PolicyEntry, PolicyRegistry, measured_record, validation_score
-from data import dataset
-from data.dataset import DEFAULT_DATASET, DatasetError
-from data.demo import RECORD_RATE_HZ, Demo
+from app.working_data import WorkingDataset
 from sim.config import ObjectSpec, SimConfig
-from sim.controls import validate_forces
 from sim.errors import SimError
 from sim.limits import MAX_NOISE_SCALE, MAX_VERIFY
 from sim.metrics import GraspResult
@@ -54,24 +47,19 @@ class AppState:
     def __init__(self, dataset_path: Path | None, workdir: Path, cfg: SimConfig | None = None) -> None:
         self.workdir = Path(workdir)
         self.workdir.mkdir(parents=True, exist_ok=True)
-        if dataset_path is None:
-            dataset_path = self.workdir / "demos.h5"
-            if not dataset_path.exists():
-                shutil.copyfile(DEFAULT_DATASET, dataset_path)
-        self.dataset_path = Path(dataset_path)
-        if self.dataset_path.exists():
-            ds = dataset.validate(self.dataset_path)  # refuse to start on a broken file
-            cfg = cfg or ds.cfg
-        self.cfg = cfg or SimConfig()
+        self.data = WorkingDataset(dataset_path, self.workdir, lambda: self._emit("on_dataset"),
+                                   lambda: self.sim.obj, cfg)
+        self.cfg = self.data.cfg
         self.sim = LiveSim(self.cfg)
         self.controls = Controls()
         self.policies = PolicyRegistry()
-        self._pending: tuple[Demo, GraspResult] | None = None  # the stopped recording, under _lock
-        self._lock = threading.RLock()
-        self._uploads = 0
-        self._summary: list[dict[str, Any]] | None = None
         self.listeners: list[Any] = []  # objects with on_job(status), on_policy(), on_dataset()
         self.jobs = JobManager(self.workdir / "jobs", on_update=self._job_update, on_done=self._job_done)
+
+    @property
+    def dataset_path(self) -> Path:
+        """The working dataset's file."""
+        return self.data.dataset_path
 
     # -- notifications to the UI ---------------------------------------------------------------
     def _emit(self, name: str, *args: Any) -> None:
@@ -88,10 +76,7 @@ class AppState:
         one); the demos of a dataset job, finished or cancelled, are appended to the working dataset."""
         if status.kind in ("extend", "refine"):
             if result:
-                with self._lock:
-                    dataset.append(self.dataset_path, list(result), cfg=self.cfg)
-                    self._summary = None
-                self._emit("on_dataset")
+                self.data.append(list(result))
             return
         policy = result
         if policy is not None and final == "done":
@@ -104,187 +89,13 @@ class AppState:
     # -- validation ----------------------------------------------------------------------------
     def target(self, value: Any) -> tuple[float, float]:
         """A target (x, z) [m] inside R_val, or RequestError."""
-        try:
-            arr = np.asarray(value, dtype=float)
-        except (TypeError, ValueError):
-            raise RequestError(f"target must be two numbers [x, z] in m, got {value!r}", 422) from None
-        try:
-            return self.cfg.workspace.validate(arr)
-        except SimError as e:
-            raise RequestError(str(e), 422) from None
+        return check_target(self.cfg, value)
 
     def object_spec(self, shape: Any, size_m: Any) -> ObjectSpec:
         try:
             return ObjectSpec(shape=str(shape), size_m=float(size_m))  # type: ignore[arg-type]
         except (SimError, TypeError, ValueError) as e:
             raise RequestError(str(e), 422) from None
-
-    # -- dataset -------------------------------------------------------------------------------
-    def demo_summaries(self) -> list[dict[str, Any]]:
-        """One row per demo of the current dataset (cached until the file changes through the app)."""
-        with self._lock:
-            if self._summary is None:
-                if not self.dataset_path.exists():
-                    self._summary = []
-                else:
-                    ds = dataset.read(self.dataset_path)
-                    valid = set(ds.masks.get("valid", ()))
-                    self._summary = [
-                        {"name": d.name, "source": d.source, "target": list(d.target), "duration_s": d.duration_s,
-                         "object": d.obj.to_dict(), "success": d.success, "num_samples": d.num_samples,
-                         "mask": "valid" if d.name in valid else "train", "created_at": d.created_at,
-                         "quality": d.quality, "tags": list(d.tags), "note": d.note}
-                        for d in ds.demos
-                    ]
-            return list(self._summary)
-
-    def num_demos(self) -> int:
-        return len(self.demo_summaries())
-
-    def demo(self, name: str) -> Demo:
-        with self._lock:
-            names = [d["name"] for d in self.demo_summaries()]
-            if name not in names:
-                raise RequestError(f"no demo {name!r} in the dataset", 404)
-            return next(d for d in dataset.read(self.dataset_path).demos if d.name == name)
-
-    @property
-    def pending(self) -> tuple[Demo, GraspResult] | None:
-        """The stopped recording waiting for Save or Discard (None when there is none)."""
-        with self._lock:
-            return self._pending
-
-    def set_pending(self, recording: tuple[Demo, GraspResult] | None) -> None:
-        """Keep a stopped recording for Save (None discards it)."""
-        with self._lock:
-            self._pending = recording
-
-    def save_pending(self) -> tuple[str, int]:
-        """Write the stopped recording to the dataset; returns (its name, the new demo count)."""
-        with self._lock:
-            if self._pending is None:
-                raise RequestError("nothing to save: record a demonstration and stop it first", 409)
-            demo, _ = self._pending
-            try:
-                (name,) = dataset.append(self.dataset_path, [demo], cfg=self.cfg)
-            except DatasetError as e:
-                raise RequestError(f"could not save the demo: {e}", 409) from None
-            self._pending = None
-            self._summary = None
-            count = self.num_demos()
-        self._emit("on_dataset")
-        return name, count
-
-    def delete_demo(self, name: str) -> int:
-        """Remove one demo; returns the new count."""
-        with self._lock:
-            if not isinstance(name, str) or name not in {d["name"] for d in self.demo_summaries()}:
-                raise RequestError(f"no demo {name!r} in the dataset", 404)
-            dataset.delete(self.dataset_path, [name])
-            self._summary = None
-            count = self.num_demos()
-        self._emit("on_dataset")
-        return count
-
-    def label_demo(self, name: str, quality: str | None = None, tags: list[str] | None = None,
-                   note: str | None = None) -> Demo:
-        """Set one demo's quality, replace its tags (None: unchanged) or its note; returns it."""
-        with self._lock:
-            old = self.demo(name)  # 404 for an unknown demo
-            try:
-                demo = dataset.label(self.dataset_path, name, quality, tags or (), old.tags if tags is not None else (), note)
-            except DatasetError as e:
-                raise RequestError(str(e), 422) from None
-            self._summary = None
-        self._emit("on_dataset")
-        return demo
-
-    def dataset_bytes(self) -> bytes:
-        with self._lock:
-            if not self.dataset_path.exists():
-                raise RequestError("the dataset is empty: save a demo first", 404)
-            return self.dataset_path.read_bytes()
-
-    def dataset_lerobot_zip(self) -> bytes:
-        """The dataset as a zipped LeRobotDataset v3.0 folder (data/lerobot.py)."""
-        from data.lerobot import export_zip
-
-        with self._lock:
-            if not self.dataset_path.exists():
-                raise RequestError("the dataset is empty: save a demo first", 404)
-            return export_zip(self.dataset_path, self.dataset_path.stem + "_lerobot")
-
-    def upload(self, content: bytes, filename: str = "upload.h5") -> int:
-        """Validate an uploaded dataset and make it the working one.
-
-        The validated file is renamed over the working dataset in one step (so a restart opens it
-        too, and a crash leaves the old or the new file, never a mix); the file it replaces is kept
-        as ``uploads/replaced-<n>.h5``.
-        """
-        if len(content) > MAX_UPLOAD_BYTES:
-            raise RequestError(f"upload is {len(content)} bytes; the limit is {MAX_UPLOAD_BYTES}", 413)
-        if not content:
-            raise RequestError("upload is empty", 400)
-        with self._lock:
-            self._uploads += 1
-            up = self.workdir / "uploads"
-            up.mkdir(exist_ok=True)
-            # Our own names, in the working dataset's folder so the rename is atomic: the client's
-            # file name is never a path.
-            tmp = self.dataset_path.with_name(f".{self.dataset_path.name}.upload-{self._uploads}.partial")
-            with open(tmp, "wb") as f:
-                f.write(content)
-                f.flush()
-                os.fsync(f.fileno())
-            try:
-                ds = dataset.validate(tmp)
-            except (DatasetError, OSError) as e:
-                tmp.unlink(missing_ok=True)
-                why = str(e).replace(f"{tmp}: ", "").replace(str(tmp), "the file")  # no server path in the reply
-                raise RequestError(f"{Path(str(filename)).name or 'upload'} arrived but is not a valid spiroflow dataset "
-                                   f"({why}); the current dataset is unchanged", 422) from None
-            if self.dataset_path.exists():
-                shutil.copyfile(self.dataset_path, up / f"replaced-{self._uploads}.h5")
-            tmp.replace(self.dataset_path)
-            self._summary = None
-            count = len(ds)
-        self._emit("on_dataset")
-        return count
-
-    def record_demo(self, target: Any, forces: Any, rate_hz: Any = RECORD_RATE_HZ) -> tuple[str, int, GraspResult]:
-        """Execute forces sampled at ``rate_hz`` from rest at ``target`` (the live object), record the
-        demonstration as teleoperation does and append it. Returns (its name, the new count, verdict).
-
-        The reply comes only once the demo is on disk (the dataset's atomic, fsynced append).
-        """
-        from data.curves import fit
-        from data.demo import record_demo
-
-        o = self.target(target)
-        rate = check_float(rate_hz, "rate_hz", 1.0, 1000.0)
-        try:
-            f = validate_forces(np.asarray(forces, dtype=float), self.cfg)
-        except (SimError, TypeError, ValueError) as e:
-            raise RequestError(f"forces: {e}", 422) from None
-        if f.ndim != 2 or not 4 <= len(f) <= MAX_DEMO_SAMPLES:
-            raise RequestError(f"forces must be 4..{MAX_DEMO_SAMPLES} rows of (left, right) tensions in N", 422)
-        t = np.arange(len(f)) / rate
-        if t[-1] > MAX_DEMO_SAMPLES / RECORD_RATE_HZ:
-            raise RequestError(f"a demonstration lasts at most {MAX_DEMO_SAMPLES / RECORD_RATE_HZ:.0f} s; "
-                               f"{len(f)} samples at {rate:g} Hz are {t[-1]:.1f} s", 422)
-        curve = fit(t, f, float(t[-1]), self.cfg.f_max_n)
-        demo, result = record_demo(curve, float(t[-1]), o, self.cfg, self.sim.obj, source="teleop")
-        if not demo.success:  # a teleop demo that did not grasp is kept, labelled bad (relabel to train on it)
-            demo = replace(demo, quality="bad")
-        with self._lock:
-            try:
-                (name,) = dataset.append(self.dataset_path, [demo], cfg=self.cfg)
-            except DatasetError as e:
-                raise RequestError(f"could not save the demo: {e}", 409) from None
-            self._summary = None
-            count = self.num_demos()
-        self._emit("on_dataset")
-        return name, count, result
 
     # -- policy --------------------------------------------------------------------------------
     @property

@@ -236,6 +236,16 @@ class AppUI:
     def _set_sliders(self, forces: np.ndarray) -> None:
         self.f_left.value, self.f_right.value = float(forces[0]), float(forces[1])
 
+    def show_target(self, target: tuple[float, float]) -> None:
+        """The Teleop panel's target boxes show ``target`` [m] (rounded to 0.1 mm)."""
+        self.target_x.value, self.target_z.value = round(float(target[0]), 4), round(float(target[1]), 4)
+
+    def cancel_job(self, event: Any) -> None:
+        """Cancel the running background job (training, adding demos, refining), if any."""
+        job = self.state.jobs.running()
+        if job is not None:
+            self.state.jobs.cancel(job.id)
+
     def hold_sequence_end(self) -> None:
         """After a Grasp or a Replay the arm stays under the sequence's last forces (so the grasp
         stays visible), rounded to the sliders' step, and the sliders show exactly those forces."""
@@ -252,7 +262,7 @@ class AppUI:
         self._recording_buttons()
 
     def _record(self, event: Any) -> None:
-        self.state.set_pending(None)
+        self.state.data.set_pending(None)
         self.sim.start_recording()  # from rest at 0 N, whatever the arm was doing
         self._set_sliders(np.zeros(2))
         self._recording_buttons()
@@ -263,7 +273,7 @@ class AppUI:
         if out is None:
             self.notify(event, "Too short", "a demo needs at least two samples (40 ms)", color="yellow")
         else:
-            self.state.set_pending(out)
+            self.state.data.set_pending(out)
             demo, res = out
             verdict = "encloses the object" if res.enclosed else "does not enclose the object"
             self.record_md.content = (f"Recorded **{demo.duration_s:.2f} s** at target ({demo.target[0]:.3f}, "
@@ -272,9 +282,9 @@ class AppUI:
         self._recording_buttons()
 
     def _save(self, event: Any) -> None:
-        pending = self.state.pending
+        pending = self.state.data.pending
         encloses = pending is None or pending[1].enclosed
-        name, count = self.state.save_pending()
+        name, count = self.state.data.save_pending()
         self.demos.select_next = name
         self.demos.refresh()
         note = "" if encloses else " It does not enclose the object: delete it if it should not teach the policy."
@@ -284,13 +294,13 @@ class AppUI:
         self._recording_buttons()
 
     def _discard(self, event: Any) -> None:
-        self.state.set_pending(None)
+        self.state.data.set_pending(None)
         self.record_md.content = ""  # a notification to this browser, not a line every later browser sees
         self.notify(event, "Recording discarded", "nothing was saved", seconds=3.0)
         self._recording_buttons()
 
     def _recording_buttons(self) -> None:
-        rec, pending = self.sim.recording, self.state.pending is not None
+        rec, pending = self.sim.recording, self.state.data.pending is not None
         self.record_btn.disabled = rec
         self.stop_btn.disabled = not rec
         self.save_btn.disabled = self.discard_btn.disabled = not pending

@@ -2,7 +2,7 @@
 :mod:`app.ui_replay`), delete with confirmation, download and upload, and the job that grows the
 data where the policy fails.
 
-A part of :class:`app.ui.AppUI`, which builds it into its tab group and routes the extend job's
+A tab of the page (:class:`app.tab.TabHost`): ``AppUI`` builds it into its tab group and routes the extend job's
 updates to it; a save in the Teleop tab asks it to select the new demo (``select_next``).
 """
 
@@ -19,7 +19,7 @@ from app.ui_replay import ReplayPanel
 from data.demo import QUALITIES
 
 if TYPE_CHECKING:
-    from app.ui import AppUI
+    from app.tab import TabHost
 
 TABLE_ROWS = 12
 """Demos per page of the table."""
@@ -28,7 +28,7 @@ TABLE_ROWS = 12
 class DemosTab:
     """The Demos tab's widgets and callbacks."""
 
-    def __init__(self, ui: AppUI) -> None:
+    def __init__(self, ui: TabHost) -> None:
         self.ui, self.state, self.sim = ui, ui.state, ui.sim
         self._shown_demo: str | None = None  # the Demo dropdown's selection, as the panel last set or saw it
         self.select_next: str | None = None  # select this demo at the next refresh (the one just saved)
@@ -37,7 +37,7 @@ class DemosTab:
         # A refresh runs on the UI thread (posted by a dataset change) and on viser's handler thread
         # (right after a save): one at a time, or the two could each take half of the selection.
         self._refreshing = threading.RLock()
-        self.replay = ReplayPanel(ui)  # the picked demo's scrubbable replay
+        self.replay = ReplayPanel(ui, lambda: str(self.demo_pick.value))  # the picked demo's scrubbable replay
 
     def wire(self) -> None:
         """Connect the buttons, the picker and the page number (every action behind the controls guard)."""
@@ -46,7 +46,7 @@ class DemosTab:
         for btn, fn in ((self.delete_btn, self._delete), (self.refine_btn, self._refine),
                         (self.download_btn, self._download), (self.download_lerobot_btn, self._download_lerobot),
                         (self.extend_btn, self._extend), (self.label_btn, self._save_label),
-                        (self.extend_cancel_btn, self.ui.learn.cancel_job)):
+                        (self.extend_cancel_btn, self.ui.cancel_job)):
             btn.on_click(guarded(fn))
         self.upload_btn.on_upload(guarded(self._upload))
         self.demo_pick.on_update(self._demo_picked)
@@ -87,7 +87,7 @@ class DemosTab:
             self._refresh()
 
     def _refresh(self) -> None:
-        rows = self.state.demo_summaries()
+        rows = self.state.data.demo_summaries()
         names = tuple(r["name"] for r in rows) or ("-",)
         pages = max(1, -(-len(rows) // TABLE_ROWS))
         self.demo_page.max = pages
@@ -130,7 +130,7 @@ class DemosTab:
 
     def _show_label(self, rows: list[dict[str, Any]] | None = None) -> None:
         """Fill the label widgets from the selected demo's label."""
-        row = next((r for r in rows or self.state.demo_summaries() if r["name"] == self._shown_demo), None)
+        row = next((r for r in rows or self.state.data.demo_summaries() if r["name"] == self._shown_demo), None)
         if row is not None:
             self.quality.value, self.tags.value, self.note.value = row["quality"], ", ".join(row["tags"]), row["note"]
 
@@ -144,13 +144,13 @@ class DemosTab:
         name = self.demo_pick.value
         tags = [t.strip() for t in str(self.tags.value).split(",") if t.strip()]
         self.select_next = name  # the table turns to the labelled demo's page
-        d = self.state.label_demo(name, str(self.quality.value), tags, str(self.note.value))
+        d = self.state.data.label_demo(name, str(self.quality.value), tags, str(self.note.value))
         self.ui.notify(event, "Label saved", f"{d.name}: {_label_text({'quality': d.quality, 'tags': d.tags})}",
                        color="green", seconds=3.0)
 
     def _delete(self, event: Any) -> None:
         name = self.demo_pick.value
-        self.state.demo(name)  # refuse unknown names before asking
+        self.state.data.demo(name)  # refuse unknown names before asking
         with event.client.gui.add_modal(f"Delete {name}?") as modal:
             event.client.gui.add_markdown(f"This removes **{name}** from `{self.state.dataset_path.name}`.")
             yes = event.client.gui.add_button("Delete", color="red")
@@ -159,7 +159,7 @@ class DemosTab:
             @yes.on_click
             def _(_: Any) -> None:
                 modal.close()
-                count = self.state.delete_demo(name)
+                count = self.state.data.delete_demo(name)
                 self.ui.notify(event, "Demo deleted", f"{name} deleted; {count} demos left.")
 
             @no.on_click
@@ -167,15 +167,15 @@ class DemosTab:
                 modal.close()
 
     def _download(self, event: Any) -> None:
-        event.client.send_file_download(self.state.dataset_path.name, self.state.dataset_bytes(), save_immediately=True)
+        event.client.send_file_download(self.state.dataset_path.name, self.state.data.dataset_bytes(), save_immediately=True)
 
     def _download_lerobot(self, event: Any) -> None:
-        body = self.state.dataset_lerobot_zip()
+        body = self.state.data.dataset_lerobot_zip()
         event.client.send_file_download(self.state.dataset_path.stem + "_lerobot.zip", body, save_immediately=True)
 
     def _upload(self, event: Any) -> None:
         f = event.target.value
-        count = self.state.upload(f.content, f.name)
+        count = self.state.data.upload(f.content, f.name)
         self.ui.notify(event, "Dataset loaded", f"{f.name}: {count} demos; it is now the current dataset.", color="green")
 
     def _extend(self, event: Any) -> None:
@@ -186,7 +186,7 @@ class DemosTab:
 
     def _refine(self, event: Any) -> None:
         name = self.demo_pick.value
-        self.state.demo(name)  # an unknown name is refused here
+        self.state.data.demo(name)  # an unknown name is refused here
         job = self.state.jobs.start_refine(self.state.dataset_path, name)
         self.refine_btn.disabled = True
         self.refine_md.content = f"{job.id}: refining **{name}** near its own forces…"
@@ -200,7 +200,7 @@ class DemosTab:
         if status.state == "failed":
             self.ui.notify(None, "Refine failed", status.error or "", color="red")
         elif status.settings.get("rescued"):
-            new = self.state.demo_summaries()[-1]["name"]
+            new = self.state.data.demo_summaries()[-1]["name"]
             self.select_next = new
             self.refresh()
             self.refine_md.content = (f"{name} refined into **{new}** ({status.settings['rms_change_n']:.2f} N "

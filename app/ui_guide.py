@@ -1,7 +1,7 @@
 """The Teleop tab's guidance: a live plot of the forces recorded so far over a ghost of the nearest
 saved grasp's forces for the current target (:mod:`app.guide`), and the live contact state.
 
-A part of :class:`app.ui.AppUI`. It only reads: the frames (on the UI thread, a few times a second),
+A panel of the page (:class:`app.tab.TabHost`). It only reads: the frames (on the UI thread, a few times a second),
 the dataset's demo list and the running recording's forces.
 """
 
@@ -18,7 +18,7 @@ from app.live import Frame
 from app.plots import FORCE_RGB
 
 if TYPE_CHECKING:
-    from app.ui import AppUI
+    from app.tab import TabHost
 
 GUIDE_HZ = 5.0
 """Plot updates per second while recording (each sends the whole plot)."""
@@ -28,7 +28,7 @@ GHOST_RGB = ("rgba(200,40,40,0.45)", "rgba(40,90,200,0.45)")
 class GuidePanel:
     """The guidance plot and the contact line of the Teleop tab."""
 
-    def __init__(self, ui: AppUI) -> None:
+    def __init__(self, ui: TabHost) -> None:
         self.ui, self.state, self.sim = ui, ui.state, ui.sim
         self.ghost: Ghost | None = None
         self._key: tuple[Any, ...] | None = None  # (target, object, dataset file state) the ghost was chosen for
@@ -63,13 +63,13 @@ class GuidePanel:
         if key == self._key:
             return
         self._key, self._drawn_samples = key, -1
-        found = nearest(self.state.demo_summaries(), frame.target, frame.obj.to_dict())
+        found = nearest(self.state.data.demo_summaries(), frame.target, frame.obj.to_dict())
         if found is None:
             self.ghost = None
             self.ghost_md.content = "No enclosing demo of this object yet: the plot shows your forces alone."
             return
         name, mirrored, d = found
-        self.ghost = ghost_of(self.state.demo(name), mirrored, d)
+        self.ghost = ghost_of(self.state.data.demo(name), mirrored, d)
         how = " mirrored (tendons swapped)" if mirrored else ""
         self.ghost_md.content = (f"Ghost: **{name}**{how}, a grasp {1000 * d:.0f} mm from this target. Press Record "
                                  "and follow the dashed lines; slow motion (Speed) makes it easier.")
@@ -86,7 +86,7 @@ class GuidePanel:
             recorded = None  # a frame from before Stop, drawn after it: its recording has ended
         if recorded is None:
             if self._drawn_samples == -1:  # a new ghost: beside the stopped recording, if one waits, or alone
-                pending = self.state.pending
+                pending = self.state.data.pending
                 last = np.asarray(pending[0].forces).reshape(-1, 2) if pending is not None else np.zeros((0, 2))
                 self.plot.data = guide_columns(self.ghost, last)
                 self._drawn_samples = len(last)

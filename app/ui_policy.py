@@ -1,7 +1,7 @@
 """The page's Train and Grasp tabs: train a policy, pick the one in use, grasp at the target (checked
 in simulation first, or the paper's single open-loop sample), and Sample 100 with its plot.
 
-A part of :class:`app.ui.AppUI`, which builds it into its tab group, routes job updates to it and
+A tab of the page (:class:`app.tab.TabHost`): ``AppUI`` builds it into its tab group, routes job updates to it and
 lends it the notifications, the controls guard and the hold at the end of a sequence.
 """
 
@@ -32,13 +32,13 @@ from sim.errors import SpiroflowError
 from sim.limits import APP_ITERS, MAX_ITERS, MAX_NOISE_SCALE, MAX_VERIFY, MODELS, PAGE_VERIFY
 
 if TYPE_CHECKING:
-    from app.ui import AppUI
+    from app.tab import TabHost
 
 
 class PolicyTabs:
     """The Train and Grasp tabs' widgets and callbacks."""
 
-    def __init__(self, ui: AppUI) -> None:
+    def __init__(self, ui: TabHost) -> None:
         self.ui, self.state, self.sim = ui, ui.state, ui.sim
         self._policy_ids: dict[str, str] = {}  # dropdown label -> policy id
         self._syncing_pick = False  # True while the panel itself sets the dropdown
@@ -50,7 +50,7 @@ class PolicyTabs:
     def wire(self) -> None:
         """Connect the buttons and the dropdown (every callback behind the controls guard)."""
         guarded = self.ui.guarded
-        for btn, fn in ((self.train_btn, self._train), (self.cancel_btn, self.cancel_job),
+        for btn, fn in ((self.train_btn, self._train), (self.cancel_btn, self.ui.cancel_job),
                         (self.grasp_btn, self._grasp), (self.sample_btn, self._sample)):
             btn.on_click(guarded(fn))
         self.policy_pick.on_update(guarded(self._pick_policy))
@@ -161,11 +161,6 @@ class PolicyTabs:
         self.loss_plot.visible = True
         self.train_md.content = (f"training {job.id}: {job.settings['model']}, {job.total} iterations on "
                                  f"{job.settings['n_train_demos']} demos…")
-
-    def cancel_job(self, event: Any) -> None:
-        job = self.state.jobs.running()
-        if job is not None:
-            self.state.jobs.cancel(job.id)
 
     def on_train_job(self, status: Any) -> None:
         now = time.perf_counter()

@@ -9,6 +9,7 @@ follow it from the frames, on the UI thread.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -21,7 +22,7 @@ from app.replay import REPLAY_SPEEDS, ReplayClock
 from data.demo import RECORD_RATE_HZ, Demo
 
 if TYPE_CHECKING:
-    from app.ui import AppUI
+    from app.tab import TabHost
 
 SPEED_LABELS = tuple(f"{s:g}×" for s in REPLAY_SPEEDS)
 FRAME_BACK, PLAY, PAUSE, FRAME_FORWARD = "◀ frame", "Play", "Pause", "frame ▶"
@@ -30,8 +31,9 @@ FRAME_BACK, PLAY, PAUSE, FRAME_FORWARD = "◀ frame", "Play", "Pause", "frame �
 class ReplayPanel:
     """The scrubbable replay's widgets and callbacks, for the demo picked in the Demos tab."""
 
-    def __init__(self, ui: AppUI) -> None:
+    def __init__(self, ui: TabHost, picked: Callable[[], str]) -> None:
         self.ui, self.state, self.sim = ui, ui.state, ui.sim
+        self.picked = picked  # the name of the demo picked in the Demos tab
         self.demo: Demo | None = None  # the picked demo, as loaded for the plot and the stats
         self._syncing = False  # True while the panel itself moves the timeline (not a person's drag)
         self._cursor: tuple[str, int] | None = None  # (demo, sample) the plot's cursor was last drawn at
@@ -66,10 +68,10 @@ class ReplayPanel:
     # -- the picked demo ---------------------------------------------------------------------------
     def show(self, name: str | None) -> None:
         """Load the picked demo into the plot, the stats and the timeline's range (UI thread)."""
-        if name is None or name not in {r["name"] for r in self.state.demo_summaries()}:
+        if name is None or name not in {r["name"] for r in self.state.data.demo_summaries()}:
             self.demo, self.stats_md.content = None, ""
             return
-        d = self.demo = self.state.demo(name)
+        d = self.demo = self.state.data.demo(name)
         self._cursor = self._now = None
         self.stats_md.content = demo_stats(d)
         r = self.sim.frame().replay
@@ -101,11 +103,11 @@ class ReplayPanel:
 
     def _start(self, t_s: float, paused: bool) -> None:
         """Replay the picked demo from ``t_s`` [s], at the target it was recorded at."""
-        d = self.state.demo(self.ui.demos.demo_pick.value)
+        d = self.state.data.demo(self.picked())
         if self.demo is None or self.demo.name != d.name:
             self.show(d.name)
         self.sim.replay(d, on_done=lambda: self._done(d.name), t_s=t_s, paused=paused, speed=self._speed_value())
-        self.ui.target_x.value, self.ui.target_z.value = round(d.target[0], 4), round(d.target[1], 4)
+        self.ui.show_target((d.target[0], d.target[1]))
 
     def _done(self, name: str) -> None:
         if self.demo is not None and self.demo.name == name:

@@ -80,7 +80,7 @@ def _by_hand(page, running) -> None:
     import numpy as np
 
     state, sim, ui = running.state, running.state.sim, running.ui
-    demo = state.demo("demo_2")
+    demo = state.data.demo("demo_2")
     page.get_by_role("tab", name="Teleop").click()
     sim.reset(target=demo.target)
     sim.set_speed(0.25)
@@ -110,7 +110,7 @@ def _by_hand(page, running) -> None:
     sim.set_speed(1.0)
     ui.speed.value = 1.0
     page.get_by_role("tab", name="Demos").click()
-    ui.demos.demo_pick.value = state.demo_summaries()[-1]["name"]
+    ui.demos.demo_pick.value = state.data.demo_summaries()[-1]["name"]
     time.sleep(1.0)
     page.get_by_role("button", name="Refine this demo").click()
     try:

@@ -7,7 +7,7 @@ import httpx
 import numpy as np
 import pytest
 
-from app import state as app_state
+from app import working_data as app_state
 from app.server import ServeError, start
 from data import dataset
 from tests.hostile import HOSTILE, craft
@@ -238,7 +238,7 @@ def test_post_a_demo_records_and_saves_it(http, app):
     assert r.status_code == 201, r.text
     body = r.json()
     assert body["num_demos"] == before + 1 and "enclosed" in body and "links_in_contact" in body
-    demo = app.state.demo(body["name"])
+    demo = app.state.data.demo(body["name"])
     assert demo.source == "teleop" and demo.target == (-0.144, 0.317)
     assert demo.quality == ("unlabelled" if body["enclosed"] else "bad")  # a miss is kept, labelled bad
     assert abs(demo.duration_s - 99 / 50) < 1e-9
@@ -265,14 +265,14 @@ def test_a_demo_is_labelled_and_the_label_survives_download_and_upload(http, app
     assert http.post("/api/demos/demo_1/label", json={"tags": []}).json()["tags"] == []
     body = http.get("/api/dataset.h5").content
     assert http.post("/api/dataset", content=body).status_code == 200  # through the upload's validation
-    assert app.state.demo("demo_1").quality == "good"
+    assert app.state.data.demo("demo_1").quality == "good"
     for req, code, word in (({"quality": "meh"}, 422, "quality"), ({"tags": ["x" * 41]}, 422, "tags"),
                             ({"note": "n" * 2001}, 422, "note")):
         r = http.post("/api/demos/demo_1/label", json=req)
         assert r.status_code == code and word in str(r.json()["detail"]), r.text
     r = http.post("/api/demos/demo_999/label", json={"quality": "bad"})
     assert r.status_code == 404 and "demo_999" in r.json()["detail"]
-    assert app.state.demo("demo_1").quality == "good"
+    assert app.state.data.demo("demo_1").quality == "good"
 
 
 def test_slow_motion_is_set_and_reported_and_out_of_range_speeds_are_refused(http, app):

@@ -101,7 +101,7 @@ def test_record_save_writes_one_more_demo_with_the_target(app, page):
     until(lambda: app.state.sim.forces[1] == 4.0, what="the right force")
     time.sleep(1.0)
     page.get_by_role("button", name="Stop", exact=True).click()
-    until(lambda: app.state.pending is not None, what="the stopped recording")
+    until(lambda: app.state.data.pending is not None, what="the stopped recording")
     page.get_by_role("button", name="Save", exact=True).click()
     page.get_by_text(f"the dataset now has {n0 + 1} demos").first.wait_for(timeout=20_000)
     ds = dataset.read(path)
@@ -150,13 +150,13 @@ def test_download_gives_a_valid_dataset(app, page, tmp_path):
     out = tmp_path / "download.h5"
     d.value.save_as(out)
     assert out.read_bytes() == app.state.dataset_path.read_bytes()
-    assert len(dataset.validate(out)) == app.state.num_demos()
+    assert len(dataset.validate(out)) == app.state.data.num_demos()
     with page.expect_download(timeout=60_000) as d:  # the same demos as a LeRobot v3 folder, zipped
         page.get_by_role("button", name="Download as LeRobot v3", exact=True).click()
     d.value.save_as(tmp_path / "lerobot.zip")
     with zipfile.ZipFile(tmp_path / "lerobot.zip") as z:
         info = json.loads(z.read(next(n for n in z.namelist() if n.endswith("meta/info.json"))))
-    assert info["codebase_version"] == "v3.0" and info["total_episodes"] == app.state.num_demos()
+    assert info["codebase_version"] == "v3.0" and info["total_episodes"] == app.state.data.num_demos()
 
 
 def test_a_demo_is_labelled_in_the_demos_tab(app, page):
@@ -172,7 +172,7 @@ def test_a_demo_is_labelled_in_the_demos_tab(app, page):
           what="the typed label to reach the server")
     page.get_by_role("button", name="Save label", exact=True).click()
     page.get_by_text("Label saved").first.wait_for(timeout=20_000)
-    d = app.state.demo(name)
+    d = app.state.data.demo(name)
     assert (d.quality, d.tags, d.note) == ("bad", ("slow", "missed"), "swung past")
     until(lambda: f"| {name} |" in app.ui.demos.demos_md.content and "bad #slow #missed" in app.ui.demos.demos_md.content,
           what="the table to show the label")
@@ -180,22 +180,22 @@ def test_a_demo_is_labelled_in_the_demos_tab(app, page):
 
 def test_delete_asks_first_and_upload_is_validated(app, page, tmp_path):
     page.get_by_role("tab", name="Demos").click()
-    n0 = app.state.num_demos()
+    n0 = app.state.data.num_demos()
     last = app.ui.demos.demo_pick.value  # the demo selected in the dropdown
-    assert last in {d["name"] for d in app.state.demo_summaries()}
+    assert last in {d["name"] for d in app.state.data.demo_summaries()}
     page.get_by_role("button", name="Delete", exact=True).first.click()
     page.get_by_text(f"Delete {last}?").first.wait_for(timeout=20_000)
-    assert app.state.num_demos() == n0  # nothing happens before the confirmation
+    assert app.state.data.num_demos() == n0  # nothing happens before the confirmation
     page.get_by_role("dialog").get_by_role("button", name="Delete", exact=True).click()
     page.get_by_text(f"{last} deleted").first.wait_for(timeout=20_000)
-    assert app.state.num_demos() == n0 - 1 and last not in dataset.read(app.state.dataset_path).names
+    assert app.state.data.num_demos() == n0 - 1 and last not in dataset.read(app.state.dataset_path).names
     # A file that is not a dataset is refused with a notification; the current dataset stays.
     bad = tmp_path / "notes.h5"
     bad.write_bytes(b"not hdf5")
     before = app.state.dataset_path
     page.locator('input[type="file"]').set_input_files(str(bad))
     page.get_by_text("not a valid spiroflow dataset").first.wait_for(timeout=20_000)
-    assert app.state.dataset_path == before and app.state.num_demos() == n0 - 1
+    assert app.state.dataset_path == before and app.state.data.num_demos() == n0 - 1
 
 
 def test_tiny_training_run_then_sample_100_shows_200_force_series(app, page):

@@ -80,13 +80,13 @@ def test_notifications_show_plain_text_not_markdown(app, page):
     until(lambda: app.state.sim.recording, what="recording")
     time.sleep(0.3)
     page.get_by_role("button", name="Stop", exact=True).click()
-    until(lambda: app.state.pending is not None, what="the stopped recording")
-    n0 = app.state.num_demos()
+    until(lambda: app.state.data.pending is not None, what="the stopped recording")
+    n0 = app.state.data.num_demos()
     page.get_by_role("button", name="Save", exact=True).click()
     # The save's notification (the Stop line above the buttons says "does not enclose" too).
     page.get_by_text(re.compile(r"saved; the dataset now has .* does not enclose the object")).first.wait_for(
         timeout=20_000)
-    assert app.state.num_demos() == n0 + 1
+    assert app.state.data.num_demos() == n0 + 1
     texts = notifications(page)
     assert texts and not any("**" in t for t in texts), texts
     # The demo just saved is the one selected for Replay and Delete (the dataset's own refresh may
@@ -94,7 +94,7 @@ def test_notifications_show_plain_text_not_markdown(app, page):
     newest = dataset.read(app.state.dataset_path).names[-1]
     until(lambda: app.ui.demos.demo_pick.value == newest, what="the new demo to be selected")
     # Deleting another demo keeps that selection.
-    app.state.delete_demo("demo_0")
+    app.state.data.delete_demo("demo_0")
     until(lambda: app.ui.demos.demo_pick.value == newest and "demo_0" not in app.ui.demos.demo_pick.options, what="the selection")
 
 
@@ -103,14 +103,14 @@ def test_discard_is_told_to_this_browser_only(app, page):
     until(lambda: app.state.sim.recording, what="recording")
     time.sleep(0.3)
     page.get_by_role("button", name="Stop", exact=True).click()
-    until(lambda: app.state.pending is not None, what="the stopped recording")
+    until(lambda: app.state.data.pending is not None, what="the stopped recording")
     page.get_by_role("button", name="Discard", exact=True).click()
     page.get_by_text("Recording discarded").first.wait_for(timeout=10_000)
     assert app.ui.record_md.content == ""  # nothing left in the shared panel for later browsers
 
 
 def test_every_demo_can_be_reached(app, page):
-    rows = app.state.demo_summaries()
+    rows = app.state.data.demo_summaries()
     assert len(rows) > 12
     assert set(app.ui.demos.demo_pick.options) == {r["name"] for r in rows}
     page.get_by_role("tab", name="Demos").click()
@@ -242,7 +242,7 @@ def test_a_junk_upload_gets_one_message_without_a_server_path(app, page, tmp_pat
         requestAnimationFrame(rec); }; requestAnimationFrame(rec); }""")
     junk = tmp_path / "junk.h5"
     junk.write_bytes(b"definitely not HDF5 " * 10)
-    n0 = app.state.num_demos()
+    n0 = app.state.data.num_demos()
     page.locator('input[type="file"]').set_input_files(str(junk))
     page.get_by_text("junk.h5 arrived but is not a valid spiroflow dataset").first.wait_for(timeout=20_000)
     time.sleep(0.5)
@@ -250,12 +250,12 @@ def test_a_junk_upload_gets_one_message_without_a_server_path(app, page, tmp_pat
     assert not [t for t in seen if "uploaded successfully" in t], seen
     refusals = [t for t in seen if "not a valid spiroflow dataset" in t]
     assert refusals and not [t for t in refusals if "/" in t.split("junk.h5", 1)[1] or ".partial" in t], refusals
-    assert app.state.num_demos() == n0
+    assert app.state.data.num_demos() == n0
 
 
 def test_after_a_replay_the_sliders_show_the_forces_the_arm_is_under(app, page):
     page.get_by_role("tab", name="Demos").click()
-    demo = app.state.demo(app.ui.demos.demo_pick.value)
+    demo = app.state.data.demo(app.ui.demos.demo_pick.value)
     page.get_by_role("button", name="Replay", exact=True).click()
     page.get_by_text(re.compile(rf"Replay done.*{demo.name}")).first.wait_for(timeout=60_000)
     end = np.round(np.round(demo.forces[-1] / 0.05) * 0.05, 2)  # the sequence's last forces on the sliders' grid
@@ -282,8 +282,8 @@ def test_a_grasp_during_a_recording_is_refused_and_the_recording_goes_on(app, pa
     assert app.state.sim.recording and app.state.sim.mode == "teleop"
     time.sleep(0.5)
     page.get_by_role("button", name="Stop", exact=True).click()
-    until(lambda: app.state.pending is not None, what="the stopped recording")
-    demo, _ = app.state.pending
+    until(lambda: app.state.data.pending is not None, what="the stopped recording")
+    demo, _ = app.state.data.pending
     assert demo.duration_s > 0.5 and demo.forces.max() == 0.0  # one recording, from before the refusals on
     page.get_by_role("button", name="Discard", exact=True).click()
 
@@ -293,9 +293,9 @@ def test_a_replay_is_scrubbed_to_three_moments_and_stepped_a_frame(app, page):
     state there (set in an Env of its own), and the force plot's cursor and the now line are at it."""
     sim, panel = app.state.sim, app.ui.demos.replay
     page.get_by_role("tab", name="Demos").click()
-    name = next(r["name"] for r in app.state.demo_summaries() if r["success"])
+    name = next(r["name"] for r in app.state.data.demo_summaries() if r["success"])
     app.ui.demos.demo_pick.value = name  # what choosing it in the Demo list does
-    demo = app.state.demo(name)
+    demo = app.state.data.demo(name)
     until(lambda: panel.demo is not None and panel.demo.name == name, what="the picked demo in the replay panel")
 
     def shown(k):
@@ -349,8 +349,8 @@ def test_recording_follows_a_ghost_of_the_nearest_grasp(app, page):
     until(lambda: app.state.sim.forces[0] == 1.5, what="the force")
     until(lambda: 1.5 in guide.plot.data[1], what="the plot to show the recorded force")
     page.get_by_role("button", name="Stop", exact=True).click()
-    until(lambda: app.state.pending is not None, what="the stopped recording")
-    rec, _ = app.state.pending
+    until(lambda: app.state.data.pending is not None, what="the stopped recording")
+    rec, _ = app.state.data.pending
     t, left, right, ghost_l, ghost_r = guide.plot.data
     k = int(np.sum(~np.isnan(left)))
     assert 0 < k <= len(rec.forces) and np.array_equal(left[:k], rec.forces[:k, 0]) and np.array_equal(right[:k], rec.forces[:k, 1])
@@ -447,10 +447,10 @@ def test_refine_rescues_a_near_miss_into_a_new_demo_beside_it(app, page, tmp_pat
     from tests.test_data_refine import slowed_miss
 
     ds, miss = slowed_miss()
-    original = app.state.dataset_bytes()
+    original = app.state.data.dataset_bytes()
     upload = tmp_path / "with_a_miss.h5"
     dataset.create(upload, ds.cfg, [*ds.demos, miss])
-    app.state.upload(upload.read_bytes(), upload.name)
+    app.state.data.upload(upload.read_bytes(), upload.name)
     try:
         page.get_by_role("tab", name="Demos").click()
         n = len(ds.demos)
@@ -459,11 +459,11 @@ def test_refine_rescues_a_near_miss_into_a_new_demo_beside_it(app, page, tmp_pat
         until(lambda: app.ui.demos._shown_demo == f"demo_{n}", what="the near miss picked")
         page.get_by_role("button", name="Refine this demo").click()
         page.get_by_text("Refined").first.wait_for(timeout=240_000)
-        rows = app.state.demo_summaries()
+        rows = app.state.data.demo_summaries()
         assert [r["name"] for r in rows][-2:] == [f"demo_{n}", f"demo_{n + 1}"]
-        new = app.state.demo(f"demo_{n + 1}")
+        new = app.state.data.demo(f"demo_{n + 1}")
         assert new.source == "expert" and new.success and new.provenance["refined_from"] == f"demo_{n}"
-        assert app.state.demo(f"demo_{n}").source == "teleop"  # the original is kept
+        assert app.state.data.demo(f"demo_{n}").source == "teleop"  # the original is kept
         until(lambda: app.ui.demos.demo_pick.value == f"demo_{n + 1}", what="the refined demo selected")
         page.get_by_text(f"refined into demo_{n + 1}").first.wait_for(timeout=20_000)
         dataset.validate(app.state.dataset_path)
@@ -472,7 +472,7 @@ def test_refine_rescues_a_near_miss_into_a_new_demo_beside_it(app, page, tmp_pat
     finally:
         restore = tmp_path / "demos.h5"
         restore.write_bytes(original)
-        app.state.upload(restore.read_bytes(), restore.name)
+        app.state.data.upload(restore.read_bytes(), restore.name)
 
 
 def _keys_follow(page, sim, ghost, lead_s: float, until_s: float) -> None:
@@ -514,10 +514,10 @@ def test_a_person_records_an_enclosing_demo_with_keys_only(app, page, tmp_path):
     curve = plan_curve(u, target, cfg.f_max_n, "slow")
     ghost_demo, planned = record_demo(curve, curve.duration_s, target, cfg, source="expert")
     assert planned.enclosed  # played exactly, the plan grasps
-    original = app.state.dataset_bytes()
+    original = app.state.data.dataset_bytes()
     upload = tmp_path / "one_slow_grasp.h5"
     dataset.create(upload, cfg, [ghost_demo])
-    app.state.upload(upload.read_bytes(), upload.name)
+    app.state.data.upload(upload.read_bytes(), upload.name)
     try:
         page.get_by_role("tab", name="Teleop").click()
         set_number(page, "Target x [m]", round(target[0], 4))
@@ -535,12 +535,12 @@ def test_a_person_records_an_enclosing_demo_with_keys_only(app, page, tmp_path):
         _keys_follow(page, sim, ghost, lead_s=0.05, until_s=float(ghost.t[-1]) + cfg.hold_s)
         assert page.evaluate("() => window.__spiroflowKeys.sent") > sent0 + 20  # the keys did the driving
         page.get_by_role("button", name="Stop", exact=True).click()
-        until(lambda: app.state.pending is not None, what="the stopped recording")
-        rec, verdict = app.state.pending
+        until(lambda: app.state.data.pending is not None, what="the stopped recording")
+        rec, verdict = app.state.data.pending
         err = np.abs(rec.forces - np.stack([np.interp(rec.t, ghost.t, ghost.forces[:, j]) for j in (0, 1)], 1))
         assert verdict.enclosed, f"missed: {verdict.links_in_contact} links; |force - ghost| median {np.median(err):.2f} N"
         page.get_by_role("button", name="Save", exact=True).click()
-        until(lambda: len(app.state.demo_summaries()) == 2, what="the saved demo")
+        until(lambda: len(app.state.data.demo_summaries()) == 2, what="the saved demo")
         saved = dataset.validate(app.state.dataset_path).demos[-1]
         assert saved.source == "teleop" and saved.success and np.allclose(saved.target, target, atol=1e-3)
         close_webgl_notice(page)
@@ -549,4 +549,4 @@ def test_a_person_records_an_enclosing_demo_with_keys_only(app, page, tmp_path):
         set_number(page, "Speed [× real time]", 1.0)
         restore = tmp_path / "demos.h5"
         restore.write_bytes(original)
-        app.state.upload(restore.read_bytes(), restore.name)
+        app.state.data.upload(restore.read_bytes(), restore.name)

@@ -69,8 +69,8 @@ def test_simultaneous_training_requests_start_one_job(app, clients):
 
 @pytest.mark.parametrize("clients", [2, 10])
 def test_simultaneous_edits_keep_a_valid_dataset(app, clients):
-    before = app.state.num_demos()
-    victim = app.state.demo_summaries()[-1]["name"]
+    before = app.state.data.num_demos()
+    victim = app.state.data.demo_summaries()[-1]["name"]
 
     def edit(i):
         with httpx.Client(base_url=app.url, timeout=120) as c:
@@ -83,4 +83,4 @@ def test_simultaneous_edits_keep_a_valid_dataset(app, clients):
     assert deletes == [200] + [404] * (len(deletes) - 1)
     assert all(code == 200 for kind, code in replies if kind == "download")
     ds = dataset.validate(app.state.dataset_path)
-    assert len(ds) == before - 1 == app.state.num_demos() and victim not in ds.names
+    assert len(ds) == before - 1 == app.state.data.num_demos() and victim not in ds.names

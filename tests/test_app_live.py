@@ -148,7 +148,7 @@ def test_app_state_works_on_a_copy_and_validates(tmp_path):
     st = AppState(None, tmp_path)
     assert st.dataset_path == tmp_path / "demos.h5"
     assert st.dataset_path.read_bytes() == DEFAULT_DATASET.read_bytes()
-    assert st.num_demos() == 30
+    assert st.data.num_demos() == 30
     with pytest.raises(RequestError, match="outside the workspace"):
         st.target([0.0, 0.2])
     with pytest.raises(RequestError, match="two numbers"):
@@ -158,12 +158,12 @@ def test_app_state_works_on_a_copy_and_validates(tmp_path):
     with pytest.raises(RequestError, match="n must be"):
         st.sample([0.1, 0.3], n=0)
     with pytest.raises(RequestError, match="nothing to save"):
-        st.save_pending()
+        st.data.save_pending()
     with pytest.raises(RequestError, match="no demo"):
-        st.delete_demo("demo_99")
+        st.data.delete_demo("demo_99")
     before = st.dataset_path.read_bytes()
     with pytest.raises(RequestError, match="not a valid spiroflow dataset"):
-        st.upload(b"not an hdf5 file", "../../etc/passwd")
+        st.data.upload(b"not an hdf5 file", "../../etc/passwd")
     assert st.dataset_path.read_bytes() == before
     assert not list((tmp_path / "uploads").glob("*.partial"))
     for bad in (1.5, True, "3", float("nan")):

@@ -51,3 +51,22 @@ def test_modules_and_functions_stay_readable_in_one_sitting():
                         long_functions.append(f"{rel}:{node.lineno} {node.name}")
     assert not long_modules, f"modules over {MAX_MODULE_LINES} lines: {long_modules}"
     assert not long_functions, f"functions over {MAX_FUNCTION_LINES} lines: {long_functions}"
+
+
+def _modules_imported(path: Path) -> set[str]:
+    """Every module a file imports, by its full dotted name (type-only imports included)."""
+    found = set()
+    for node in ast.walk(ast.parse(path.read_text())):
+        if isinstance(node, ast.Import):
+            found |= {a.name for a in node.names}
+        elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
+            found |= {node.module} | {f"{node.module}.{a.name}" for a in node.names}
+    return found
+
+
+def test_the_tabs_use_the_small_tab_interface_not_the_whole_page():
+    tabs = sorted((ROOT / "app").glob("ui_*.py"))
+    assert {p.stem for p in tabs} >= {"ui_demos", "ui_policy", "ui_guide", "ui_replay"}
+    for p in tabs:  # app.ui imports the tabs; a tab that imported app.ui would close a circle
+        assert not {m for m in _modules_imported(p) if m == "app.ui" or m.startswith("app.ui.")}, p.name
+        assert "app.tab.TabHost" in _modules_imported(p), p.name
