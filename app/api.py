@@ -16,7 +16,7 @@ import hmac
 import logging
 from collections.abc import Callable
 from pathlib import Path
-from typing import Annotated, Any, Literal
+from typing import Any
 
 import viser
 from fastapi import APIRouter, Depends, FastAPI, HTTPException, Request, WebSocket
@@ -24,14 +24,23 @@ from fastapi.exceptions import RequestValidationError
 from fastapi.responses import FileResponse, HTMLResponse, JSONResponse, Response
 from fastapi.staticfiles import StaticFiles
 from fastapi_offline import FastAPIOffline
-from pydantic import BaseModel, Field
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
-from app.checks import MAX_DEMO_SAMPLES, MAX_EXTEND, MAX_UPLOAD_BYTES, RequestError
+from app.api_models import (
+    DemoRequest,
+    ErrorReply,
+    ExtendRequest,
+    ForcesRequest,
+    GraspRequest,
+    LabelRequest,
+    SampleRequest,
+    SelectRequest,
+    SpeedRequest,
+    TrainRequest,
+)
+from app.checks import MAX_UPLOAD_BYTES, RequestError
 from app.state import AppState
-from data.demo import RECORD_RATE_HZ
 from sim.errors import SpiroflowError
-from sim.limits import APP_ITERS, LIVE_SPEED_RANGE, MAX_ITERS, MAX_NOISE_SCALE, MAX_VERIFY
 
 STATIC = Path(__file__).resolve().parent.parent / "static"
 VIEWER_HTML = Path(viser.__file__).parent / "client" / "build" / "index.html"
@@ -40,73 +49,6 @@ VIEWER_BOOT = (STATIC / "viewer_boot.html", STATIC / "viewer_keys.html")
 client-side "File uploaded successfully." before the app's own verdict on an upload; keyboard control."""
 COOKIE = "spiroflow_token"
 log = logging.getLogger("spiroflow.api")
-
-Finite = Annotated[float, Field(allow_inf_nan=False)]
-"""A JSON number that is not NaN or ±inf (Python's JSON parser accepts both)."""
-
-
-class ErrorReply(BaseModel):
-    """Every error reply: one sentence that names the field when a field was wrong."""
-
-    detail: str
-
-
-class SampleRequest(BaseModel):
-    target: list[Finite] = Field(..., min_length=2, max_length=2, description="(x, z) in m, inside R_val")
-    n: int = Field(100, ge=1, le=1000, description="sequences to draw")
-    steps: int = Field(30, ge=1, le=1000, description="Euler steps")
-    seed: int = Field(0, ge=0, le=2**31 - 1)
-    noise_scale: float = Field(1.0, ge=0.0, le=MAX_NOISE_SCALE, allow_inf_nan=False,
-                               description="std of the flow's starting noise (0 = one deterministic sequence)")
-
-
-class GraspRequest(SampleRequest):
-    n: int = Field(1, ge=1, le=1000, description="sequences to draw and execute")
-    verify: int = Field(1, ge=1, le=MAX_VERIFY, description="each executed sequence is the best of this many samples "
-                                                            "checked in simulation (1 = the paper's single open-loop sample)")
-    cage: bool = Field(False, description="also run the caging pull test on the enclosed ones (slower)")
-
-
-class ForcesRequest(BaseModel):
-    forces: list[Finite] = Field(..., min_length=2, max_length=2, description="(left, right) tensions in N, 0..F_max")
-
-
-class SpeedRequest(BaseModel):
-    speed: float = Field(..., ge=LIVE_SPEED_RANGE[0], le=LIVE_SPEED_RANGE[1], allow_inf_nan=False,
-                         description="live arm speed, × real time (slow motion for teleoperation)")
-
-
-class DemoRequest(BaseModel):
-    target: list[Finite] = Field(..., min_length=2, max_length=2, description="(x, z) in m, inside R_val")
-    forces: list[Annotated[list[Finite], Field(min_length=2, max_length=2)]] = Field(
-        ..., min_length=4, max_length=MAX_DEMO_SAMPLES, description="(left, right) tendon tensions in N, one row per sample")
-    rate_hz: float = Field(RECORD_RATE_HZ, ge=1.0, le=1000.0, allow_inf_nan=False, description="sample rate of `forces`")
-
-
-class LabelRequest(BaseModel):
-    quality: Literal["unlabelled", "good", "bad"] | None = Field(None, description="None: unchanged")
-    tags: list[Annotated[str, Field(min_length=1, max_length=40)]] | None = Field(None, max_length=20,
-                                                                                  description="replace the tags")
-    note: str | None = Field(None, max_length=2000)
-
-
-class ExtendRequest(BaseModel):
-    n: int = Field(10, ge=1, le=MAX_EXTEND, description="expert demos to add where the policy in use fails")
-    seed: int = Field(0, ge=0, le=2**31 - 1)
-    candidates: int | None = Field(None, ge=10, le=10_000,
-                                   description="uniform targets the policy is tried at first (default max(200, 10·n))")
-
-
-class SelectRequest(BaseModel):
-    id: str = Field(..., max_length=64, description="a policy id from GET /api/policies")
-
-
-class TrainRequest(BaseModel):
-    model: str = Field("light", description="light | paper | mlp | cnn | transformer | nearest")
-    iters: int = Field(APP_ITERS, ge=1, le=MAX_ITERS)
-    seed: int = Field(0, ge=0, le=2**31 - 1)
-    lr: float | None = Field(None, gt=0, le=1.0, allow_inf_nan=False)
-
 
 def validation_detail(errors: Any) -> str:
     """One sentence from pydantic's errors, naming each field; never echoes the input (it may be NaN)."""
@@ -266,7 +208,7 @@ def _live_routes(state: AppState) -> APIRouter:
     @r.get("/api/health")
     def health() -> dict[str, Any]:
         cur = state.policies.current
-        return {"status": "ok", "demos": state.data.num_demos(), "policy": state.policy is not None,
+        return {"status": "ok", "demos": state.data.num_demos(), "policy": state.policies.policy is not None,
                 "policy_in_use": None if cur is None else {"id": cur.id, "label": cur.label, "source": cur.source},
                 "sim_time_s": state.sim.frame().time_s, "realtime_factor": state.sim.rtf, "speed": state.sim.speed,
                 "training": state.jobs.running() is not None}
@@ -291,7 +233,7 @@ def _job_routes(state: AppState) -> APIRouter:
 
     @r.post("/api/train", status_code=202)
     def train(req: TrainRequest) -> dict[str, Any]:
-        return state.jobs.start_training(state.dataset_path, req.model, req.iters, req.seed, req.lr).to_dict()
+        return state.jobs.start_training(state.dataset_path, req.model, req.iters, req.seed, req.lr, device=req.device).to_dict()
 
     @r.post("/api/demos/extend", status_code=202)
     def extend_demos(req: ExtendRequest) -> dict[str, Any]:
@@ -327,25 +269,25 @@ def _policy_routes(state: AppState) -> APIRouter:
 
     @r.get("/api/policy")
     def policy() -> dict[str, Any]:
-        return {"trained": state.policy is not None, **state.policy_info}
+        return {"trained": state.policies.policy is not None, **state.policies.policy_info}
 
     @r.post("/api/sample")
     def sample(req: SampleRequest) -> dict[str, Any]:
-        o, s = state.sample(req.target, req.n, req.steps, req.seed, req.noise_scale)
+        o, s = state.policies.sample(req.target, req.n, req.steps, req.seed, req.noise_scale)
         return {"target": list(o), "n": req.n, "steps": req.steps, "seed": req.seed, "noise_scale": req.noise_scale,
                 "forces": s.forces.tolist(), "durations": s.durations.tolist()}
 
     @r.get("/api/policies")
     def policies() -> dict[str, Any]:
-        return state.policy_list()
+        return state.policies.policy_list()
 
     @r.post("/api/policies/select")
     def select_policy(req: SelectRequest) -> dict[str, Any]:
-        return state.select_policy(req.id)
+        return state.policies.select_policy(req.id)
 
     @r.post("/api/grasp")
     def grasp(req: GraspRequest) -> dict[str, Any]:
-        o, v = state.verified(req.target, req.n, req.verify, req.steps, req.seed, req.noise_scale, req.cage)
+        o, v = state.policies.verified(req.target, req.n, req.verify, req.steps, req.seed, req.noise_scale, req.cage)
         results = v.results
         return {"target": list(o), "n": req.n, "verify": req.verify, "successes": sum(r.enclosed for r in results),
                 "candidates_grasped": v.grasped.tolist(), "chosen": v.chosen.tolist(),

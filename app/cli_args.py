@@ -127,3 +127,11 @@ def physics_cfg(a: argparse.Namespace, base: SimConfig) -> SimConfig:
         return replace(base, **changes)  # type: ignore[arg-type]
     except SimError as e:
         raise UsageError(str(e)) from None
+
+
+def device_flag(sp: argparse.ArgumentParser, what: str) -> None:
+    """``--device auto|cpu|cuda`` (where the network runs; default cpu)."""
+    from sim.limits import DEVICES
+
+    sp.add_argument("--device", default="cpu", choices=DEVICES,
+                    help=f"where {what} runs: cpu (default), auto (a GPU when torch sees one) or cuda")

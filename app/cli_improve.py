@@ -8,7 +8,7 @@ from pathlib import Path
 
 from tqdm import tqdm
 
-from app.cli_args import float_in, int_in, policy_arg, seed_int
+from app.cli_args import device_flag, float_in, int_in, policy_arg, seed_int
 from data import dataset
 from data.region import REGIONS
 from sim.errors import UsageError
@@ -37,7 +37,7 @@ def _cmd_improve(a: argparse.Namespace) -> None:
     dataset.validate(data)  # a bad dataset fails here, in one line, before the policy runs
     cfg = ImproveConfig(rounds=a.rounds, targets=a.targets, verify=a.verify, keep=a.keep, region=a.region,
                         iters=a.iters, lr=a.lr, warm=not a.scratch, steps=a.steps, eval_n=a.eval_n, seed=a.seed,
-                        n_threads=a.threads)
+                        n_threads=a.threads, device=a.device)
     bars: dict[str, tqdm] = {}
 
     def progress(phase: str, done: int, total: int) -> None:
@@ -87,6 +87,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="R_val targets of each round's one-sample measurement, seed 0 (default 1000; 0 skips it)")
     p.add_argument("--seed", type=seed_int, default=0, help="seeds the round targets and candidates (default 0)")
     p.add_argument("--threads", type=int_in(1, 256), default=2, help="rollout threads (default 2)")
+    device_flag(p, "training and sampling")
     p.add_argument("-o", "--output", required=True, metavar="DIR")
     p.add_argument("--json", action="store_true", help="print one JSON object as the last line of stdout")
     p.set_defaults(func=_cmd_improve)

@@ -10,7 +10,7 @@ from typing import Any
 import numpy as np
 from tqdm import tqdm
 
-from app.cli_args import finite, float_in, int_in, policy_arg, seed_int
+from app.cli_args import device_flag, finite, float_in, int_in, policy_arg, seed_int
 from data import dataset
 from data.curves import N_SAMPLES
 from data.demo import QUALITIES
@@ -43,12 +43,12 @@ def _emit(payload: dict[str, Any], as_json: bool, lines: list[str]) -> None:
 
 # -- library functions -------------------------------------------------------------------------
 def run_train(data: str | Path | None, cfg: Any, out: str | Path, resume: str | Path | None = None,
-              show_progress: bool = True, tensorboard: bool = False) -> dict[str, Any]:
+              show_progress: bool = True, tensorboard: bool = False, device: str = "cpu") -> dict[str, Any]:
     """Train (or resume) with a ``policy.train.TrainConfig``; returns a summary with the checkpoint paths
     (``tensorboard``: the curves also as TensorBoard event files in ``out/tensorboard``)."""
     from policy.train import Progress, Trainer
 
-    trainer = Trainer(data or dataset.DEFAULT_DATASET, cfg, out, tensorboard=tensorboard)
+    trainer = Trainer(data or dataset.DEFAULT_DATASET, cfg, out, tensorboard=tensorboard, device=device)
     if resume is not None:
         trainer.resume(resume)
     bar = tqdm(total=cfg.iters, initial=trainer.state.step, desc=f"train {cfg.model}", unit="it",
@@ -74,7 +74,7 @@ def run_train(data: str | Path | None, cfg: Any, out: str | Path, resume: str | 
 
 def run_sample(ckpt: str | Path, target: tuple[float, float], n: int = 100, steps: int = 30, seed: int = 0,
                out: str | Path | None = None, execute_them: bool = True, noise_scale: float = 1.0,
-               cage: bool = False, verify_n: int = 1) -> dict[str, Any]:
+               cage: bool = False, verify_n: int = 1, device: str = "cpu") -> dict[str, Any]:
     """Sample n sequences at one target; optionally execute them all (``cage``: with the caging
     test) and plot the distribution. With ``verify_n`` = N > 1 each of the n is the best of N
     candidates checked in simulation (n·N rollouts; they are executed anyway)."""
@@ -82,7 +82,7 @@ def run_sample(ckpt: str | Path, target: tuple[float, float], n: int = 100, step
     from policy.policy import load
     from policy.verify import choose
 
-    pol = load(ckpt)
+    pol = load(ckpt, device)
     target = pol.sim_config.workspace.validate(target)
     targets = np.repeat(np.array([target]), n, axis=0)
     s, checked = choose(pol, targets, verify_n, steps=steps, seed=seed, noise_scale=noise_scale, check_cage=cage,
@@ -136,7 +136,7 @@ def _train_config(a: argparse.Namespace) -> tuple[Any, str | Path | None]:
 
 def _cmd_train(a: argparse.Namespace) -> None:
     cfg, data = _train_config(a)
-    res = run_train(data, cfg, a.output, a.resume, show_progress=not a.json, tensorboard=a.tensorboard)
+    res = run_train(data, cfg, a.output, a.resume, show_progress=not a.json, tensorboard=a.tensorboard, device=a.device)
     _emit(res, a.json, [
         f"trained {res['model']} ({res['params']:,} parameters) for {res['iters']} iterations in {res['wall_s']:.0f} s "
         f"on {res['n_train_demos']} demos",
@@ -148,7 +148,7 @@ def _cmd_eval(a: argparse.Namespace) -> None:
     from policy.evaluate import evaluate
     from policy.policy import load
 
-    pol = load(a.policy)
+    pol = load(a.policy, a.device)
     bar = tqdm(total=a.n, desc="rollouts", unit="trial", dynamic_ncols=True, disable=a.json)
     with bar:
         bar.total = a.n * a.verify
@@ -173,7 +173,7 @@ def _cmd_eval(a: argparse.Namespace) -> None:
 
 def _cmd_sample(a: argparse.Namespace) -> None:
     res = run_sample(a.policy, (a.target[0], a.target[1]), a.n, a.steps, a.seed, a.output, not a.no_execute,
-                     a.noise_scale, a.cage, a.verify)
+                     a.noise_scale, a.cage, a.verify, a.device)
     lines = [f"{res['n']} sequences at ({res['target'][0]:.3f}, {res['target'][1]:.3f}) m, {res['steps']} steps; "
              f"durations {min(res['durations']):.2f}–{max(res['durations']):.2f} s"]
     if "grasped" in res:
@@ -242,6 +242,7 @@ def _add_train(sub: argparse._SubParsersAction) -> None:
     t.add_argument("--resume", metavar="LAST.pt", help="continue a run exactly from its last.pt")
     t.add_argument("--config", metavar="CONFIG.json", help="repeat a run: every training setting and the data "
                    "(checked by SHA-256) from its config.json; --data gives the file if it has moved")
+    device_flag(t, "training")
     t.add_argument("--tensorboard", action="store_true",
                    help="also write the loss and validation curves as TensorBoard event files (the tensorboard extra)")
     t.add_argument("-o", "--output", required=True, metavar="DIR")
@@ -261,6 +262,7 @@ def _add_eval(sub: argparse._SubParsersAction) -> None:
                    help="play each sequence over s·T ({:g}–{:g}; default 1)".format(*TIME_SCALE_RANGE))
     _noise_flag(e)
     _verify_flag(e, "execute at each target")
+    device_flag(e, "sampling")
     e.add_argument("--cage", action="store_true",
                    help="also run the caging pull test on every enclosed grasp (reports 'caged'; several times "
                         "the physics of the grasp itself)")
@@ -280,6 +282,7 @@ def _add_sample(sub: argparse._SubParsersAction) -> None:
     s.add_argument("--cage", action="store_true", help="also run the caging pull test on the enclosed ones")
     _noise_flag(s)
     _verify_flag(s, "each returned sequence is")
+    device_flag(s, "sampling")
     s.add_argument("-o", "--output", metavar="FILE.png", help="force-distribution plot")
     _json_flag(s)
     s.set_defaults(func=_cmd_sample)

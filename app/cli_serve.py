@@ -50,7 +50,7 @@ def _cmd_serve(a: argparse.Namespace) -> None:
     print(f"spiroflow is running: {url}", flush=True)
     print(f"  viewer   {running.url}viewer", flush=True)
     print(f"  API docs {running.url}docs", flush=True)
-    info = st.policy_info
+    info = st.policies.policy_info
     print(f"  dataset  {st.dataset_path} ({st.data.num_demos()} demos); policy: "
           + (f"{info['label']} — {info['summary']}" if info else "none until one is trained"), flush=True)
     if a.policy == DEFAULT_POLICY_NAME and not shipped.is_file():

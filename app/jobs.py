@@ -125,9 +125,9 @@ class JobManager:
             return list(self._jobs.values())
 
     def start_training(self, data_path: Path, model: str = "light", iters: int = 300, seed: int = 0,
-                       lr: float | None = None, exclude_bad: bool = False) -> JobStatus:
+                       lr: float | None = None, exclude_bad: bool = False, device: str = "cpu") -> JobStatus:
         """Start training on a copy of the dataset as it is now (without the demos labelled bad when
-        ``exclude_bad``); raises JobError if a job is running."""
+        ``exclude_bad``), on ``device`` (auto|cpu|cuda); raises JobError if a job is running."""
         from policy.train import TrainConfig, Trainer, TrainError  # torch loads lazily
 
         with self._lock:
@@ -140,12 +140,13 @@ class JobManager:
                 raise JobError(str(e)) from None
             job_id, out, snap = self._new_job("train", data_path)
             try:
-                trainer = Trainer(snap, cfg, out)
+                trainer = Trainer(snap, cfg, out, device=device)
             except (TrainError, ValueError) as e:
                 raise JobError(str(e)) from None
             status = JobStatus(job_id, "train", total=cfg.iters, settings={
                 "model": model, "iters": cfg.iters, "seed": cfg.seed, "lr": cfg.lr, "dataset": str(data_path),
-                "exclude_quality": list(cfg.exclude_quality), "n_train_demos": trainer.n_train})
+                "exclude_quality": list(cfg.exclude_quality), "n_train_demos": trainer.n_train,
+                "device": str(trainer.device)})
             self._launch(status, self._run, trainer, out)
         return status
 

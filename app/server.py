@@ -99,9 +99,9 @@ def start(port: int = DEFAULT_PORT, host: str = "127.0.0.1", token: str | None =
     _one_torch_thread()
     state = AppState(dataset, workdir)
     if shipped_policy is not None:
-        state.load_shipped_policy(shipped_policy)
+        state.policies.load_shipped_policy(shipped_policy)
     if policy is not None:
-        state.load_policy(policy)
+        state.policies.load_policy(policy)
     # viser listens on loopback only and is reached through the proxy; its banner (printed even with
     # verbose=False) would advertise that internal port, so it is swallowed.
     with contextlib.redirect_stdout(io.StringIO()):

@@ -29,7 +29,7 @@ from app.plots import (
 )
 from app.policies import run_config_markdown
 from sim.errors import SpiroflowError
-from sim.limits import APP_ITERS, MAX_ITERS, MAX_NOISE_SCALE, MAX_VERIFY, MODELS, PAGE_VERIFY
+from sim.limits import APP_ITERS, DEVICES, MAX_ITERS, MAX_NOISE_SCALE, MAX_VERIFY, MODELS, PAGE_VERIFY
 
 if TYPE_CHECKING:
     from app.tab import TabHost
@@ -60,6 +60,8 @@ class PolicyTabs:
         """The Train tab's widgets."""
         self.model = gui.add_dropdown("Model", MODELS, initial_value="light")
         self.iters = gui.add_number("Iterations", initial_value=APP_ITERS, min=1, max=MAX_ITERS, step=1)
+        self.device = gui.add_dropdown("Device", DEVICES, initial_value="cpu",
+                                       hint="where training runs: cpu, auto (a GPU if torch sees one) or cuda")
         self.exclude_bad = gui.add_checkbox("Leave out demos labelled bad", initial_value=True,
                                             hint="a teleop demo that did not grasp is labelled bad when it is saved; "
                                                  "relabel it in the Demos tab to train on it")
@@ -112,7 +114,7 @@ class PolicyTabs:
             self._refresh_policy()
 
     def _refresh_policy(self) -> None:
-        listed = self.state.policy_list()
+        listed = self.state.policies.policy_list()
         labels = {e["id"]: policy_label(e) for e in listed["policies"]}
         self._policy_ids = {v: k for k, v in labels.items()}
         in_use = listed["in_use"]
@@ -122,7 +124,7 @@ class PolicyTabs:
             self.policy_pick.value = labels[in_use] if in_use in labels else self.policy_pick.options[0]
         finally:
             self._syncing_pick = False
-        info = self.state.policy_info
+        info = self.state.policies.policy_info
         if not info:
             self.policy_md.content = "**No policy in use yet.** Choose a model in the Train tab and press Train."
         else:
@@ -143,7 +145,7 @@ class PolicyTabs:
             return
         entry_id = self._policy_ids[self.policy_pick.value]
         if entry_id != self.state.policies.in_use:
-            info = self.state.select_policy(entry_id)
+            info = self.state.policies.select_policy(entry_id)
             self.ui.notify(event, "Policy in use", f"{info['label']}", color="green", seconds=3.0)
 
     def _train(self, event: Any) -> None:
@@ -151,7 +153,7 @@ class PolicyTabs:
         self.train_md.content = "starting…"
         try:
             job = self.state.jobs.start_training(self.state.dataset_path, self.model.value, int(self.iters.value),
-                                                 exclude_bad=bool(self.exclude_bad.value))
+                                                 exclude_bad=bool(self.exclude_bad.value), device=str(self.device.value))
         except SpiroflowError:  # already running (409) or a bad setting: said as the refusal
             self.train_btn.disabled = False
             self.train_md.content = ""
@@ -193,7 +195,7 @@ class PolicyTabs:
         if self.sim.recording:  # checked before the candidates are drawn: a grasp would end the recording
             raise RequestError("a recording is running: press Stop first (a grasp would end it)", 409)
         n = int(self.verify_n.value) if self.verify_on.value else 1
-        o, s = self.state.sample(self.sim.target, n, int(self.steps.value), seed=int(time.time()) % 100000,
+        o, s = self.state.policies.sample(self.sim.target, n, int(self.steps.value), seed=int(time.time()) % 100000,
                                  noise_scale=float(self.noise.value))
         self._grasps += 1
         number, f_max = self._grasps, self.state.cfg.f_max_n
@@ -229,7 +231,7 @@ class PolicyTabs:
                 live["head"] = f"candidate {i + 1} grasps in simulation: executing it while the others are checked. "
                 play(i)
 
-        results = self.state.execute(o, s, check_cage=False, on_result=on_result)
+        results = self.state.policies.execute(o, s, check_cage=False, on_result=on_result)
         k = sum(r.enclosed for r in results)
         touching = sum(r.links_in_contact > 0 for r in results)
         if k:
@@ -249,7 +251,7 @@ class PolicyTabs:
         if not self._sampling.acquire(blocking=False):
             raise RequestError("a batch of samples is already running", 409)
         try:
-            o, s = self.state.sample(self.sim.target, SAMPLE_N, int(self.steps.value), seed=0,
+            o, s = self.state.policies.sample(self.sim.target, SAMPLE_N, int(self.steps.value), seed=0,
                                      noise_scale=float(self.noise.value))
             self.sample_plot.series = band_series()
             self.sample_plot.data = band_data(s.forces)
@@ -257,7 +259,7 @@ class PolicyTabs:
             self.sample_legend.content, self.sample_legend.visible = sample_legend(None), True
             self.sample_md.content = f"{SAMPLE_N} samples at ({o[0]:.3f}, {o[1]:.3f}) m; executing them in batch…"
             # Success is `enclosed`; the caging pull test would double the wait for 100 rollouts.
-            results = self.state.execute(o, s, check_cage=False)
+            results = self.state.policies.execute(o, s, check_cage=False)
             grasped = np.array([r.enclosed for r in results])
             k = int(grasped.sum())
             self.sample_plot.series = band_series(grasped)

@@ -40,7 +40,7 @@ def main() -> None:
             Trainer(DEFAULT_DATASET, cfg, Path(tmp) / "light").run()
             ckpt = str(Path(tmp) / "light" / "best.pt")
         state = AppState(None, Path(tmp) / "app")
-        state.load_policy(Path(ckpt))
+        state.policies.load_policy(Path(ckpt))
         state.sim.start()
         try:
             print("| target | sampling [s] | 100 rollouts [s] | total [s] | bare rollouts [s] | grasped |")
@@ -50,9 +50,9 @@ def main() -> None:
                 ts, te = [], []
                 for rep in range(a.repeats):
                     t0 = time.perf_counter()
-                    o, s = state.sample(list(target), 100, 30, rep)
+                    o, s = state.policies.sample(list(target), 100, 30, rep)
                     t1 = time.perf_counter()
-                    results = state.execute(o, s, check_cage=False)
+                    results = state.policies.execute(o, s, check_cage=False)
                     te.append(time.perf_counter() - t1)
                     ts.append(t1 - t0)
                 pol = load(ckpt)

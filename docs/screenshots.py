@@ -60,7 +60,7 @@ def main() -> None:
         _close_notifications(page)
         OUT.mkdir(exist_ok=True)
         page.screenshot(path=str(OUT / "app_teleop.png"))
-        if running.state.policy is not None and not a.hand_only:
+        if running.state.policies.policy is not None and not a.hand_only:
             sim.reset(target=tuple(a.target))
             page.get_by_role("tab", name="Grasp").click()
             page.get_by_role("button", name="Sample 100", exact=True).click()

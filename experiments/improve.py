@@ -89,6 +89,8 @@ class ImproveConfig:
     eval_seed: int = 0
     seed: int = 0
     n_threads: int = 2
+    device: str = "cpu"
+    """Where training and sampling run (auto|cpu|cuda)."""
 
     def __post_init__(self) -> None:
         checks = {"rounds": (self.rounds, 1, 100), "targets": (self.targets, 1, MAX_TARGETS_PER_ROUND),
@@ -159,7 +161,7 @@ def _train(data: Path, parent: Policy, cfg: ImproveConfig, out: Path, log: Log) 
     tc_parent = parent.meta.get("train_config", {})
     tc = TrainConfig(model=str(tc_parent.get("model", "light")), patch=int(tc_parent.get("patch", 4)), iters=cfg.iters,
                      lr=cfg.lr, seed=cfg.seed, val_every=max(1, min(500, cfg.iters or 1)))
-    st = train_to(data, tc, out, init=parent if cfg.warm else None).state
+    st = train_to(data, tc, out, init=parent if cfg.warm else None, device=cfg.device).state
     log(f"  trained {st.step} steps ({'fine-tune' if cfg.warm else 'from scratch'}); validation MSE {st.best_val:.4f}")
     return out / "last.pt"
 
@@ -182,7 +184,7 @@ def improve(policy_path: str | Path, data: str | Path, out_dir: str | Path, cfg:
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     src = dataset.validate(data)
-    policy = load(policy_path)
+    policy = load(policy_path, cfg.device)
     check_compatible(policy, src)
     if policy.kind != "flow":
         raise ImproveError(f"improve fine-tunes a flow policy; {policy_path} is a {policy.kind} policy")
@@ -211,7 +213,7 @@ def improve(policy_path: str | Path, data: str | Path, out_dir: str | Path, cfg:
         n_demos = len(dataset.read(round_data))
         added = n_demos - len(dataset.read(data_path))
         last = _train(round_data, policy, cfg, rd / "train", log)
-        policy = load(last)
+        policy = load(last, cfg.device)
         ev: dict[str, Any] | None = None
         if cfg.eval_n:
             ev_file = rd / "eval.json"

@@ -49,8 +49,9 @@ def flow_loss(
     velocity: VelocityFn, u1: torch.Tensor, tau_kind: str = "uniform", generator: torch.Generator | None = None
 ) -> torch.Tensor:
     """MSE between v(U_τ, τ) and the straight-line velocity U1 − U0 (paper eq. 3), averaged over elements."""
-    u0 = torch.randn(u1.shape, generator=generator, dtype=u1.dtype)  # (B, N, C)
-    tau = sample_tau(u1.shape[0], tau_kind, generator).to(u1.dtype)  # (B,)
+    # drawn on the (CPU) generator, then moved: the same draws whatever device computes
+    u0 = torch.randn(u1.shape, generator=generator, dtype=u1.dtype).to(u1.device)  # (B, N, C)
+    tau = sample_tau(u1.shape[0], tau_kind, generator).to(u1.dtype).to(u1.device)  # (B,)
     target = u1 - u0
     pred = velocity(interpolate(u0, u1, tau), tau)
     return torch.mean((pred - target) ** 2)

@@ -18,6 +18,7 @@ import torch
 from data.curves import ForceCurve, fit
 from policy.actions import MIN_DURATION_S, Normalizer
 from policy.baselines import REGRESSORS, RegressorConfig, make_regressor
+from policy.device import resolve as resolve_device
 from policy.dit import DiTConfig, VelocityDiT
 from policy.flow import euler_grid, euler_sample
 from sim.config import SimConfig
@@ -100,6 +101,20 @@ class Policy:
             raise PolicyError(f"a {self.kind} policy has no flow network")
         return self.net
 
+    @property
+    def device(self) -> torch.device:
+        """Where the network runs (the CPU for nearest-demo replay)."""
+        if self.net is None:
+            return torch.device("cpu")
+        return next(self.net.parameters()).device
+
+    def to(self, device: str | torch.device) -> Policy:
+        """This policy with its network on ``device`` (auto|cpu|cuda; see :mod:`policy.device`)."""
+        dev = resolve_device(device)
+        if self.net is not None:
+            self.net = self.net.to(dev)
+        return self
+
     def num_params(self) -> int:
         return 0 if self.net is None else sum(p.numel() for p in self.net.parameters())
 
@@ -141,22 +156,23 @@ class Policy:
                 one = self.sample(uniq, steps, seed, noise_scale)
                 inverse = inverse.reshape(-1)
                 return Samples(one.forces[inverse], one.durations[inverse], one.seed, one.steps)
-        cond = torch.as_tensor(self.norm.targets(o), dtype=torch.float32)  # (M, 2)
+        dev = self.device
+        cond = torch.as_tensor(self.norm.targets(o), dtype=torch.float32).to(dev)  # (M, 2)
         if self.kind == "flow":
             net = self.dit
             cfg = net.cfg
-            gen = torch.Generator().manual_seed(int(seed))
-            noise = noise_scale * torch.randn((len(o), cfg.n_steps, cfg.channels), generator=gen)  # (M, N, C)
-            taus = euler_grid(steps)
+            gen = torch.Generator().manual_seed(int(seed))  # drawn on the CPU whatever the device: same noise
+            noise = (noise_scale * torch.randn((len(o), cfg.n_steps, cfg.channels), generator=gen)).to(dev)  # (M, N, C)
+            taus = euler_grid(steps).to(dev)
             out = []
             for c0 in range(0, len(o), SAMPLE_CHUNK):
                 c, u0 = cond[c0 : c0 + SAMPLE_CHUNK], noise[c0 : c0 + SAMPLE_CHUNK]
                 prep = net.prepare(c, taus)
                 out.append(euler_sample(partial(net.velocity_at, prep=prep), u0, steps))
-            a = torch.cat(out).numpy()
+            a = torch.cat(out).cpu().numpy()
         else:
             with torch.no_grad():
-                a = torch.cat([self.net(cond[c0 : c0 + SAMPLE_CHUNK]) for c0 in range(0, len(o), SAMPLE_CHUNK)]).numpy()
+                a = torch.cat([self.net(cond[c0 : c0 + SAMPLE_CHUNK]) for c0 in range(0, len(o), SAMPLE_CHUNK)]).cpu().numpy()
             steps = 0
         forces, durations = self.norm.unactions(a)
         return Samples(forces, durations, int(seed), int(steps))
@@ -168,7 +184,7 @@ class Policy:
             "format": CHECKPOINT_FORMAT, "version": CHECKPOINT_VERSION, "kind": self.kind,
             "model_config": self.model_config, "normalizer": self.norm.to_dict(),
             "sim_config": self.sim_config.to_dict(), "meta": self.meta,
-            "state_dict": None if self.net is None else {k: v.detach().clone() for k, v in self.net.state_dict().items()},
+            "state_dict": None if self.net is None else {k: v.detach().cpu().clone() for k, v in self.net.state_dict().items()},
         }
         if self.memory is not None:
             d["memory"] = {"targets": torch.as_tensor(self.memory[0]), "actions": torch.as_tensor(self.memory[1])}
@@ -217,8 +233,9 @@ def build_net(kind: str, model_config: dict | None) -> torch.nn.Module | None:
     raise PolicyError(f"unknown policy kind {kind!r}; choose one of {', '.join(KINDS)}")
 
 
-def load(path: str | Path) -> Policy:
-    """Load a policy checkpoint (``torch.load(weights_only=True)``: no code runs from the file)."""
+def load(path: str | Path, device: str | torch.device = "cpu") -> Policy:
+    """Load a policy checkpoint (``torch.load(weights_only=True)``: no code runs from the file) onto
+    ``device`` (auto|cpu|cuda)."""
     path = Path(path)
     if not path.is_file():
         raise PolicyError(f"{path}: no such checkpoint file")
@@ -226,4 +243,4 @@ def load(path: str | Path) -> Policy:
         ck = torch.load(path, map_location="cpu", weights_only=True)
     except Exception as e:  # noqa: BLE001 — torch raises many types for a non-checkpoint file
         raise PolicyError(f"{path}: not a readable policy checkpoint ({type(e).__name__})") from None
-    return Policy.from_checkpoint(ck)
+    return Policy.from_checkpoint(ck).to(device)

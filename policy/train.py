@@ -27,6 +27,7 @@ from data.demo import QUALITIES
 from policy import run_config
 from policy.actions import Normalizer, build_set, demo_actions, mirror
 from policy.baselines import REGRESSORS, RegressorConfig
+from policy.device import resolve as resolve_device
 from policy.dit import SIZES
 from policy.flow import TAU_SAMPLERS, flow_loss
 from policy.policy import KINDS, Policy, build_net
@@ -158,12 +159,14 @@ class Trainer:
     """Owns the network, its EMA copy, the optimiser and the RNG of one training run."""
 
     def __init__(self, data_path: str | Path, cfg: TrainConfig, out_dir: str | Path, init: Policy | None = None,
-                 tensorboard: bool = False) -> None:
+                 tensorboard: bool = False, device: str = "cpu") -> None:
         """``init``: start from this policy's weights and keep its normalisation (a fine-tune); it must
         be the model ``cfg`` trains and act in the dataset's simulator (the run's config.json records
         its training settings). ``tensorboard``: also write the curves as TensorBoard event files in
-        ``out_dir/tensorboard`` (needs the tensorboard package)."""
+        ``out_dir/tensorboard`` (needs the tensorboard package). ``device``: auto|cpu|cuda
+        (:mod:`policy.device`); the random draws stay on the CPU generator."""
         self.cfg = cfg
+        self.device = resolve_device(device)
         self.data_path = str(data_path)
         self.out = Path(out_dir)
         self.ds, train, valid = load_demos(data_path, cfg.max_demos, cfg.exclude_quality)
@@ -186,6 +189,8 @@ class Trainer:
         self.net = build_net(cfg.kind, cfg.model_config())
         if init is not None and self.net is not None and init.net is not None:
             self.net.load_state_dict(init.net.state_dict())
+        if self.net is not None:
+            self.net = self.net.to(self.device)
         self.ema = copy.deepcopy(self.net) if self.net is not None else None
         self.opt = torch.optim.Adam(self.net.parameters(), lr=cfg.lr) if self.net is not None else None
         self.state = TrainState()
@@ -214,8 +219,8 @@ class Trainer:
         return self.net, self.ema, self.opt
 
     def _loss(self, net: torch.nn.Module, batch_idx: torch.Tensor) -> torch.Tensor:
-        u1 = self.train_set.actions[batch_idx]  # (B, N, 3)
-        cond = self.train_set.targets[batch_idx]  # (B, 2)
+        u1 = self.train_set.actions[batch_idx].to(self.device)  # (B, N, 3)
+        cond = self.train_set.targets[batch_idx].to(self.device)  # (B, 2)
         if self.cfg.kind == "flow":
             return flow_loss(lambda u, tau: net(u, tau, cond), u1, self.cfg.tau, self.gen)
         return torch.mean((net(cond) - u1) ** 2)
@@ -256,7 +261,7 @@ class Trainer:
             return {}
         net, _, opt = self._trained()
         return {
-            "model": {k: v.clone() for k, v in net.state_dict().items()},
+            "model": {k: v.detach().cpu().clone() for k, v in net.state_dict().items()},
             "optimizer": opt.state_dict(),
             "rng": self.gen.get_state(),
             "torch_rng": torch.get_rng_state(),
@@ -355,12 +360,12 @@ class TensorBoardCurves:
 
 
 def train_to(data: str | Path, cfg: TrainConfig, out: str | Path, init: Policy | None = None,
-             progress: Callable[[Progress], None] | None = None) -> Trainer:
+             progress: Callable[[Progress], None] | None = None, device: str = "cpu") -> Trainer:
     """Train into ``out`` up to ``cfg.iters`` steps, resuming from ``out/last.pt`` when an interrupted
     run left one (``init``: fine-tune from those weights). Returns the trainer (its ``state`` and
     ``policy()``); ``out/last.pt`` exists afterwards even for ``iters`` = 0."""
     out = Path(out)
-    trainer = Trainer(data, cfg, out, init=init)
+    trainer = Trainer(data, cfg, out, init=init, device=device)
     if (out / "last.pt").is_file():
         trainer.resume(out / "last.pt")
     trainer.run(progress)

@@ -6,6 +6,7 @@ from pathlib import Path
 import httpx
 import numpy as np
 import pytest
+import torch
 
 from app import working_data as app_state
 from app.server import ServeError, start
@@ -164,7 +165,12 @@ def test_training_job_then_sample_and_grasp(http, app):
     r = http.post("/api/train", json={"model": "resnet"})
     assert r.status_code == 422 and "unknown model" in r.json()["detail"]
     assert http.post("/api/train", json={"iters": 0}).status_code == 422
-    r = http.post("/api/train", json={"model": "light", "iters": 60, "seed": 0})
+    r = http.post("/api/train", json={"device": "gpu"})
+    assert r.status_code == 422 and "device" in r.json()["detail"]
+    if not torch.cuda.is_available():  # asked for a GPU that is not there: refused in words, nothing started
+        r = http.post("/api/train", json={"device": "cuda", "iters": 5})
+        assert r.status_code == 422 and "no CUDA device" in r.json()["detail"] and not app.state.jobs.running()
+    r = http.post("/api/train", json={"model": "light", "iters": 60, "seed": 0, "device": "auto"})
     assert r.status_code == 202
     job = r.json()
     assert job["state"] == "running" and job["total"] == 60

@@ -202,8 +202,8 @@ def test_tiny_training_run_then_sample_100_shows_200_force_series(app, page):
     page.get_by_role("tab", name="Train").click()
     set_number(page, "Iterations", 30)
     page.get_by_role("button", name="Train", exact=True).click()
-    until(lambda: app.state.jobs.running() is not None or app.state.policy is not None, what="the job to start")
-    until(lambda: app.state.policy is not None, timeout=240, what="training to finish")
+    until(lambda: app.state.jobs.running() is not None or app.state.policies.policy is not None, what="the job to start")
+    until(lambda: app.state.policies.policy is not None, timeout=240, what="training to finish")
     page.get_by_text(re.compile(r"train-\d+ done")).first.wait_for(timeout=20_000)
     loss_uuid = app.ui.learn.loss_plot._impl.uuid
     until(lambda: page.evaluate(f"() => window.__viserTestpoints?.uplots?.['{loss_uuid}']?.chart?.data?.[0]?.length ?? 0")

@@ -139,10 +139,10 @@ def test_train_button_says_starting_at_once_and_plots_validation(app, page):
 
 
 def test_sample_100_has_a_legend_and_greys_the_misses(app, page):
-    if app.state.policy is None:
+    if app.state.policies.policy is None:
         job = app.state.jobs.start_training(app.state.dataset_path, "light", 20)
         app.state.jobs.wait(job.id, timeout=240)
-    until(lambda: app.state.policy is not None, timeout=60, what="a policy")
+    until(lambda: app.state.policies.policy is not None, timeout=60, what="a policy")
     page.get_by_role("tab", name="Grasp").click()
     set_number(page, "Euler steps", 4)
     until(lambda: app.ui.learn.steps.value == 4, what="the step count")

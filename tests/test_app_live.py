@@ -154,9 +154,9 @@ def test_app_state_works_on_a_copy_and_validates(tmp_path):
     with pytest.raises(RequestError, match="two numbers"):
         st.target("left")
     with pytest.raises(RequestError, match="no policy in use"):
-        st.sample([0.1, 0.3])
+        st.policies.sample([0.1, 0.3])
     with pytest.raises(RequestError, match="n must be"):
-        st.sample([0.1, 0.3], n=0)
+        st.policies.sample([0.1, 0.3], n=0)
     with pytest.raises(RequestError, match="nothing to save"):
         st.data.save_pending()
     with pytest.raises(RequestError, match="no demo"):

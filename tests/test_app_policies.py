@@ -54,7 +54,7 @@ def test_verified_grasp_returns_the_best_of_n(http, app):
     g = http.post("/api/grasp", json={"target": BAND_TARGET, "verify": 3}).json()
     assert g["verify"] == 3 and g["candidates_grasped"] == [3] and g["chosen"] == [0]  # replay: 3 equal candidates
     # The reported verdict is what a plain Env gives for the chosen sequence.
-    pol = app.state.policy
+    pol = app.state.policies.policy
     s = pol.sample([BAND_TARGET])
     env = Env(pol.sim_config)
     env.reset(target=tuple(BAND_TARGET))
