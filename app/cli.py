@@ -18,7 +18,7 @@ import numpy as np
 
 from app import cli_basin, cli_data, cli_improve, cli_policy, cli_research, cli_serve, cli_study
 from app.cli_args import finite
-from app.cli_records import stamp_output
+from app.cli_records import code_now, stamp_output
 from sim import DEFAULT_TARGET, Env, ObjectSpec, SimConfig, scripted_grasp
 from sim.controls import force_controls
 from sim.errors import SpiroflowError
@@ -150,8 +150,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     except SystemExit as e:  # --help (0) or a bad argument (2, already reported in one line)
         return e.code if isinstance(e.code, int) else EXIT_BAD_INPUT
     try:
+        code = code_now(args)  # the commit the measurement starts on
         args.func(args)
-        stamp_output(args, None if argv is None else ["spiroflow", *argv])  # its result file becomes a record
+        stamp_output(args, None if argv is None else ["spiroflow", *argv], code)  # its result file becomes a record
     except SpiroflowError as e:  # every refusal of every layer: one line, exit 2
         sys.stderr.write(f"spiroflow {args.command}: error: {e}\n")
         return EXIT_BAD_INPUT

@@ -13,6 +13,12 @@ from pathlib import Path
 
 from experiments import records
 
+
+def code_now(a: argparse.Namespace) -> tuple[str | None, bool] | None:
+    """The commit a measuring command starts on (a long run may outlive it); None for the others."""
+    return records.commit() if getattr(a, "command", "") in MEASURES else None
+
+
 MEASURES: dict[str, tuple[str, str, str]] = {
     # command: (result file in -o, record kind, what it measures)
     "coverage": ("coverage.json", "coverage", "The expert demonstrator's reach: one CEM search per uniform target"),
@@ -52,9 +58,10 @@ def _inputs(a: argparse.Namespace) -> list[Path]:
     return out
 
 
-def stamp_output(a: argparse.Namespace, argv: list[str] | None = None) -> Path | None:
+def stamp_output(a: argparse.Namespace, argv: list[str] | None = None,
+                 code: tuple[str | None, bool] | None = None) -> Path | None:
     """Turn a measuring command's result file into a record (``argv``: the command line, default
-    ``sys.argv``); None for the other commands (or no -o)."""
+    ``sys.argv``; ``code``: the commit it started on); None for the other commands (or no -o)."""
     spec = MEASURES.get(getattr(a, "command", ""))
     out = getattr(a, "output", None)
     if spec is None or out is None:
@@ -62,4 +69,4 @@ def stamp_output(a: argparse.Namespace, argv: list[str] | None = None) -> Path |
     path = Path(out) / spec[0]
     if not path.is_file():  # e.g. eval without -o writes nothing, improve stopped before its summary
         return None
-    return records.stamp_file(path, spec[1], spec[2], _inputs(a), argv)
+    return records.stamp_file(path, spec[1], spec[2], _inputs(a), argv, code)

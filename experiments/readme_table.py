@@ -58,6 +58,11 @@ ROWS = (
         "of those targets", "hand_model_face_seed0.json", lambda r: r["enclosed"]),
     Row("The same, then *Refine* on each miss", "hand_model_face_seed0.json",
         lambda r: r["refine"]["enclosed_after_refine"]),
+    Row("The hand model with stick-slip cables, μ = 0.4, face mount (ghosts: 30 `demos generate --stick-slip "
+        "--tendon-friction 0.4 --mount face` band demos), the first 30 of those targets",
+        "hand_model_stickslip04_face_seed0.json", lambda r: r["enclosed"]),
+    Row("The same, then *Refine* on each miss", "hand_model_stickslip04_face_seed0.json",
+        lambda r: r["refine"]["enclosed_after_refine"]),
     Row("The expert demonstrator's own reach, 200 R_val targets (`spiroflow coverage`)", "coverage_seed0.json",
         lambda r: r),
     Row("The same with the face mount", "coverage_face_seed0.json", lambda r: r),

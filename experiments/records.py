@@ -78,33 +78,35 @@ def machine() -> dict[str, Any]:
     return m
 
 
-def envelope(kind: str, what: str, inputs: Iterable[str | Path] = (), argv: list[str] | None = None) -> dict[str, Any]:
-    """The ``record`` block of a measurement made now, by this process."""
-    head, dirty = commit()
+def envelope(kind: str, what: str, inputs: Iterable[str | Path] = (), argv: list[str] | None = None,
+             code: tuple[str | None, bool] | None = None) -> dict[str, Any]:
+    """The ``record`` block of a measurement made now, by this process (``code``: the commit and
+    dirty flag when the measurement started, :func:`commit`; default: now)."""
+    head, dirty = code if code is not None else commit()
     return {"version": VERSION, "kind": kind, "what": what, "command": command_line(argv), "commit": head,
             "dirty": dirty, "machine": machine(), "date": dt.datetime.now(dt.UTC).isoformat(timespec="seconds"),
             "inputs": [file_identity(p) for p in inputs]}
 
 
 def stamp(result: dict[str, Any], kind: str, what: str, inputs: Iterable[str | Path] = (),
-          argv: list[str] | None = None) -> dict[str, Any]:
+          argv: list[str] | None = None, code: tuple[str | None, bool] | None = None) -> dict[str, Any]:
     """``result`` (unchanged) with its ``record`` block, as a JSON-safe dict."""
-    return {**jsonable(result), "record": envelope(kind, what, inputs, argv)}
+    return {**jsonable(result), "record": envelope(kind, what, inputs, argv, code)}
 
 
 def write(path: str | Path, result: dict[str, Any], kind: str, what: str, inputs: Iterable[str | Path] = (),
-          argv: list[str] | None = None) -> Path:
+          argv: list[str] | None = None, code: tuple[str | None, bool] | None = None) -> Path:
     """Write ``result`` as a record at ``path`` (atomically: a kill leaves the old file or the new one)."""
     p = Path(path)
     p.parent.mkdir(parents=True, exist_ok=True)
     tmp = p.with_name(p.name + ".partial")
-    tmp.write_text(json.dumps(stamp(result, kind, what, inputs, argv), indent=1) + "\n")
+    tmp.write_text(json.dumps(stamp(result, kind, what, inputs, argv, code), indent=1) + "\n")
     os.replace(tmp, p)
     return p
 
 
 def stamp_file(path: str | Path, kind: str, what: str, inputs: Iterable[str | Path] = (),
-               argv: list[str] | None = None) -> Path:
+               argv: list[str] | None = None, code: tuple[str | None, bool] | None = None) -> Path:
     """Turn a result file a library function wrote into a record in place."""
     p = Path(path)
     try:
@@ -112,7 +114,7 @@ def stamp_file(path: str | Path, kind: str, what: str, inputs: Iterable[str | Pa
     except (OSError, ValueError) as e:
         raise RecordError(f"{p.name}: unreadable result file ({type(e).__name__})") from None
     result.pop("record", None)
-    return write(p, result, kind, what, inputs, argv)
+    return write(p, result, kind, what, inputs, argv, code)
 
 
 def problems(rec: Any) -> list[str]:

@@ -6,7 +6,7 @@ import pytest
 
 from app import cli
 from benchmarks.record import tables
-from experiments import records, results_page
+from experiments import readme_table, records, results_page
 
 
 def test_every_stored_record_has_its_envelope_and_no_machine_paths():
@@ -62,14 +62,13 @@ def test_results_md_is_what_the_records_give():
 def test_report_rebuilds_the_page_from_a_records_folder(tmp_path, capsys):
     folder = tmp_path / "results"
     folder.mkdir()
-    for name in ("reproduce_tightened_seed0.json", "verify_rates_shipped_seed0.json", "hand_model_seed0.json",
-                 "hand_model_face_seed0.json", "coverage_seed0.json", "coverage_face_seed0.json",
-                 "reproduce_face_seed0.json", "reproduce_stickslip04_face_seed0.json"):
+    names = sorted({row.record for row in readme_table.ROWS})  # what the headline table needs
+    for name in names:
         (folder / name).write_bytes((records.RESULTS / name).read_bytes())
     out = tmp_path / "results.md"
     assert cli.main(["report", "--results", str(folder), "-o", str(out)]) == 0
     text = out.read_text()
-    assert text.count("\n### ") == 8 and "## Physics variants" not in text
+    assert text.count("\n### ") == len(names) and "## Physics variants" not in text
     assert cli.main(["report", "--results", str(tmp_path / "nowhere")]) == 2
     assert "no such folder of result records" in capsys.readouterr().err
     (folder / "junk.json").write_text("{}")
