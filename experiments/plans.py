@@ -55,13 +55,25 @@ def covers(path: Path, targets: np.ndarray) -> bool:
     return all(_key(x, z) in table for x, z in targets)
 
 
+def own_dataset(policy: Policy) -> Path | None:
+    """The dataset a policy was trained on, where it is on this machine: the path its checkpoint
+    names, or a shipped dataset of that name (a checkpoint made on another machine names that
+    machine's path, e.g. the shipped policy's grown_demos.h5); None when neither is here."""
+    own = policy.meta.get("dataset")
+    if not own:
+        return None
+    for path in (Path(str(own)), DEFAULT_DATASET.parent / Path(str(own)).name):
+        if path.is_file():
+            return path
+    return None
+
+
 def nearest_baseline(policy: Policy, data: str | Path | None = None) -> tuple[Policy, str]:
     """Nearest-demo replay on ``data``, else the policy's own training dataset, else the shipped one."""
     from policy.train import TrainConfig, Trainer
 
     if data is None:
-        own = policy.meta.get("dataset")
-        data = own if own and Path(own).is_file() else DEFAULT_DATASET
+        data = own_dataset(policy) or DEFAULT_DATASET
     mirror = bool(policy.meta.get("train_config", {}).get("mirror", True))
     trainer = Trainer(data, TrainConfig(model="nearest", iters=0, mirror=mirror), Path("."))
     return trainer.policy(), str(data)

@@ -95,3 +95,14 @@ def test_pipelines_refuse_bad_input_in_one_line(tmp_path, capsys, argv, words):
     assert cli.main([*argv, "-o", str(tmp_path / "x")]) == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and words in err
+
+
+def test_a_checkpoint_from_another_machine_finds_its_shipped_dataset_by_name():
+    from experiments.plans import own_dataset
+    from policy.policy import load
+
+    pol = load(dataset.DEFAULT_DATASET.parent.parent.parent / "policy" / "assets" / "default.pt")
+    pol.meta["dataset"] = "/elsewhere/checkout/data/assets/grown_demos.h5"  # as written on the machine that trained it
+    assert own_dataset(pol) == dataset.DEFAULT_DATASET.parent / "grown_demos.h5"
+    pol.meta["dataset"] = "/elsewhere/mine.h5"
+    assert own_dataset(pol) is None
