@@ -47,7 +47,8 @@ class WorkingDataset:
                 shutil.copyfile(DEFAULT_DATASET, path)
         self.dataset_path = Path(path)
         if self.dataset_path.exists():
-            cfg = cfg or dataset.validate(self.dataset_path).cfg  # refuse to start on a broken file
+            ds = dataset.validate(self.dataset_path)  # refuse to start on a broken file
+            cfg = cfg or ds.cfg
         self.cfg = cfg or SimConfig()
         self._changed = on_change
         self._obj = obj

@@ -13,7 +13,6 @@ open-loop sample (the paper's protocol) and verified (best of N). Each phase is 
 
 from __future__ import annotations
 
-from collections.abc import Callable
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
@@ -22,7 +21,7 @@ from data import dataset
 from data.expert import ExpertConfig, ExpertResult
 from data.region import WHOLE
 from experiments.extend import extend
-from experiments.reporting import Log, file_identity, pct, plt
+from experiments.reporting import Log, PhaseProgress, file_identity, pct, phase_counter, plt
 from experiments.steps import Steps
 from policy.evaluate import evaluate
 from policy.policy import load
@@ -57,7 +56,7 @@ class GrowConfig:
                             "robust_mm 0..50")
 
 
-Progress = Callable[[str, int, int], None]
+Progress = PhaseProgress
 """``(phase, done, total)``: the current phase's rollouts or training steps."""
 
 
@@ -70,14 +69,8 @@ def _train_step(data: Path, run: Path, cfg: GrowConfig, progress: Progress | Non
 
 def _eval_step(policy_path: Path, n: int, verify: int, cfg: GrowConfig, phase: str,
                progress: Progress | None) -> dict[str, Any]:
-    done = [0]
-
-    def tick(k: int) -> None:
-        done[0] += k
-        if progress is not None:
-            progress(phase, done[0], n * verify)
-
-    s = evaluate(load(policy_path), n, cfg.seed, n_threads=cfg.threads, verify_n=verify, progress=tick)
+    s = evaluate(load(policy_path), n, cfg.seed, n_threads=cfg.threads, verify_n=verify,
+                 progress=phase_counter(phase, n * verify, progress))
     return {"n": s["n"], "success_rate": s["success_rate"], "ci95": s["ci95"], "training_region": s["training_region"]}
 
 

@@ -35,7 +35,7 @@ from data.demo import record_demo
 from data.region import REGIONS
 from data.schema import stored_forces
 from experiments.extend import check_compatible
-from experiments.reporting import hardware, jsonable
+from experiments.reporting import hardware, jsonable, phase_counter
 from policy.evaluate import evaluate
 from policy.policy import Policy, Samples, load
 from policy.train import TrainConfig, train_to
@@ -166,17 +166,6 @@ def _train(data: Path, parent: Policy, cfg: ImproveConfig, out: Path, log: Log) 
     return out / "last.pt"
 
 
-def _counter(phase: str, total: int, progress: Callable[[str, int, int], None] | None) -> Callable[[int], None]:
-    """A rollout-count callback that reports ``(phase, done, total)``."""
-    done = [0]
-
-    def tick(k: int) -> None:
-        done[0] += k
-        if progress is not None:
-            progress(phase, done[0], total)
-    return tick
-
-
 def improve(policy_path: str | Path, data: str | Path, out_dir: str | Path, cfg: ImproveConfig = ImproveConfig(),
             log: Log = print, progress: Callable[[str, int, int], None] | None = None) -> dict[str, Any]:
     """Run ``cfg.rounds`` rounds from ``policy_path`` on a copy of ``data``; returns the summary
@@ -196,7 +185,7 @@ def improve(policy_path: str | Path, data: str | Path, out_dir: str | Path, cfg:
         t0 = time.perf_counter()
         kept_file = rd / "kept.json"
         if not kept_file.is_file():
-            tick = _counter(f"round {r}: verify", cfg.targets * cfg.verify, progress)
+            tick = phase_counter(f"round {r}: verify", cfg.targets * cfg.verify, progress)
             kept = kept_grasps(policy, round_targets(cfg, r), cfg, r, progress=tick)
             tmp = kept_file.with_suffix(".partial")
             tmp.write_text(json.dumps(kept))

@@ -20,6 +20,19 @@ Log = Callable[[str], None]
 """Where an experiment reports its progress in words (``print`` by default)."""
 Progress = Callable[[int], None]
 """Called with the number of rollouts finished since the last call."""
+PhaseProgress = Callable[[str, int, int], None]
+"""``(phase, done, total)``: a pipeline's progress in its current phase."""
+
+
+def phase_counter(phase: str, total: int, progress: PhaseProgress | None) -> Progress:
+    """A rollout-count callback (:data:`Progress`) that reports ``(phase, done, total)``."""
+    done = [0]
+
+    def tick(k: int) -> None:
+        done[0] += k
+        if progress is not None:
+            progress(phase, done[0], total)
+    return tick
 
 
 def pct(r: dict[str, Any]) -> str:
