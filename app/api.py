@@ -233,7 +233,8 @@ def _job_routes(state: AppState) -> APIRouter:
 
     @r.post("/api/train", status_code=202)
     def train(req: TrainRequest) -> dict[str, Any]:
-        return state.jobs.start_training(state.dataset_path, req.model, req.iters, req.seed, req.lr, device=req.device).to_dict()
+        return state.start_training(req.preset, req.model, req.iters, req.seed, req.lr, req.exclude_bad, req.device,
+                                    req.check).to_dict()
 
     @r.post("/api/demos/extend", status_code=202)
     def extend_demos(req: ExtendRequest) -> dict[str, Any]:

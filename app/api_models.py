@@ -76,10 +76,15 @@ class SelectRequest(BaseModel):
 
 
 class TrainRequest(BaseModel):
-    model: str = Field("light", description="light | paper | mlp | cnn | transformer | nearest")
-    iters: int = Field(APP_ITERS, ge=1, le=MAX_ITERS)
+    preset: str = Field("custom", pattern="^(quick|shipped|custom)$",
+                        description="quick: fine-tune the policy in use (400 steps); shipped: the shipped recipe "
+                                    "from scratch (20 000 steps); custom: `model` and `iters`")
+    model: str = Field("light", description="light | paper | mlp | cnn | transformer | nearest (preset custom)")
+    iters: int = Field(APP_ITERS, ge=1, le=MAX_ITERS, description="optimiser steps (preset custom)")
+    check: bool = Field(True, description="check the result on the app's fixed targets against the policy in use")
     seed: int = Field(0, ge=0, le=2**31 - 1)
     lr: float | None = Field(None, gt=0, le=1.0, allow_inf_nan=False)
     device: str = Field("cpu", pattern=f"^({'|'.join(DEVICES)})$",
                         description="where to train: cpu, auto (CUDA when torch sees one) or cuda")
+    exclude_bad: bool = Field(False, description="leave out the demos labelled bad")
 

@@ -14,7 +14,7 @@ from collections.abc import Callable
 from dataclasses import replace
 from pathlib import Path
 
-from sim.config import MOUNTS, SimConfig
+from sim.config import MOUNTS, PHYSICS_PRESETS, SimConfig, physics_preset
 from sim.errors import SimError, UsageError
 
 SEED_MAX = 2**31 - 1
@@ -91,29 +91,40 @@ def policy_arg(text: str) -> Path:
 
 
 def physics_args(sp: argparse.ArgumentParser, keep: bool = False) -> None:
-    """``--mount block|face``, ``--tendon-friction MU``, ``--stick-slip`` and ``--motor-tau S``: the
-    physics options beside the nominal arm.
+    """``--physics NAME``, ``--mount block|face``, ``--tendon-friction MU``, ``--stick-slip``,
+    ``--motor-tau S``, ``--stiffness-taper P`` and ``--damping-ratio Z``: the physics options beside the nominal arm. A named physics is applied first,
+    and the single options given on top of it.
 
     With ``keep`` (a command that replays stored plans) an option left out keeps the stored physics.
     """
+    stored = "default: as stored"
     said = "default: the physics the plans were found in" if keep else f"default {SimConfig.mount}"
-    sp.add_argument("--mount", default=None if keep else SimConfig.mount, choices=MOUNTS,
+    sp.add_argument("--physics", default=None, choices=tuple(PHYSICS_PRESETS),
+                    help="a named physics: nominal (the defaults) or hardware-fit (the stiffness profile and "
+                         "damping identified on a printed SpiRob, and a base that turns; docs/design.md)"
+                         + (f" ({stored})" if keep else " (default nominal)"))
+    sp.add_argument("--mount", default=None, choices=MOUNTS,
                     help=f"what the base hinges on: block, the box that stops the base hinge at ~3°; face, the base "
                          f"turns to its joint limit ({said})")
-    sp.add_argument("--motor-tau", type=float_in(0.0, 2.0), default=None if keep else SimConfig.motor_tau_s,
+    sp.add_argument("--motor-tau", type=float_in(0.0, 2.0), default=None,
                     metavar="S", help="time constant [s] of the tendon tension following its command, 0..2 "
-                                      f"(0: at once; {'default: as stored' if keep else 'default 0'})")
-    sp.add_argument("--tendon-friction", type=float_in(0.0, 1.0), metavar="MU",
-                    default=None if keep else SimConfig.tendon_friction,
+                                      f"(0: at once; {stored if keep else 'default 0'})")
+    sp.add_argument("--tendon-friction", type=float_in(0.0, 1.0), metavar="MU", default=None,
                     help="capstan friction μ of the cables [1/rad], 0..1 "
-                         f"({'default: as stored' if keep else f'default {SimConfig.tendon_friction:g}'})")
-    sp.add_argument("--stick-slip", action=argparse.BooleanOptionalAction, default=None if keep else False,
+                         f"({stored if keep else f'default {SimConfig.tendon_friction:g}'})")
+    sp.add_argument("--stick-slip", action=argparse.BooleanOptionalAction, default=None,
                     help="cable friction that sticks and depends on the sliding direction, with memory (needs a "
-                         f"tendon friction > 0; {'default: as stored' if keep else 'default off'})")
+                         f"tendon friction > 0; {stored if keep else 'default off'})")
+    sp.add_argument("--stiffness-taper", type=float_in(0.0, 6.0), default=None, metavar="P",
+                    help="hinge stiffness k_base·s^P toward the tip, 0..6 (3: a self-similar unit's bending "
+                         f"stiffness; {stored if keep else f'default {SimConfig.k_taper_exp:g}'})")
+    sp.add_argument("--damping-ratio", type=float_in(0.0, 10.0), default=None, metavar="Z",
+                    help=f"damping ratio ζ of every hinge, 0..10 ({stored if keep else f'default {SimConfig.damping_ratio:g}'})")
 
 
 def physics_cfg(a: argparse.Namespace, base: SimConfig) -> SimConfig:
-    """``base`` with the physics options that were given (see :func:`physics_args`)."""
+    """``base`` with the named physics and then the single physics options that were given (see
+    :func:`physics_args`)."""
     changes: dict[str, object] = {}
     if a.tendon_friction is not None:
         changes["tendon_friction"] = a.tendon_friction
@@ -123,8 +134,13 @@ def physics_cfg(a: argparse.Namespace, base: SimConfig) -> SimConfig:
         changes["motor_tau_s"] = a.motor_tau
     if a.stick_slip is not None:
         changes["tendon_stick_slip"] = a.stick_slip
+    if a.stiffness_taper is not None:
+        changes["k_taper_exp"] = a.stiffness_taper
+    if a.damping_ratio is not None:
+        changes["damping_ratio"] = a.damping_ratio
     try:
-        return replace(base, **changes)  # type: ignore[arg-type]
+        named = physics_preset(a.physics, base) if a.physics is not None else base
+        return replace(named, **changes)  # type: ignore[arg-type]
     except SimError as e:
         raise UsageError(str(e)) from None
 

@@ -37,6 +37,10 @@ MEASURES: dict[str, tuple[str, str, str]] = {
     "hand-model": ("hand_model.json", "hand_model", "A hand model teleoperates the live app through /api/forces: it "
                                                    "follows the nearest demo's ghost with smooth noise and a lag, in "
                                                    "slow motion, at band targets; Refine on the misses"),
+    "displacement-replay": ("displacement_replay.json", "displacement_replay", "Each demo's tendon displacements "
+                            "replayed by position-controlled winches, against its force-driven verdict"),
+    "preset-check": ("preset_check.json", "preset_check", "A Train-tab preset run as the page runs it, checked "
+                                                         "against the policy in use on the same fixed targets"),
 }
 """The subcommands that measure something, and the file each leaves in its ``-o`` folder."""
 

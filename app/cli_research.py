@@ -1,5 +1,5 @@
 """CLI subcommands for the research pipelines: ``grow``, ``verify-rates``, ``behind-base``,
-``post-behind`` and ``hand-model``.
+``post-behind``, ``hand-model``, ``preset-check`` and ``displacement-replay``.
 
 Each runs a library function of ``experiments`` (or ``app.hand_model``), resumable in its ``-o``
 folder, and leaves its result there as a result record (``app/cli_records.py``).
@@ -95,7 +95,8 @@ def _json(sp: argparse.ArgumentParser) -> None:
 
 def register(sub: argparse._SubParsersAction) -> None:
     """Add the research pipelines to the ``spiroflow`` parser."""
-    for add in (_add_grow, _add_verify_rates, _add_behind_base, _add_post_behind, _add_hand_model):
+    for add in (_add_grow, _add_verify_rates, _add_behind_base, _add_post_behind, _add_hand_model, _add_preset_check,
+                _add_displacement_replay):
         add(sub)
 
 
@@ -166,6 +167,55 @@ def _add_post_behind(sub: argparse._SubParsersAction) -> None:
     p.add_argument("-o", "--output", required=True, metavar="DIR")
     _json(p)
     p.set_defaults(func=_cmd_post_behind)
+
+
+def _cmd_displacement_replay(a: argparse.Namespace) -> None:
+    from experiments.displacement_replay import displacement_replay, markdown
+
+    r = displacement_replay(a.data, tuple(a.kp), a.shift_mm, log=_log(a))
+    _write(a.output, "displacement_replay", r, markdown(r), a.json)
+
+
+def _add_displacement_replay(sub: argparse._SubParsersAction) -> None:
+    ap = sub.add_parser("displacement-replay", help="each demo's Δl(t) replayed by position-controlled winches",
+                        description="What the hardware executes: record each demo's tendon displacements from its "
+                                    "force-driven run, replay them through length servos of each gain (at its target "
+                                    "and with the object moved), and compare the verdicts. Writes displacement_replay.json.")
+    ap.add_argument("--data", default=str(DEFAULT_DATASET), help="the demos (default: the shipped 30)")
+    ap.add_argument("--kp", nargs="+", type=float_in(1.0, 1e6), default=[1000.0, 2000.0, 3000.0], metavar="N_PER_M",
+                    help="winch gains [N/m] (default 1000 2000 3000; the explicit servo loop chatters above ~3000 "
+                         "at dt = 2 ms)")
+    ap.add_argument("--shift-mm", type=float_in(0.0, 50.0), default=10.0, help="object moved this far (default 10)")
+    ap.add_argument("-o", "--output", required=True, metavar="DIR")
+    _json(ap)
+    ap.set_defaults(func=_cmd_displacement_replay)
+
+
+def _cmd_preset_check(a: argparse.Namespace) -> None:
+    from app.preset_check import markdown, preset_check
+    from policy.check import CheckSet
+
+    cs = CheckSet(n_band=a.n_band, n_rval=a.n_rval, best_of=a.best_of)
+    r = preset_check(Path(a.output), a.preset, a.new_demos, a.seed, cs, log=_log(a))
+    _write(a.output, "preset_check", r, markdown(r), a.json)
+
+
+def _add_preset_check(sub: argparse._SubParsersAction) -> None:
+    from app.train_presets import PRESETS
+
+    ap = sub.add_parser("preset-check", help="a Train-tab preset run as the page runs it, checked against the policy in use",
+                        description="Open the app's state as `spiroflow serve` does, add demos where the policy fails "
+                                    "(as the Demos tab's job), run the preset as the Train button does, and check the "
+                                    "result and the policy in use on the same fixed targets. Writes preset_check.json.")
+    ap.add_argument("--preset", choices=tuple(PRESETS), default="quick")
+    ap.add_argument("--new-demos", type=int_in(0, 100), default=1, help="demos added before training (default 1)")
+    ap.add_argument("--seed", type=seed_int, default=0, help="seeds the added demos' targets")
+    ap.add_argument("--n-band", type=int_in(0, 1000), default=50)
+    ap.add_argument("--n-rval", type=int_in(0, 1000), default=50)
+    ap.add_argument("--best-of", type=int_in(1, MAX_VERIFY), default=8)
+    ap.add_argument("-o", "--output", required=True, metavar="DIR")
+    _json(ap)
+    ap.set_defaults(func=_cmd_preset_check)
 
 
 def _add_hand_model(sub: argparse._SubParsersAction) -> None:

@@ -39,12 +39,14 @@ def _serve_policy(text: str) -> str:
 def _cmd_serve(a: argparse.Namespace) -> None:
     require_app_extra()
     from app.server import DEFAULT_WORKDIR, start
+    from policy.check import CheckSet
 
     shipped = default_policy_path()
     running = start(port=a.port, host=a.host, token=a.token, dataset=a.dataset,
                     workdir=a.workdir or DEFAULT_WORKDIR,
                     policy=None if a.policy in (DEFAULT_POLICY_NAME, NO_POLICY) else Path(a.policy),
-                    shipped_policy=shipped if a.policy != NO_POLICY and shipped.is_file() else None)
+                    shipped_policy=shipped if a.policy != NO_POLICY and shipped.is_file() else None,
+                    check_set=CheckSet())
     url = running.url + (f"?token={a.token}" if a.token else "")
     st = running.state
     print(f"spiroflow is running: {url}", flush=True)

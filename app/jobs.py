@@ -14,6 +14,7 @@ from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
+from app.train_job import CheckSpec, StepTimes, run_check, train_config, val_every
 from sim.errors import SpiroflowError
 from sim.limits import APP_LR, APP_PATCH
 from sim.rollout import lower_thread_priority
@@ -44,8 +45,14 @@ class JobStatus:
         val_history: (step, validation score) at every validation.
         elapsed_s / eta_s: Wall time so far and the estimated time left [s].
         settings: The request (model, iterations, seed, ...).
-        checkpoint: Path of the best checkpoint once done.
+        checkpoint: Path of the checkpoint that joins the list once done.
         error: The failure message.
+        phase: What a training job is doing: ``training``, then ``checking`` (step / total then count
+            the check's rollouts).
+        check: The trained policy's check (:func:`policy.check.check_policy`), once made.
+        reference: The policy in use when the job started, ``{"id", "check"}``, with its check on the
+            same set (made by this job when it was not known yet).
+        warning: Why the new policy is worse than the reference on that set, if it is.
     """
 
     id: str
@@ -62,6 +69,10 @@ class JobStatus:
     settings: dict[str, Any] = field(default_factory=dict)
     checkpoint: str | None = None
     error: str | None = None
+    phase: str = ""
+    check: dict[str, Any] | None = None
+    reference: dict[str, Any] | None = None
+    warning: str | None = None
     lock: threading.Lock = field(default_factory=threading.Lock, repr=False, compare=False)
     """Held by the job thread while it updates the status and by readers while they copy it."""
 
@@ -103,6 +114,10 @@ class JobManager:
         self._cancel: dict[str, threading.Event] = {}
         self._threads: dict[str, threading.Thread] = {}
         self._n = 0
+        self.step_times = StepTimes()
+        """Seconds per optimiser step on this machine (the Train tab's estimates)."""
+        self.check_s_per_rollout: float | None = None
+        """Seconds per rollout of the last check a training job made here."""
 
     def running(self) -> JobStatus | None:
         """The job that holds the slot (running or cancelling), if any."""
@@ -125,29 +140,41 @@ class JobManager:
             return list(self._jobs.values())
 
     def start_training(self, data_path: Path, model: str = "light", iters: int = 300, seed: int = 0,
-                       lr: float | None = None, exclude_bad: bool = False, device: str = "cpu") -> JobStatus:
+                       lr: float | None = None, exclude_bad: bool = False, device: str = "cpu",
+                       patch: int = APP_PATCH, init: Any = None, checkpoint: str = "best",
+                       init_id: str | None = None, check: CheckSpec | None = None,
+                       preset: str = "custom", replay: Path | None = None) -> JobStatus:
         """Start training on a copy of the dataset as it is now (without the demos labelled bad when
-        ``exclude_bad``), on ``device`` (auto|cpu|cuda); raises JobError if a job is running."""
-        from policy.train import TrainConfig, Trainer, TrainError  # torch loads lazily
+        ``exclude_bad``), on ``device`` (auto|cpu|cuda); raises JobError if a job is running.
 
+        ``init``: fine-tune this policy (its model and patch; ``init_id`` names it), with ``replay``
+        (its own training dataset) trained on beside the working one, so the fine-tune learns the new
+        demos without forgetting what it was trained on. ``checkpoint``: which weights join the
+        list (``best`` by validation MSE, or ``last``). ``check``: check the result (and the policy in
+        use) on a fixed target set when training ends (:mod:`app.train_job`).
+        """
+        from policy.train import Trainer, TrainError  # torch loads lazily
+
+        if checkpoint not in ("best", "last"):
+            raise JobError(f"checkpoint must be best or last, got {checkpoint!r}")
         with self._lock:
             self._check_free()
             try:
-                cfg = TrainConfig(model=model, iters=int(iters), seed=int(seed), lr=lr or APP_LR, patch=APP_PATCH,
-                                  val_every=max(1, min(250, int(iters) // 4 or 1)),
-                                  exclude_quality=("bad",) if exclude_bad else ())
+                cfg = train_config(model, iters, seed, lr or APP_LR, patch, exclude_bad, val_every(iters), init)
             except TrainError as e:
                 raise JobError(str(e)) from None
-            job_id, out, snap = self._new_job("train", data_path)
             try:
-                trainer = Trainer(snap, cfg, out, device=device)
-            except (TrainError, ValueError) as e:
+                job_id, out, snap = self._new_job("train", data_path, replay)
+                trainer = Trainer(snap, cfg, out, init=init, device=device)
+            except (SpiroflowError, ValueError) as e:  # TrainError, or a replay dataset that cannot merge
                 raise JobError(str(e)) from None
-            status = JobStatus(job_id, "train", total=cfg.iters, settings={
-                "model": model, "iters": cfg.iters, "seed": cfg.seed, "lr": cfg.lr, "dataset": str(data_path),
-                "exclude_quality": list(cfg.exclude_quality), "n_train_demos": trainer.n_train,
-                "device": str(trainer.device)})
-            self._launch(status, self._run, trainer, out)
+            status = JobStatus(job_id, "train", total=cfg.iters, phase="training", settings={
+                "model": cfg.model, "patch": cfg.patch, "iters": cfg.iters, "seed": cfg.seed, "lr": cfg.lr,
+                "dataset": str(data_path), "exclude_quality": list(cfg.exclude_quality),
+                "n_train_demos": trainer.n_train, "device": str(trainer.device), "preset": preset,
+                "fine_tune_of": init_id if init is not None else None,
+                "checkpoint": checkpoint, "replayed": Path(replay).name if replay is not None else None})
+            self._launch(status, self._run, trainer, out, checkpoint, check)
         return status
 
     def cancel(self, job_id: str) -> JobStatus:
@@ -228,15 +255,21 @@ class JobManager:
             traceback.print_exc()
         self._finish(status, found, final, error, t0)
 
-    def _new_job(self, kind: str, data_path: Path) -> tuple[str, Path, Path]:
+    def _new_job(self, kind: str, data_path: Path, replay: Path | None = None) -> tuple[str, Path, Path]:
         """Under ``_lock``: the next id, its folder and a snapshot of the dataset in it (demos saved
-        meanwhile must not change the data under the job)."""
+        meanwhile must not change the data under the job); with ``replay``, that dataset's demos are
+        added to the snapshot (each demo once)."""
+        from data import dataset
+
         self._n += 1
         job_id = f"{kind}-{self._n}"
         out = self.workdir / job_id
         out.mkdir(parents=True, exist_ok=True)
         snap = out / "dataset.h5"
-        snap.write_bytes(Path(data_path).read_bytes())
+        if replay is not None and Path(replay).resolve() != Path(data_path).resolve():
+            dataset.merge([data_path, replay], snap, unique=True)
+        else:
+            snap.write_bytes(Path(data_path).read_bytes())
         return job_id, out, snap
 
     def _launch(self, status: JobStatus, target: Callable[..., None], *args: Any) -> None:
@@ -300,7 +333,8 @@ class JobManager:
             th.join(timeout)
         return self._jobs[job_id]
 
-    def _run(self, status: JobStatus, trainer: Any, out: Path, cancel: threading.Event) -> None:
+    def _run(self, status: JobStatus, trainer: Any, out: Path, checkpoint: str, check: CheckSpec | None,
+             cancel: threading.Event) -> None:
         from policy.policy import load
 
         # torch runs on one intra-op thread in the app (set once at start, app.server.start): this thread,
@@ -322,19 +356,24 @@ class JobManager:
             if self.on_update is not None:
                 self.on_update(status)
 
-        policy, final, error, checkpoint = None, "done", None, None
+        policy, final, error, path = None, "done", None, None
         try:
             trainer.run(progress=report, cancel=cancel.is_set)
-            best = out / "best.pt"
             final = "cancelled" if cancel.is_set() else "done"
-            if best.exists():
-                checkpoint = str(best)
-                policy = load(best)
+            s = status.settings
+            self.step_times.record((s["model"], s["patch"], s["device"]), time.perf_counter() - t0, trainer.state.step)
+            chosen = out / f"{checkpoint}.pt"
+            if chosen.exists():
+                path = str(chosen)
+                policy = load(chosen)
+            if policy is not None and final == "done" and check is not None:
+                per = run_check(status, policy, check, cancel, self.on_update)
+                self.check_s_per_rollout = per or self.check_s_per_rollout
         except Exception as e:  # a job must report its failure, not die silently in its thread
             final, error = "failed", f"{type(e).__name__}: {e}"
             traceback.print_exc()
         with status.lock:
-            status.checkpoint = checkpoint
+            status.checkpoint = path
         self._finish(status, policy, final, error, t0)
 
     def _finish(self, status: JobStatus, result: Any, final: str, error: str | None, t0: float) -> None:

@@ -59,16 +59,55 @@ def band_data(forces: np.ndarray) -> tuple[np.ndarray, ...]:
     return tuple(np.asarray(c, dtype=np.float64) for c in cols)
 
 
+def _pct(r: dict[str, Any]) -> str:
+    return f"{100 * r['success_rate']:.0f} %"
+
+
 def policy_label(e: dict[str, Any]) -> str:
     """The dropdown's text for a policy entry: its name and the number that says how good it is."""
     m = e.get("measured") or {}
-    if "r_val_verify" in m:
+    c = e.get("check")
+    if c is not None:
+        score = f"one sample {_pct(c['one_sample'])}, best of {c['set']['best_of']} {_pct(c['best_of'])} checked"
+        if e.get("warning"):
+            score += ", worse than the policy in use then"
+    elif "r_val_verify" in m:
         score = f"{100 * m['r_val_verify']['success_rate']:.0f} % of R_val verified"
     elif e.get("val") is not None:
         score = f"val {e['val']:.4f}"
     else:
         score = "not measured"
     return f"{e['label']} ({score})"
+
+
+def check_line(check: dict[str, Any], reference: dict[str, Any] | None) -> str:
+    """A finished run's check in one line, beside the policy in use's on the same targets."""
+    n, k = check["one_sample"]["n"], check["set"]["best_of"]
+    line = f"Checked on {n} fixed targets: one sample **{_pct(check['one_sample'])}**, best of {k} **{_pct(check['best_of'])}**"
+    if reference is not None:
+        from policy.check import difference
+
+        ref = reference["check"]
+        line += (f"; the policy in use ({reference['id']}): {_pct(ref['one_sample'])} and {_pct(ref['best_of'])}. "
+                 f"Target by target: {difference(check, ref)}")
+    return line + "."
+
+
+def check_table(policies: list[dict[str, Any]], in_use: str | None) -> str:
+    """The listed policies' checks on the same fixed targets, as a Markdown table ("" when none has one)."""
+    rows = [e for e in policies if e.get("check") is not None]
+    if not rows:
+        return ""
+    c0 = rows[0]["check"]
+    lines = ["", "", f"Checked on the same {c0['one_sample']['n']} fixed targets "
+             f"({c0['set']['n_band']} band, {c0['set']['n_rval']} R_val):", "",
+             f"| policy | one sample | best of {c0['set']['best_of']} | val MSE |", "| --- | --- | --- | --- |"]
+    for e in rows:
+        c = e["check"]
+        name = e["id"] + (" (in use)" if e["id"] == in_use else "") + (" ⚠ worse" if e.get("warning") else "")
+        val = f"{e['val']:.4f}" if e.get("val") is not None else "–"
+        lines.append(f"| {name} | {_pct(c['one_sample'])} | {_pct(c['best_of'])} | {val} |")
+    return "\n".join(lines)
 
 
 def loss_data(history: np.ndarray, val: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -31,6 +31,8 @@ class PolicyEntry:
         val: Best validation MSE of its training run, if known.
         measured: Measured success rates (``make policy``'s record), if any.
         settings: Training settings (model, iterations, ...), if known.
+        check: Its check on the page's fixed target set (:mod:`policy.check`), once made.
+        warning: Why it checked worse than the policy in use when it was trained, if it did.
     """
 
     id: str
@@ -41,12 +43,14 @@ class PolicyEntry:
     val: float | None = None
     measured: dict[str, Any] | None = None
     settings: dict[str, Any] = field(default_factory=dict)
+    check: dict[str, Any] | None = None
+    warning: str | None = None
 
     def to_dict(self) -> dict[str, Any]:
         return {"id": self.id, "label": self.label, "source": self.source, "kind": self.policy.kind,
                 "model": self.settings.get("model", self.policy.kind), "params": self.policy.num_params(),
                 "checkpoint": self.checkpoint, "val": self.val, "measured": self.measured,
-                "summary": summary(self), **{k: v for k, v in self.settings.items() if k not in ("model",)}}
+                "check": self.check, "warning": self.warning, "summary": summary(self), **{k: v for k, v in self.settings.items() if k not in ("model",)}}
 
 
 def summary(e: PolicyEntry) -> str:
@@ -59,6 +63,10 @@ def summary(e: PolicyEntry) -> str:
         if key in m:
             r = m[key]
             parts.append(f"{100 * r['success_rate']:.1f} % {where.format(**r)} (n = {r['n']})")
+    if e.check is not None:
+        c = e.check
+        parts.append(f"checked on {c['one_sample']['n']} fixed targets: one sample {100 * c['one_sample']['success_rate']:.0f} %, "
+                     f"best of {c['set']['best_of']} {100 * c['best_of']['success_rate']:.0f} %")
     if e.val is not None:
         parts.append(f"validation MSE {e.val:.4f}")
     return "; ".join(parts) or "not measured yet"
@@ -105,6 +113,10 @@ class PolicyRegistry:
                 return None
             self._in_use = entry_id
             return self._entries[entry_id]
+
+    def get(self, entry_id: str) -> PolicyEntry | None:
+        with self._lock:
+            return self._entries.get(entry_id)
 
     @property
     def current(self) -> PolicyEntry | None:

@@ -8,7 +8,10 @@ value is validated here against ``sim/limits.py``.
 
 from __future__ import annotations
 
+import hashlib
+import json
 from collections.abc import Callable
+from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
@@ -32,19 +35,63 @@ class PolicyService(PolicyRegistry):
         on_change: Called when the list or the policy in use changes (the page refreshes).
     """
 
-    def __init__(self, cfg: SimConfig, obj: Callable[[], ObjectSpec], on_change: Callable[[], None]) -> None:
+    def __init__(self, cfg: SimConfig, obj: Callable[[], ObjectSpec], on_change: Callable[[], None],
+                 check_cache: Path | None = None) -> None:
         super().__init__()
         self.cfg = cfg
         self._obj = obj
         self._changed = on_change
+        self._check_cache = check_cache  # checks by checkpoint hash: the shipped policy's is made once per machine
 
-    def add_trained(self, job_id: str, settings: dict[str, Any], policy: Any, checkpoint: str | None) -> None:
-        """A finished training run joins the list; it is put in use only when none is (never replaces one)."""
-        entry = PolicyEntry(job_id, f"{job_id}: {settings.get('model', policy.kind)}, {settings.get('iters', '?')} "
-                            "iterations", "trained", policy, checkpoint, validation_score(policy),
-                            settings={"job": job_id, **settings})
+    def add_trained(self, job_id: str, settings: dict[str, Any], policy: Any, checkpoint: str | None,
+                    check: dict[str, Any] | None = None, warning: str | None = None,
+                    reference: dict[str, Any] | None = None) -> None:
+        """A finished training run joins the list; it is put in use only when none is (never replaces one).
+        ``check`` is its check, ``reference`` ``{"id", "check"}`` the policy in use's on the same set."""
+        what = "fine-tune" if settings.get("fine_tune_of") else f"{settings.get('model', policy.kind)}"
+        entry = PolicyEntry(job_id, f"{job_id}: {what}, {settings.get('iters', '?')} iterations", "trained", policy,
+                            checkpoint, validation_score(policy), settings={"job": job_id, **settings},
+                            check=check, warning=warning)
+        if reference is not None:
+            ref = self.get(reference["id"])
+            if ref is not None and ref.check is None:
+                ref.check = reference["check"]
+                self._store_check(ref)
+        if check is not None:
+            self._store_check(entry)
         self.add(entry, use=self.current is None)
         self._changed()
+
+    def _cache_file(self, e: PolicyEntry) -> Path | None:
+        if self._check_cache is None or not e.checkpoint or not Path(e.checkpoint).is_file():
+            return None
+        digest = hashlib.sha256(Path(e.checkpoint).read_bytes()).hexdigest()[:20]
+        return self._check_cache / f"{digest}.json"
+
+    def _store_check(self, e: PolicyEntry) -> None:
+        path = self._cache_file(e)
+        if path is not None and e.check is not None:
+            path.parent.mkdir(parents=True, exist_ok=True)
+            tmp = path.with_suffix(".tmp")
+            tmp.write_text(json.dumps(e.check))
+            tmp.replace(path)  # never half a file, whatever stops the app
+
+    def check_of(self, entry_id: str | None, cset: Any) -> dict[str, Any] | None:
+        """A listed policy's check on ``cset`` (``policy.check.CheckSet``), if it was made (in this
+        app, or earlier on this machine for the same checkpoint file contents)."""
+        e = None if entry_id is None else self.get(entry_id)
+        if e is None:
+            return None
+        want = asdict(cset)
+        if e.check is None or e.check.get("set") != want:
+            path = self._cache_file(e)
+            try:
+                stored = json.loads(path.read_text()) if path is not None and path.is_file() else None
+            except (OSError, ValueError):
+                stored = None  # a damaged cache entry is made again
+            if isinstance(stored, dict) and stored.get("set") == want and "hits" in stored:
+                e.check = stored
+        return e.check if e.check is not None and e.check.get("set") == want else None
 
     @property
     def policy(self) -> Any:

@@ -8,6 +8,7 @@ import ipaddress
 import threading
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import uvicorn
 import viser
@@ -79,7 +80,7 @@ def _one_torch_thread() -> None:
 
 def start(port: int = DEFAULT_PORT, host: str = "127.0.0.1", token: str | None = None,
           dataset: Path | None = None, workdir: Path = DEFAULT_WORKDIR, policy: Path | None = None,
-          shipped_policy: Path | None = None) -> Running:
+          shipped_policy: Path | None = None, check_set: Any = None) -> Running:
     """Start the app in background threads and return once it accepts connections.
 
     Args:
@@ -91,17 +92,21 @@ def start(port: int = DEFAULT_PORT, host: str = "127.0.0.1", token: str | None =
         workdir: Working files (dataset copy, uploads, training runs).
         policy: A checkpoint to load at start and put in use (optional).
         shipped_policy: The package's default policy, listed as "default" (in use unless ``policy`` is given).
+        check_set: The fixed targets each policy trained in the page is checked on, against the policy
+            in use (``policy.check.CheckSet``; ``spiroflow serve`` uses the default one). None: no check.
     """
     if not is_loopback(host) and not token:
         raise ServeError(f"--host {host} exposes the app beyond this machine; it needs --token as well")
     if token is not None and len(token) < 8:
         raise ServeError("--token must be at least 8 characters")
     _one_torch_thread()
-    state = AppState(dataset, workdir)
+    state = AppState(dataset, workdir, check_set=check_set)
     if shipped_policy is not None:
         state.policies.load_shipped_policy(shipped_policy)
     if policy is not None:
         state.policies.load_policy(policy)
+    if check_set is not None:  # a check made on this machine before is shown from the start
+        state.policies.check_of(state.policies.in_use, check_set)
     # viser listens on loopback only and is reached through the proxy; its banner (printed even with
     # verbose=False) would advertise that internal port, so it is swallowed.
     with contextlib.redirect_stdout(io.StringIO()):

@@ -36,9 +36,12 @@ class AppState:
             first (the package's own file is never written).
         workdir: Where the working dataset, uploads and training runs go.
         cfg: Simulator configuration for new datasets.
+        check_set: The fixed targets every trained policy is checked on (``policy.check.CheckSet``);
+            None: no check.
     """
 
-    def __init__(self, dataset_path: Path | None, workdir: Path, cfg: SimConfig | None = None) -> None:
+    def __init__(self, dataset_path: Path | None, workdir: Path, cfg: SimConfig | None = None,
+                 check_set: Any = None) -> None:
         self.workdir = Path(workdir)
         self.workdir.mkdir(parents=True, exist_ok=True)
         self.data = WorkingDataset(dataset_path, self.workdir, lambda: self._emit("on_dataset"),
@@ -46,8 +49,10 @@ class AppState:
         self.cfg = self.data.cfg
         self.sim = LiveSim(self.cfg)
         self.controls = Controls()
-        self.policies = PolicyService(self.cfg, lambda: self.sim.obj, lambda: self._emit("on_policy"))
+        self.policies = PolicyService(self.cfg, lambda: self.sim.obj, lambda: self._emit("on_policy"),
+                                      self.workdir / "checks")
         self.listeners: list[Any] = []  # objects with on_job(status), on_policy(), on_dataset()
+        self.check_set = check_set
         self.jobs = JobManager(self.workdir / "jobs", on_update=self._job_update, on_done=self._job_done)
 
     @property
@@ -73,7 +78,41 @@ class AppState:
                 self.data.append(list(result))
             return
         if result is not None and final == "done":
-            self.policies.add_trained(status.id, status.settings, result, status.checkpoint)
+            self.policies.add_trained(status.id, status.settings, result, status.checkpoint, status.check,
+                                      status.warning, status.reference)
+
+    # -- training ------------------------------------------------------------------------------
+    def train_preset(self, name: Any) -> Any:
+        """The Train tab's preset ``name`` (:mod:`app.train_presets`), or RequestError."""
+        from app.train_presets import PRESETS
+
+        if name not in PRESETS:
+            raise RequestError(f"preset must be one of {', '.join(PRESETS)}, got {str(name)[:40]!r}", 422)
+        return PRESETS[name]
+
+    def start_training(self, preset: str = "custom", model: str = "light", iters: int | None = None, seed: int = 0,
+                       lr: float | None = None, exclude_bad: bool = False, device: str = "cpu",
+                       check: bool = True) -> JobStatus:
+        """Background job: train by ``preset`` (``custom`` takes ``model`` and ``iters``), then, with
+        ``check`` and a check set, check the result against the policy in use on the same targets."""
+        from app.train_job import CheckSpec
+        from experiments.plans import own_dataset
+        from sim.limits import APP_ITERS
+
+        p = self.train_preset(preset)
+        init = self.policies.policy if p.warm else None
+        if p.warm and (init is None or init.net is None):
+            raise RequestError("a fine-tune needs a policy in use with weights: pick one or train from scratch", 409)
+        replay = own_dataset(init) if init is not None else None
+        ref_id = self.policies.in_use
+        spec = None
+        if check and self.check_set is not None:
+            spec = CheckSpec(self.check_set, ref_id, self.policies.policy,
+                             self.policies.check_of(ref_id, self.check_set))
+        return self.jobs.start_training(
+            self.dataset_path, p.model or model, p.iters or iters or APP_ITERS, seed,
+            lr if lr is not None and p.name == "custom" else p.lr, exclude_bad, device, p.patch, init,
+            p.checkpoint, ref_id if p.warm else None, spec, p.name, replay)
 
     # -- validation ----------------------------------------------------------------------------
     def target(self, value: Any) -> tuple[float, float]:

@@ -22,12 +22,15 @@ from app.plots import (
     band_data,
     band_fills,
     band_series,
+    check_line,
+    check_table,
     links_phrase,
     loss_data,
     policy_label,
     sample_legend,
 )
 from app.policies import run_config_markdown
+from app.train_presets import DEFAULT_PRESET, PRESETS, TrainPreset, duration_text, eta_text
 from sim.errors import SpiroflowError
 from sim.limits import APP_ITERS, DEVICES, MAX_ITERS, MAX_NOISE_SCALE, MAX_VERIFY, MODELS, PAGE_VERIFY
 
@@ -46,6 +49,7 @@ class PolicyTabs:
         self._sampling = threading.Lock()
         self._grasps = 0  # grasps started from this panel: each verdict names its number
         self._refreshing = threading.RLock()  # refresh_policy runs on the UI thread and on viser's
+        self._probing = threading.Event()  # set while a thread times this machine's training steps
 
     def wire(self) -> None:
         """Connect the buttons and the dropdown (every callback behind the controls guard)."""
@@ -54,10 +58,20 @@ class PolicyTabs:
                         (self.grasp_btn, self._grasp), (self.sample_btn, self._sample)):
             btn.on_click(guarded(fn))
         self.policy_pick.on_update(guarded(self._pick_policy))
+        self.preset.on_update(guarded(self._pick_preset))
+        for w in (self.model, self.iters, self.device):
+            w.on_update(lambda _: self.show_eta())
+        self._pick_preset(None)
         self.config_btn.on_click(self._show_config)  # a look, so watchers may too
 
     def build_train(self, gui: Any) -> None:
         """The Train tab's widgets."""
+        pol = self.state.policies.policy
+        first = PRESETS[DEFAULT_PRESET if pol is not None and pol.net is not None else "custom"]
+        self.preset = gui.add_dropdown("Preset", tuple(p.label for p in PRESETS.values()), initial_value=first.label,
+                                       hint="what to train, with its cost on this machine; every run is then checked "
+                                            "on fixed targets against the policy in use")
+        self.eta_md = gui.add_markdown("")
         self.model = gui.add_dropdown("Model", MODELS, initial_value="light")
         self.iters = gui.add_number("Iterations", initial_value=APP_ITERS, min=1, max=MAX_ITERS, step=1)
         self.device = gui.add_dropdown("Device", DEVICES, initial_value="cpu",
@@ -124,12 +138,15 @@ class PolicyTabs:
             self.policy_pick.value = labels[in_use] if in_use in labels else self.policy_pick.options[0]
         finally:
             self._syncing_pick = False
+        if hasattr(self, "preset") and self._chosen_preset().warm:
+            self._pick_preset(None)  # a fine-tune's model and its estimate are the new policy in use's
         info = self.state.policies.policy_info
         if not info:
             self.policy_md.content = "**No policy in use yet.** Choose a model in the Train tab and press Train."
         else:
             self.policy_md.content = (f"**In use:** {info['label']}: {info['model']} ({info['params']:,} parameters). "
-                                      f"{info['summary'][:1].upper()}{info['summary'][1:]}.")
+                                      f"{info['summary'][:1].upper()}{info['summary'][1:]}."
+                                      + check_table(listed["policies"], in_use))
 
     def _show_config(self, event: Any) -> None:
         """The config of the policy in use, in a window on this browser only (a look, not a control)."""
@@ -148,12 +165,66 @@ class PolicyTabs:
             info = self.state.policies.select_policy(entry_id)
             self.ui.notify(event, "Policy in use", f"{info['label']}", color="green", seconds=3.0)
 
+    def _chosen_preset(self) -> TrainPreset:
+        return next((p for p in PRESETS.values() if p.label == self.preset.value), PRESETS["custom"])
+
+    def _pick_preset(self, event: Any) -> None:
+        """A preset fills in its model and iterations (and locks them); Custom frees them."""
+        p = self._chosen_preset()
+        custom = p.name == "custom"
+        if not custom:
+            pol = self.state.policies.policy
+            model = p.model or (pol.meta.get("train_config", {}).get("model", pol.kind) if pol is not None else "light")
+            if model in MODELS:
+                self.model.value = model
+            self.iters.value = p.iters or APP_ITERS
+        self.model.disabled = self.iters.disabled = not custom
+        self.show_eta()
+
+    def _run_key(self) -> tuple[str, int, str]:
+        """(model, patch, device) of the run the tab would start."""
+        p = self._chosen_preset()
+        pol = self.state.policies.policy
+        patch = p.patch
+        if p.warm and pol is not None:
+            patch = int(pol.meta.get("train_config", {}).get("patch", patch))
+        return str(self.model.value), patch, str(self.device.value)
+
+    def show_eta(self) -> None:
+        """The preset's cost: from this machine's seconds per step (timed in the background once)."""
+        p, key = self._chosen_preset(), self._run_key()
+        if key[0] == "nearest":
+            self.eta_md.content = "nearest-demo replay: no training, ready in seconds"
+            return
+        iters = int(self.iters.value)
+        known = self.state.jobs.step_times.get(key)
+        cs = self.state.check_set
+        check_s = self.state.jobs.check_s_per_rollout
+        check = (f" Then checked on {cs.n_band + cs.n_rval} fixed targets ({cs.rollouts} rollouts"
+                 + (f", about {duration_text(check_s * cs.rollouts)}" if check_s else "") + ")." if cs else "")
+        warm = " Starts from the policy in use's weights." if p.warm else ""
+        self.eta_md.content = eta_text(iters, None if known is None else known.seconds(iters),
+                                       "" if known is None else known.source) + "." + warm + check
+        if known is None and not self._probing.is_set():
+            self._probing.set()
+            threading.Thread(target=self._probe, args=(key,), name="train-probe", daemon=True).start()
+
+    def _probe(self, key: tuple[str, int, str]) -> None:
+        try:
+            self.state.jobs.step_times.probe(self.state.dataset_path, key)
+        except Exception:  # a model without weights, a dataset too small to train on: no estimate, said plainly
+            self.sim.events.post(setattr, self.eta_md, "content", "no time estimate for this model and dataset")
+            return
+        finally:
+            self._probing.clear()
+        self.sim.events.post(self.show_eta)
+
     def _train(self, event: Any) -> None:
         self.train_btn.disabled = True  # at once: starting (a dataset snapshot, loading torch) takes seconds
         self.train_md.content = "starting…"
         try:
-            job = self.state.jobs.start_training(self.state.dataset_path, self.model.value, int(self.iters.value),
-                                                 exclude_bad=bool(self.exclude_bad.value), device=str(self.device.value))
+            job = self.state.start_training(self._chosen_preset().name, str(self.model.value), int(self.iters.value),
+                                            exclude_bad=bool(self.exclude_bad.value), device=str(self.device.value))
         except SpiroflowError:  # already running (409) or a bad setting: said as the refusal
             self.train_btn.disabled = False
             self.train_md.content = ""
@@ -161,8 +232,9 @@ class PolicyTabs:
         self.train_btn.disabled = True
         self.cancel_btn.disabled = False
         self.loss_plot.visible = True
-        self.train_md.content = (f"training {job.id}: {job.settings['model']}, {job.total} iterations on "
-                                 f"{job.settings['n_train_demos']} demos…")
+        what = "fine-tuning the policy in use" if job.settings.get("fine_tune_of") else f"training {job.settings['model']}"
+        mixed = f" (the working dataset and {job.settings['replayed']}, the policy's own)" if job.settings.get("replayed") else ""
+        self.train_md.content = f"{job.id}: {what}, {job.total} iterations on {job.settings['n_train_demos']} demos{mixed}…"
 
     def on_train_job(self, status: Any) -> None:
         now = time.perf_counter()
@@ -171,20 +243,35 @@ class PolicyTabs:
             return  # the plot and bar update at 2 Hz, not per optimiser step
         self._last_job_ui = now
         self.progress.value = 100.0 * status.progress
-        eta = f", ETA {status.eta_s:.0f} s" if status.eta_s else ""
-        val = f", val {status.val:.4f}" if status.val is not None else ""
-        loss = f"loss {status.loss:.4f}" if status.loss is not None else ""
-        self.train_md.content = f"{status.id} **{status.state}**: step {status.step}/{status.total} {loss}{val}{eta}"
-        if status.history:
+        if status.phase == "checking" and not final:
+            val = f" (val {status.val:.4f})" if status.val is not None else ""
+            self.train_md.content = f"{status.id} **checking** on fixed targets: {status.step}/{status.total} rollouts{val}"
+        else:
+            eta = f", ETA {status.eta_s:.0f} s" if status.eta_s else ""
+            val = f", val {status.val:.4f}" if status.val is not None else ""
+            loss = f"loss {status.loss:.4f}" if status.loss is not None else ""
+            self.train_md.content = f"{status.id} **{status.state}**: step {status.step}/{status.total} {loss}{val}{eta}"
+        if status.history and status.phase != "checking":
             h = np.asarray(status.history, dtype=float)
             self.loss_plot.data = loss_data(h, np.asarray(status.val_history, dtype=float).reshape(-1, 2))
         if final:
             self.train_btn.disabled = False
             self.cancel_btn.disabled = True
-            if status.state == "failed":
-                self.ui.notify(None, "Training failed", status.error or "", color="red")
-            else:
-                self.ui.notify(None, f"Training {status.state}", f"{status.id}: step {status.step}", color="green")
+            self._job_verdict(status)
+            self.show_eta()
+
+    def _job_verdict(self, status: Any) -> None:
+        """The finished job's notification: its check against the policy in use, and a warning when worse."""
+        if status.state == "failed":
+            self.ui.notify(None, "Training failed", status.error or "", color="red")
+            return
+        if status.check is not None:
+            self.train_md.content += "  \n" + check_line(status.check, status.reference)
+        if status.warning:
+            self.ui.notify(None, f"{status.id} is worse than the policy in use", status.warning, color="orange",
+                           seconds=15.0)
+        else:
+            self.ui.notify(None, f"Training {status.state}", f"{status.id}: step {status.step}", color="green")
 
     def _grasp(self, event: Any) -> None:
         """Sample N candidates and run them in batch; the arm starts live on the first one that

@@ -291,8 +291,14 @@ def label(path: str | Path, name: str, quality: str | None = None, add_tags: Seq
         return new
 
 
-def merge(paths: Sequence[str | Path], out: str | Path) -> list[str]:
-    """Concatenate datasets made with the same configuration into a new file; masks carry over."""
+def _same_demo(a: Demo, b: Demo) -> bool:
+    return a.target == b.target and a.forces.shape == b.forces.shape and bool(np.array_equal(a.forces, b.forces))
+
+
+def merge(paths: Sequence[str | Path], out: str | Path, unique: bool = False) -> list[str]:
+    """Concatenate datasets made with the same configuration into a new file; masks carry over.
+    ``unique``: a demo equal to one already taken (same target and forces) is left out, so a
+    dataset merged with one that holds it counts it once."""
     if not paths:
         raise DatasetError("merge needs at least one input dataset")
     sets = [read(p) for p in paths]
@@ -303,10 +309,11 @@ def merge(paths: Sequence[str | Path], out: str | Path) -> list[str]:
     demos: list[Demo] = []
     masks: dict[str, list[str]] = {k: [] for k in MASKS}
     for s in sets:
-        renamed = _named(s.demos, len(demos))
-        rename = {d.name: r.name for d, r in zip(s.demos, renamed, strict=True)}
+        keep = [d for d in s.demos if not (unique and any(_same_demo(d, o) for o in demos))]
+        renamed = _named(keep, len(demos))
+        rename = {d.name: r.name for d, r in zip(keep, renamed, strict=True)}
         for k, v in s.masks.items():
-            masks.setdefault(k, []).extend(rename[n] for n in v)
+            masks.setdefault(k, []).extend(rename[n] for n in v if n in rename)
         demos += renamed
     out = Path(out)
     with _locked(out):

@@ -5,8 +5,9 @@ Teleop: the scripted grasp played live at the default target, caught while wrapp
 samples of the given policy (default: the shipped one) at a training-band target, the ones that
 grasped in colour. By hand (docs/app.md's walkthrough): a recording at 0.25× following the ghost of
 the nearest demo, caught halfway; the verdict after Stop; and Refine on a demo in the Demos tab.
-Writes docs/img/app_teleop.png, app_grasp.png, app_record_ghost.png, app_record_stopped.png and
-app_refine.png.
+Train (``--train-only``): the quick preset with its estimate, the run's check against the policy in
+use, and the Grasp tab's table of checked policies. Writes docs/img/app_teleop.png, app_grasp.png,
+app_record_ghost.png, app_record_stopped.png, app_refine.png, app_train.png and app_train_checked.png.
 """
 
 from __future__ import annotations
@@ -22,6 +23,7 @@ from playwright.sync_api import sync_playwright
 from app.cli_args import default_policy_path, policy_arg
 from app.server import start
 from benchmarks.browser import open_viewer
+from policy.check import CheckSet
 from sim import DEFAULT_TARGET, scripted_grasp
 
 OUT = Path(__file__).parent / "img"
@@ -41,10 +43,21 @@ def main() -> None:
     ap.add_argument("--policy", type=policy_arg, default="default", help="checkpoint or default (the shipped policy)")
     ap.add_argument("--target", nargs=2, type=float, default=(0.0646, 0.3172))
     ap.add_argument("--hand-only", action="store_true", help="only the by-hand walkthrough's shots")
+    ap.add_argument("--train-only", action="store_true", help="only the Train tab's shots (a quick run and its check)")
+    ap.add_argument("--workdir", type=Path, help="the app's working folder (default: a new one)")
     a = ap.parse_args()
     shipped = a.policy == default_policy_path()
-    running = start(port=0, workdir=Path(tempfile.mkdtemp(prefix="shots_")), policy=None if shipped else a.policy,
-                    shipped_policy=a.policy if shipped else None)
+    running = start(port=0, workdir=a.workdir or Path(tempfile.mkdtemp(prefix="shots_")),
+                    policy=None if shipped else a.policy, shipped_policy=a.policy if shipped else None,
+                    check_set=CheckSet())
+    if a.train_only:
+        with sync_playwright() as pw:
+            ctx, page = open_viewer(pw, running.url, 1400, 1000)
+            page.get_by_role("button", name="Got it, hide this", exact=True).click()
+            _train(page)
+            ctx.close()
+        running.stop()
+        return
     ui, sim = running.ui, running.state.sim
     with sync_playwright() as pw:
         ctx, page = open_viewer(pw, running.url, 1400, 1000)
@@ -72,6 +85,21 @@ def main() -> None:
         ctx.close()
     running.stop()
     print("wrote", *sorted(OUT.glob("app_*.png")))
+
+
+def _train(page) -> None:
+    page.get_by_role("tab", name="Train").click()
+    page.get_by_text(re.compile(r"about \d+(\.\d)? (s|min) on this machine")).first.wait_for(timeout=120_000)
+    time.sleep(1.0)
+    page.screenshot(path=str(OUT / "app_train.png"))
+    page.get_by_role("button", name="Train", exact=True).click()
+    page.get_by_text(re.compile(r"Checked on \d+ fixed targets")).first.wait_for(timeout=1_800_000)
+    time.sleep(2.0)
+    page.screenshot(path=str(OUT / "app_train_checked.png"))
+    page.get_by_role("tab", name="Grasp").click()
+    time.sleep(2.0)
+    _close_notifications(page)
+    page.screenshot(path=str(OUT / "app_policy_checks.png"))
 
 
 def _by_hand(page, running) -> None:

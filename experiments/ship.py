@@ -23,17 +23,13 @@ from data.region import REGIONS
 from experiments.steps import Steps
 from policy.evaluate import evaluate
 from policy.policy import load as load_policy
+from policy.recipe import SHIPPED_CHECKPOINT, SHIPPED_RECIPE
 from policy.train import TrainConfig, train_to
 
 ASSETS = Path(__file__).resolve().parent.parent / "policy" / "assets"
 SHIPPED = ASSETS / "default.pt"
-TRAIN = {"model": "light", "patch": "4", "lr": "1e-3", "iters": "20000", "seed": "0"}
-"""The shipped recipe (the comparison behind it is in docs/policy.md and docs/grasping.md)."""
-CHECKPOINT = "last"
-"""Which checkpoint ships. ``last``, because the validation MSE of a dozen held-out demos picks the
-wrong one: on the grown dataset it is lowest at step 4500, while the last weights of longer runs grasp
-far more (band 63.0 % at 4500, 74.0 % at 6000, 85.0 % at 20 000, 84.5 % at 30 000; docs/grasping.md,
-"Training budget")."""
+TRAIN = SHIPPED_RECIPE
+CHECKPOINT = SHIPPED_CHECKPOINT
 EVALS = {  # name -> (targets, region, verified candidates)
     "r_val": (1000, "all", 1),
     "band": (200, "train", 1),

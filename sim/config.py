@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from typing import Any, Literal, get_args
 
 from sim.errors import SimError
@@ -200,3 +200,22 @@ class SimConfig:
             return cls(spiral=spiral, workspace=workspace, **d)
         except TypeError as e:
             raise SimError(f"bad SimConfig dict: {e}") from None
+
+
+PHYSICS_PRESETS: dict[str, dict[str, Any]] = {
+    "nominal": {},
+    # What carries over from the published system identification of a printed SpiRob
+    # (arben24/spirob-mjlab-sysid; docs/design.md, "The hardware-fit physics"): its ring-down damping
+    # ratio ζ ≈ 0.13 (dimensionless), and a base that turns as the hardware's does. Its stiffness
+    # profile (hardly tapering, k ∝ s^0.3 here) is that print's, and on this arm it cannot wrap an
+    # object at all (measured: 0 of 10 band targets), so the nominal s³ taper stays.
+    "hardware-fit": {"damping_ratio": 0.13, "mount": "face"},
+}
+"""Named physics: the fields each one sets on :class:`SimConfig` (the rest keep their defaults)."""
+
+
+def physics_preset(name: str, base: SimConfig | None = None) -> SimConfig:
+    """``base`` (default: the nominal :class:`SimConfig`) with preset ``name``'s fields set."""
+    if name not in PHYSICS_PRESETS:
+        raise SimError(f"unknown physics {name!r}; choose one of {', '.join(PHYSICS_PRESETS)}")
+    return replace(base or SimConfig(), **PHYSICS_PRESETS[name])

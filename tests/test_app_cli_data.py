@@ -11,7 +11,7 @@ import pytest
 from app import cli
 from data import dataset as D
 from data.demo import record_demo
-from sim import RampSchedule
+from sim import RampSchedule, SimConfig
 from tests.hostile import craft
 
 
@@ -163,3 +163,13 @@ def test_physics_options_that_cannot_go_together_are_one_line_and_exit_2(tmp_pat
     assert "motor_tau_s" in proc.stderr and not (tmp_path / "c").exists()
     proc = _run("demos", "generate", "--n", "1", "--mount", "plate", "-o", str(tmp_path / "d.h5"))
     assert proc.returncode == 2 and "--mount" in proc.stderr
+
+
+def test_a_named_physics_is_applied_first_and_single_options_on_top():
+    from app.cli_args import physics_cfg
+
+    a = cli.build_parser().parse_args(["coverage", "--physics", "hardware-fit", "--mount", "block",
+                                       "--stiffness-taper", "1", "-o", "x"])
+    cfg = physics_cfg(a, SimConfig())
+    assert (cfg.k_taper_exp, cfg.damping_ratio, cfg.mount) == (1.0, 0.13, "block")
+    assert physics_cfg(cli.build_parser().parse_args(["coverage", "-o", "x"]), SimConfig()) == SimConfig()

@@ -6,7 +6,13 @@ import numpy as np
 import pytest
 
 from sim import Env, ObjectSpec, SimConfig, SimError
-from sim.displacement import rest_tendon_lengths, tendon_displacement, write_displacement_csv
+from sim.displacement import (
+    LengthServo,
+    replay_displacement,
+    rest_tendon_lengths,
+    tendon_displacement,
+    write_displacement_csv,
+)
 from sim.schedule import RampSchedule
 
 
@@ -111,6 +117,28 @@ def test_tendon_displacement_zero_at_rest_and_signed(env, tmp_path):
     lines = path.read_text().splitlines()
     assert lines[0] == "t,dl_left,dl_right" and len(lines) == len(t) + 1
     np.testing.assert_allclose(np.loadtxt(path, delimiter=",", skiprows=1), np.column_stack([t, dl]), rtol=1e-8)
+
+
+def test_winches_holding_the_recorded_lengths_follow_them_within_a_millimetre(env):
+    # A slow pull on one tendon, replayed as cable lengths: the servo's tension only pulls, stays
+    # within F_max, and holds each cable within about a millimetre of its recorded length.
+    sched = RampSchedule.of([(1.5, 3.0, 0.0), (0.5, 3.0, 0.0)])
+    env.reset(target=(0.24, -0.09))
+    t, dl, traj = tendon_displacement(env, sched, sched.duration)
+    env.reset()
+    res, tension = replay_displacement(env, t, dl, LengthServo())
+    assert tension.shape == (len(t) - 1, 2) and tension.min() >= 0.0 and tension.max() <= env.cfg.f_max_n
+    reached = env.observe().tendon_length - rest_tendon_lengths(env)
+    assert np.abs(reached - dl[-1]).max() < 2e-3 and dl[-1, 0] < -0.01
+    # The pulled cable's winch ends near the recorded force; where the slack cable pays out, its
+    # winch does not pull.
+    end = tension[-250:]
+    assert np.abs(end[:, 0] - traj.forces[-1, 0]).max() < 0.5 and end[:, 1].max() < 0.1
+    assert not res.enclosed  # nothing to wrap at that target
+    with pytest.raises(SimError, match="increasing times"):
+        replay_displacement(env, t[::-1], dl)
+    with pytest.raises(SimError, match="gains out of range"):
+        LengthServo(kp_n_m=0.0)
 
 
 def test_time_scale_stretches_the_run(env):

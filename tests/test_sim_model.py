@@ -5,6 +5,7 @@ import numpy as np
 import pytest
 
 from sim import SHAPES, Env, ObjectSpec, Obstacle, SimConfig
+from sim.config import physics_preset
 from sim.model import build_model, joint_params
 
 STEADY_TOL_RAD = np.radians(0.5)
@@ -206,3 +207,24 @@ def test_a_lagged_motor_follows_its_command_with_the_time_constant():
     assert ideal.model.na == 0 and ideal.data.actuator_force[0] == pytest.approx(6.0)
     with pytest.raises(Exception, match="not supported"):
         SimConfig(motor_tau_s=0.2, tendon_friction=0.4)
+
+
+def test_the_hardware_fit_physics_is_the_published_damping_on_a_base_that_turns():
+    # ζ = 0.13 from the ring-down tests of a printed arm: released from a held curl, the arm swings
+    # further past its rest pose than with the nominal ζ = 0.5.
+    def overshoot_deg(cfg: SimConfig) -> float:
+        env = Env(cfg)
+        env.reset(target=(0.24, -0.09))
+        env.step((1.0, 0.0), n=1500)
+        swing = []
+        for _ in range(1000):
+            env.step((0.0, 0.0))
+            swing.append(env.data.qpos[: env.n_units].sum())
+        return float(np.degrees(max(swing)))
+
+    fit = physics_preset("hardware-fit")
+    assert (fit.damping_ratio, fit.mount, fit.k_taper_exp) == (0.13, "face", SimConfig().k_taper_exp)
+    assert physics_preset("nominal") == SimConfig()
+    assert overshoot_deg(fit) > overshoot_deg(SimConfig(mount="face")) + 8.0
+    with pytest.raises(Exception, match="unknown physics 'soft'; choose one of nominal, hardware-fit"):
+        physics_preset("soft")

@@ -1,0 +1,85 @@
+"""What the Train tab's preset does for a person, measured on the page's own path (``spiroflow preset-check``).
+
+The app's state as ``spiroflow serve`` opens it (the shipped 30 demos, the shipped policy in use,
+the product's check set), a person's step before training (*Add demos where it fails*, one demo by
+default), then the preset exactly as the Train button starts it: its time estimate before the run,
+the run, and the check of the result against the policy in use on the same targets.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import asdict
+from pathlib import Path
+from typing import Any
+
+from app.cli_args import default_policy_path
+from app.state import AppState
+from app.train_presets import PRESETS
+from policy.check import CheckSet, difference
+
+
+def _wait(st: AppState, job_id: str, log: Any) -> Any:
+    last = 0.0
+    while True:
+        job = st.jobs.wait(job_id, timeout=5.0)
+        if job.state not in ("running", "cancelling"):
+            return job
+        if time.perf_counter() - last > 30:
+            last = time.perf_counter()
+            log(f"  {job.id} {job.phase or job.kind}: {job.step}/{job.total}")
+
+
+def preset_check(out_dir: Path, preset: str = "quick", new_demos: int = 1, seed: int = 0,
+                 cset: CheckSet | None = None, log: Any = print) -> dict[str, Any]:
+    """Run the preset as the page does and return what it cost and how it checked (``cset``: the
+    product's check set by default)."""
+    st = AppState(None, Path(out_dir) / "app", check_set=cset or CheckSet())
+    st.policies.load_shipped_policy(default_policy_path())
+    n0 = st.data.num_demos()
+    if new_demos:
+        log(f"adding {new_demos} demo(s) where the policy in use fails (the Demos tab's job)")
+        ext = _wait(st, st.start_extend(n=new_demos, seed=seed).id, log)
+        if ext.state != "done":
+            raise RuntimeError(f"the dataset job ended {ext.state}: {ext.error}")
+    p = PRESETS[preset]
+    pol = st.policies.policy
+    tc = pol.meta.get("train_config", {})
+    key = (str(tc.get("model", pol.kind)) if p.warm else str(p.model or "light"),
+           int(tc.get("patch", p.patch)) if p.warm else p.patch, "cpu")
+    estimate = st.jobs.step_times.probe(st.dataset_path, key)
+    log(f"training: preset {preset}, estimated {estimate.seconds(p.iters or 0):.0f} s before the run")
+    t0 = time.perf_counter()
+    job = _wait(st, st.start_training(preset).id, log)
+    if job.state != "done" or job.check is None:
+        raise RuntimeError(f"the training job ended {job.state}: {job.error}")
+    iters, measured = int(job.settings["iters"]), st.jobs.step_times.get(key)
+    return {"preset": asdict(p), "demos_before": n0, "demos_trained": st.data.num_demos(), "new_demos": new_demos,
+            "estimated_train_s": estimate.seconds(iters), "train_s": measured.step_s * iters if measured else None,
+            "job_s": time.perf_counter() - t0, "settings": job.settings, "check": job.check,
+            "reference": job.reference, "warning": job.warning, "no_worse": job.warning is None}
+
+
+def markdown(r: dict[str, Any]) -> str:
+    """The preset's check beside the policy in use's, per region."""
+    ref = r["reference"]["check"]
+    rows = ["| policy | region | one sample | best of {k} |".format(k=r["check"]["set"]["best_of"]), "| --- | --- | --- | --- |"]
+    st = r["settings"]
+    mixed = f" + {st['replayed']}" if st.get("replayed") else ""
+    for name, c in ((f"{st['preset']} preset ({r['demos_trained']} working demos{mixed}: {st['n_train_demos']} trained on)",
+                     r["check"]),
+                    (f"in use ({r['reference']['id']})", ref)):
+        for key in ("band", "r_val"):
+            if key in c:
+                rows.append(f"| {name} | {key} | {_pct(c[key]['one_sample'])} | {_pct(c[key]['best_of'])} |")
+        rows.append(f"| {name} | all | {_pct(c['one_sample'])} | {_pct(c['best_of'])} |")
+    verdict = ("no worse than the policy in use" if r["no_worse"] else f"worse: {r['warning']}") + \
+        f". Target by target: {difference(r['check'], ref)}"
+    took = f"training took {r['train_s']:.0f} s, " if r.get("train_s") else ""
+    return "\n".join(rows) + (f"\n\nEstimated {r['estimated_train_s']:.0f} s of training before the run; {took}"
+                              f"the whole job {r['job_s']:.0f} s with its check. Verdict: {verdict}.")
+
+
+def _pct(rate: dict[str, Any]) -> str:
+    lo, hi = rate["ci95"]
+    return f"{100 * rate['success_rate']:.1f} % ({100 * lo:.1f}–{100 * hi:.1f})"
