@@ -32,6 +32,7 @@ from app.api_models import (
     ExtendRequest,
     ForcesRequest,
     GraspRequest,
+    ImproveRequest,
     LabelRequest,
     SampleRequest,
     SelectRequest,
@@ -235,6 +236,11 @@ def _job_routes(state: AppState) -> APIRouter:
     def train(req: TrainRequest) -> dict[str, Any]:
         return state.start_training(req.preset, req.model, req.iters, req.seed, req.lr, req.exclude_bad, req.device,
                                     req.check).to_dict()
+
+    @r.post("/api/improve", status_code=202)
+    def improve(req: ImproveRequest) -> dict[str, Any]:
+        """Background job: the policy in use learns from its own verified grasps (poll /api/jobs/{id})."""
+        return state.start_improve(req.targets, req.verify, req.rounds, req.iters, req.seed, req.check).to_dict()
 
     @r.post("/api/demos/extend", status_code=202)
     def extend_demos(req: ExtendRequest) -> dict[str, Any]:

@@ -75,6 +75,15 @@ class SelectRequest(BaseModel):
     id: str = Field(..., max_length=64, description="a policy id from GET /api/policies")
 
 
+class ImproveRequest(BaseModel):
+    targets: int = Field(50, ge=1, le=500, description="fresh uniform R_val targets per round")
+    verify: int = Field(8, ge=1, le=32, description="candidates sampled and checked per target")
+    rounds: int = Field(1, ge=1, le=5)
+    iters: int = Field(400, ge=1, le=20_000, description="fine-tuning steps per round")
+    seed: int = Field(0, ge=0, le=2**31 - 1)
+    check: bool = Field(True, description="check the result on the app's fixed targets against the policy in use")
+
+
 class TrainRequest(BaseModel):
     preset: str = Field("custom", pattern="^(quick|shipped|custom)$",
                         description="quick: fine-tune the policy in use (400 steps); shipped: the shipped recipe "

@@ -14,7 +14,8 @@ from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
-from app.train_job import CheckSpec, StepTimes, run_check, train_config, val_every
+from app.data_jobs import extend_job, refine_job
+from app.train_job import CheckSpec, StepTimes, improve_job, run_check, train_config, val_every
 from sim.errors import SpiroflowError
 from sim.limits import APP_LR, APP_PATCH
 from sim.rollout import lower_thread_priority
@@ -177,6 +178,32 @@ class JobManager:
             self._launch(status, self._run, trainer, out, checkpoint, check)
         return status
 
+    def start_improve(self, data_path: Path, checkpoint: Path, cfg: Any, replay: Path | None = None,
+                      check: CheckSpec | None = None, policy_id: str | None = None) -> JobStatus:
+        """Start *Improve from its own grasps* (``experiments.improve`` with ``cfg``) from the policy at
+        ``checkpoint`` on a copy of the dataset (with ``replay``, the policy's own data, beside it)."""
+        from dataclasses import asdict
+
+        with self._lock:
+            self._check_free()
+            try:
+                job_id, out, snap = self._new_job("improve", data_path, replay)
+            except (SpiroflowError, ValueError) as e:
+                raise JobError(str(e)) from None
+            status = JobStatus(job_id, "improve", total=cfg.targets * cfg.verify, phase="round 0: verify", settings={
+                "what": "improved from its own grasps", "model": "light", "iters": cfg.iters, "improve_of": policy_id,
+                "dataset": str(data_path), "replayed": Path(replay).name if replay is not None else None,
+                "improve": asdict(cfg)})
+            self._launch(status, self._run_improve, checkpoint, snap, out / "improve", cfg, check)
+        return status
+
+    def _run_improve(self, status: JobStatus, checkpoint: Path, snap: Path, out: Path, cfg: Any,
+                     check: CheckSpec | None, cancel: threading.Event) -> None:
+        lower_thread_priority(BATCH_NICE)  # its rollout threads inherit this
+        t0 = time.perf_counter()
+        policy, final, error = improve_job(status, checkpoint, snap, out, cfg, check, cancel, self.on_update)
+        self._finish(status, policy, final, error, t0)
+
     def cancel(self, job_id: str) -> JobStatus:
         """Ask a job to stop; it reads ``cancelling`` until it has, then ``cancelled``."""
         with self._lock:
@@ -219,40 +246,9 @@ class JobManager:
         return status
 
     def _run_refine(self, status: JobStatus, snap: Path, rc: Any, cancel: threading.Event) -> None:
-        from data import dataset
-        from data.refine import Refiner
-
         lower_thread_priority(BATCH_NICE)
         t0 = time.perf_counter()
-
-        class Cancelled(Exception):
-            pass
-
-        def on_rollout(k: int) -> None:
-            with status.lock:
-                status.step = min(status.total, status.step + k)
-                status.elapsed_s = time.perf_counter() - t0
-                status.eta_s = (status.total - status.step) * status.elapsed_s / max(1, status.step)
-            if self.on_update is not None:
-                self.on_update(status)
-            if cancel.is_set():
-                raise Cancelled
-
-        final, error, found = "done", None, []
-        try:
-            ds = dataset.read(snap)
-            demo = next(d for d in ds.demos if d.name == status.settings["demo"])
-            res = Refiner(ds.cfg, rc).refine(demo, progress=on_rollout)
-            found = [res.demo] if res.demo is not None else []
-            with status.lock:
-                status.settings["rescued"] = res.demo is not None
-                status.settings["rms_change_n"] = round(res.rms_change_n, 3)
-                status.settings["time_scale"] = round(res.time_scale, 3)
-        except Cancelled:
-            final = "cancelled"
-        except Exception as e:  # reported, never lost in the thread
-            final, error = "failed", f"{type(e).__name__}: {e}"
-            traceback.print_exc()
+        found, final, error = refine_job(status, snap, rc, cancel, self.on_update)
         self._finish(status, found, final, error, t0)
 
     def _new_job(self, kind: str, data_path: Path, replay: Path | None = None) -> tuple[str, Path, Path]:
@@ -281,49 +277,9 @@ class JobManager:
         th.start()  # under the lock: wait() never sees a listed thread that has not started
 
     def _run_extend(self, status: JobStatus, policy: Any, snap: Path, out: Path, cancel: threading.Event) -> None:
-        from data import dataset
-        from data.expert import ExpertConfig
-        from experiments.extend import extend
-
         lower_thread_priority(BATCH_NICE)  # the rollout threads it starts inherit this
         t0 = time.perf_counter()
-        n_source = len(dataset.read(snap))
-
-        class Cancelled(Exception):
-            pass
-
-        def on_rollout(_: int) -> None:
-            if cancel.is_set():
-                raise Cancelled
-
-        def on_target(res: Any) -> None:
-            with status.lock:
-                status.step = min(status.total, status.step + int(res.success))
-                status.elapsed_s = time.perf_counter() - t0
-                rate = status.step / status.elapsed_s if status.step else 0.0
-                status.eta_s = (status.total - status.step) / rate if rate > 0 else None
-            if self.on_update is not None:
-                self.on_update(status)
-            if cancel.is_set():
-                raise Cancelled
-
-        final, error, added = "done", None, []
-        grown = out / "grown.h5"
-        try:
-            seed = int(status.settings["seed"])
-            # Target-only scoring (robust_m = 0): 5x fewer rollouts than the shipped demos' robust
-            # search, so a page job adds a demo in ~10-15 s instead of about a minute.
-            ecfg = ExpertConfig(seed=seed, stop_when_caged=False, restarts=0, robust_m=0.0)
-            extend(policy, snap, grown, status.total, seed=seed, n_candidates=status.settings["candidates"],
-                   expert_cfg=ecfg, on_target=on_target, progress=on_rollout)
-            added = list(dataset.read(grown).demos[n_source:])
-        except Cancelled:
-            final = "cancelled"
-            partial = grown.with_name(grown.name + ".partial")
-            added = list(dataset.read(partial).demos[n_source:]) if partial.exists() else []
-        except Exception as e:  # reported, never lost in the thread
-            final, error = "failed", f"{type(e).__name__}: {e}"
-            traceback.print_exc()
+        added, final, error = extend_job(status, policy, snap, out, cancel, self.on_update)
         self._finish(status, added, final, error, t0)
 
     def wait(self, job_id: str, timeout: float | None = None) -> JobStatus:

@@ -48,7 +48,7 @@ class PolicyService(PolicyRegistry):
                     reference: dict[str, Any] | None = None) -> None:
         """A finished training run joins the list; it is put in use only when none is (never replaces one).
         ``check`` is its check, ``reference`` ``{"id", "check"}`` the policy in use's on the same set."""
-        what = "fine-tune" if settings.get("fine_tune_of") else f"{settings.get('model', policy.kind)}"
+        what = settings.get("what") or ("fine-tune" if settings.get("fine_tune_of") else f"{settings.get('model', policy.kind)}")
         entry = PolicyEntry(job_id, f"{job_id}: {what}, {settings.get('iters', '?')} iterations", "trained", policy,
                             checkpoint, validation_score(policy), settings={"job": job_id, **settings},
                             check=check, warning=warning)

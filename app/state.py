@@ -77,7 +77,7 @@ class AppState:
             if result:
                 self.data.append(list(result))
             return
-        if result is not None and final == "done":
+        if result is not None and final == "done":  # a training or an improve job
             self.policies.add_trained(status.id, status.settings, result, status.checkpoint, status.check,
                                       status.warning, status.reference)
 
@@ -124,6 +124,32 @@ class AppState:
             return ObjectSpec(shape=str(shape), size_m=float(size_m))  # type: ignore[arg-type]
         except (SimError, TypeError, ValueError) as e:
             raise RequestError(str(e), 422) from None
+
+    def start_improve(self, targets: Any = 50, verify: Any = 8, rounds: Any = 1, iters: Any = 400, seed: Any = 0,
+                      check: bool = True) -> JobStatus:
+        """Background job: *Improve from its own grasps* from the policy in use (``experiments.improve``):
+        ``rounds`` of ``verify`` candidates at ``targets`` fresh R_val targets, the verified grasps kept
+        as demos beside the working dataset and the policy's own, a fine-tune of ``iters`` steps at the
+        quick preset's rate; then the check against the policy in use."""
+        from app.train_job import CheckSpec
+        from app.train_presets import PRESETS
+        from experiments.improve import ImproveConfig, ImproveError
+        from experiments.plans import own_dataset
+
+        entry = self.policies.current
+        if entry is None or entry.policy.net is None or entry.policy.kind != "flow" or not entry.checkpoint:
+            raise RequestError("improving needs a flow policy in use that was loaded or saved as a checkpoint", 409)
+        try:
+            cfg = ImproveConfig(rounds=check_int(rounds, "rounds", 1, 5), targets=check_int(targets, "targets", 1, 500),
+                                verify=check_int(verify, "verify", 1, 32), iters=check_int(iters, "iters", 1, 20_000),
+                                lr=PRESETS["quick"].lr, seed=check_int(seed, "seed", 0, 2**31 - 1), eval_n=0)
+        except ImproveError as e:
+            raise RequestError(str(e), 422) from None
+        spec = None
+        if check and self.check_set is not None:
+            spec = CheckSpec(self.check_set, entry.id, entry.policy, self.policies.check_of(entry.id, self.check_set))
+        return self.jobs.start_improve(self.dataset_path, Path(entry.checkpoint), cfg, own_dataset(entry.policy), spec,
+                                       entry.id)
 
     def start_extend(self, n: Any = 10, seed: Any = 0, candidates: Any = None) -> JobStatus:
         """Background job: add ``n`` expert demos where the policy in use fails (see ``experiments.extend``)."""

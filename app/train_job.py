@@ -161,7 +161,9 @@ def run_check(status: JobStatus, policy: Any, spec: CheckSpec, cancel: threading
             raise Cancelled
 
     with status.lock:
+        trained = status.step, status.total  # shown again once the check is over
         status.phase, status.step, status.total = "checking", 0, spec.rollouts
+        status.settings["check_rollouts"] = spec.rollouts
     runner = BatchRunner(policy.sim_config, nice=BATCH_NICE)
     t0 = time.perf_counter()
     try:
@@ -174,9 +176,51 @@ def run_check(status: JobStatus, policy: Any, spec: CheckSpec, cancel: threading
         with status.lock:
             status.settings["check"] = "cancelled"
         return None
+    finally:
+        with status.lock:
+            status.step, status.total = trained
     with status.lock:
         status.check = new
         if spec.ref_id is not None and ref is not None:
             status.reference = {"id": spec.ref_id, "check": ref}
             status.warning = worse_than(new, ref)
     return (time.perf_counter() - t0) / max(1, spec.rollouts)
+
+
+def improve_job(status: JobStatus, checkpoint: Path, snap: Path, out: Path, cfg: Any, check: CheckSpec | None,
+                cancel: threading.Event, on_update: Callable[[JobStatus], None] | None) -> tuple[Any, str, str | None]:
+    """The page's *Improve from its own grasps* job: ``experiments.improve`` from the policy in use on
+    the snapshot, then the check of its last policy. Returns (that policy or None, the final state, the error)."""
+    from experiments.improve import improve
+    from policy.policy import load
+
+    class Cancelled(Exception):
+        pass
+
+    def progress(phase: str, done: int, total: int) -> None:
+        with status.lock:
+            status.phase, status.step, status.total = phase, done, total
+        if on_update is not None:
+            on_update(status)
+        if cancel.is_set():
+            raise Cancelled
+
+    try:
+        summary = improve(checkpoint, snap, out, cfg, log=lambda _m: None, progress=progress)
+        rows = summary["rounds"]
+        last = out / rows[-1]["policy"]
+        policy = load(last)
+        with status.lock:
+            status.checkpoint = str(last)
+            status.settings["rounds"] = [{k: r[k] for k in ("round", "grasped_targets", "kept", "demos", "rollouts")}
+                                         for r in rows]
+        if check is not None:
+            run_check(status, policy, check, cancel, on_update)
+        return policy, "done", None
+    except Cancelled:
+        return None, "cancelled", None
+    except Exception as e:  # reported, never lost in the thread
+        import traceback
+
+        traceback.print_exc()
+        return None, "failed", f"{type(e).__name__}: {e}"

@@ -54,7 +54,8 @@ class PolicyTabs:
     def wire(self) -> None:
         """Connect the buttons and the dropdown (every callback behind the controls guard)."""
         guarded = self.ui.guarded
-        for btn, fn in ((self.train_btn, self._train), (self.cancel_btn, self.ui.cancel_job),
+        for btn, fn in ((self.train_btn, self._train), (self.improve_btn, self._improve),
+                        (self.cancel_btn, self.ui.cancel_job),
                         (self.grasp_btn, self._grasp), (self.sample_btn, self._sample)):
             btn.on_click(guarded(fn))
         self.policy_pick.on_update(guarded(self._pick_policy))
@@ -80,6 +81,10 @@ class PolicyTabs:
                                             hint="a teleop demo that did not grasp is labelled bad when it is saved; "
                                                  "relabel it in the Demos tab to train on it")
         self.train_btn = gui.add_button("Train", icon=viser.Icon.PLAYER_PLAY)
+        self.improve_btn = gui.add_button("Improve from its own grasps", icon=viser.Icon.REFRESH,
+                                          hint="the policy in use samples 8 candidates at 50 new targets, the grasps "
+                                               "that verify in simulation become demos, and a fine-tune learns them; "
+                                               "then the check against the policy in use")
         self.cancel_btn = gui.add_button("Cancel training", disabled=True)
         self.progress = gui.add_progress_bar(0.0, animated=False)
         self.train_md = gui.add_markdown("")
@@ -220,13 +225,13 @@ class PolicyTabs:
         self.sim.events.post(self.show_eta)
 
     def _train(self, event: Any) -> None:
-        self.train_btn.disabled = True  # at once: starting (a dataset snapshot, loading torch) takes seconds
+        self.train_btn.disabled = self.improve_btn.disabled = True  # at once: starting (a dataset snapshot, loading torch) takes seconds
         self.train_md.content = "starting…"
         try:
             job = self.state.start_training(self._chosen_preset().name, str(self.model.value), int(self.iters.value),
                                             exclude_bad=bool(self.exclude_bad.value), device=str(self.device.value))
         except SpiroflowError:  # already running (409) or a bad setting: said as the refusal
-            self.train_btn.disabled = False
+            self.train_btn.disabled = self.improve_btn.disabled = False
             self.train_md.content = ""
             raise
         self.train_btn.disabled = True
@@ -235,6 +240,20 @@ class PolicyTabs:
         what = "fine-tuning the policy in use" if job.settings.get("fine_tune_of") else f"training {job.settings['model']}"
         mixed = f" (the working dataset and {job.settings['replayed']}, the policy's own)" if job.settings.get("replayed") else ""
         self.train_md.content = f"{job.id}: {what}, {job.total} iterations on {job.settings['n_train_demos']} demos{mixed}…"
+
+    def _improve(self, event: Any) -> None:
+        self.train_btn.disabled = self.improve_btn.disabled = True
+        self.train_md.content = "starting…"
+        try:
+            job = self.state.start_improve()
+        except SpiroflowError:
+            self.train_btn.disabled = self.improve_btn.disabled = False
+            self.train_md.content = ""
+            raise
+        self.cancel_btn.disabled = False
+        cfg = job.settings["improve"]
+        self.train_md.content = (f"{job.id}: {cfg['verify']} candidates at each of {cfg['targets']} new targets, "
+                                 f"then {cfg['iters']} fine-tuning steps on its verified grasps…")
 
     def on_train_job(self, status: Any) -> None:
         now = time.perf_counter()
@@ -246,6 +265,8 @@ class PolicyTabs:
         if status.phase == "checking" and not final:
             val = f" (val {status.val:.4f})" if status.val is not None else ""
             self.train_md.content = f"{status.id} **checking** on fixed targets: {status.step}/{status.total} rollouts{val}"
+        elif status.phase not in ("", "training") and not final:  # an improve job's phases
+            self.train_md.content = f"{status.id} **{status.phase}**: {status.step}/{status.total}"
         else:
             eta = f", ETA {status.eta_s:.0f} s" if status.eta_s else ""
             val = f", val {status.val:.4f}" if status.val is not None else ""
@@ -255,7 +276,7 @@ class PolicyTabs:
             h = np.asarray(status.history, dtype=float)
             self.loss_plot.data = loss_data(h, np.asarray(status.val_history, dtype=float).reshape(-1, 2))
         if final:
-            self.train_btn.disabled = False
+            self.train_btn.disabled = self.improve_btn.disabled = False
             self.cancel_btn.disabled = True
             self._job_verdict(status)
             self.show_eta()
@@ -271,7 +292,8 @@ class PolicyTabs:
             self.ui.notify(None, f"{status.id} is worse than the policy in use", status.warning, color="orange",
                            seconds=15.0)
         else:
-            self.ui.notify(None, f"Training {status.state}", f"{status.id}: step {status.step}", color="green")
+            what = "Improving" if status.kind == "improve" else "Training"
+            self.ui.notify(None, f"{what} {status.state}", f"{status.id}: step {status.step}", color="green")
 
     def _grasp(self, event: Any) -> None:
         """Sample N candidates and run them in batch; the arm starts live on the first one that

@@ -90,11 +90,11 @@ def main() -> None:
 def _train(page) -> None:
     page.get_by_role("tab", name="Train").click()
     page.get_by_text(re.compile(r"about \d+(\.\d)? (s|min) on this machine")).first.wait_for(timeout=120_000)
-    time.sleep(1.0)
+    _close_notifications(page)
     page.screenshot(path=str(OUT / "app_train.png"))
     page.get_by_role("button", name="Train", exact=True).click()
     page.get_by_text(re.compile(r"Checked on \d+ fixed targets")).first.wait_for(timeout=1_800_000)
-    time.sleep(2.0)
+    _close_notifications(page)
     page.screenshot(path=str(OUT / "app_train_checked.png"))
     page.get_by_role("tab", name="Grasp").click()
     time.sleep(2.0)

@@ -79,7 +79,9 @@ def test_the_policy_in_use_is_checked_once_and_presets_refuse_bad_input(app, tmp
         # A custom run: only the new policy is checked, as the policy in use's check is known...
         j = http.post("/api/train", json={"preset": "custom", "model": "light", "iters": 3}).json()
         done = wait_job(http, j["id"], timeout=300)
-        assert done["state"] == "done" and done["total"] == SMALL.rollouts and done["phase"] == "checking"
+        # The check ran its rollouts, and the status shows the training's steps again at the end.
+        assert done["state"] == "done" and done["phase"] == "checking" and done["step"] == done["total"] == 3
+        assert done["settings"]["check_rollouts"] == SMALL.rollouts
         assert done["reference"]["check"] == app.state.policies.get("default").check
         listed = {e["id"]: e for e in http.get("/api/policies").json()["policies"]}
         assert listed[j["id"]]["check"]["set"] == json.loads(json.dumps(done["check"]))["set"]
@@ -92,7 +94,35 @@ def test_the_policy_in_use_is_checked_once_and_presets_refuse_bad_input(app, tmp
         assert http.post("/api/policies/select", json={"id": n["id"]}).status_code == 200
         r = http.post("/api/train", json={"preset": "quick"})
         assert r.status_code == 409 and "needs a policy in use with weights" in r.json()["detail"]
+        r = http.post("/api/improve", json={})
+        assert r.status_code == 409 and "needs a flow policy in use" in r.json()["detail"]
         assert http.post("/api/policies/select", json={"id": "default"}).status_code == 200
+
+
+def test_improve_from_its_own_grasps_is_a_job_whose_policy_joins_the_list_checked(app):
+    from data import dataset
+
+    before = dataset.read(app.state.dataset_path)
+    with httpx.Client(base_url=app.url, timeout=120) as http:
+        for bad in ({"targets": 0}, {"verify": 33}, {"rounds": 6}, {"iters": 0}):
+            r = http.post("/api/improve", json=bad)
+            assert r.status_code == 422, bad
+        j = http.post("/api/improve", json={"targets": 3, "verify": 2, "iters": 5, "seed": 1})
+        assert j.status_code == 202, j.text
+        done = wait_job(http, j.json()["id"], timeout=600)
+        assert done["state"] == "done" and done["kind"] == "improve", done
+        (rnd,) = done["settings"]["rounds"]
+        assert rnd["rollouts"] == 6 and rnd["kept"] <= rnd["grasped_targets"] <= 3
+        assert done["settings"]["improve_of"] == "default" and done["settings"]["replayed"] == "grown_demos.h5"
+        # Its policy is listed with its check (never put in use by itself); the working dataset is untouched.
+        listed = {e["id"]: e for e in http.get("/api/policies").json()["policies"]}
+        assert listed[done["id"]]["check"]["one_sample"]["n"] == 4 and "improved" in listed[done["id"]]["label"]
+        assert http.get("/api/policies").json()["in_use"] == "default"
+        assert len(dataset.read(app.state.dataset_path)) == len(before)
+        # The grasps it kept are demos of the job's dataset, recorded as the policy's own.
+        grown = dataset.validate(app.state.workdir / "jobs" / done["id"] / "improve" / "round_0" / "demos.h5")
+        new = grown.demos[len(grown) - rnd["kept"]:]
+        assert len(grown) - rnd["kept"] > len(before) and all(d.source == "policy" for d in new)
 
 
 def test_a_check_says_worse_only_when_it_loses_significantly_more_targets_than_it_wins():
