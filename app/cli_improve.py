@@ -54,6 +54,10 @@ def _cmd_improve(a: argparse.Namespace) -> None:
     s = improve(a.policy, data, out, cfg, log=(lambda _m: None) if a.json else tqdm.write, progress=progress)
     for bar in bars.values():
         bar.close()
+    if a.figure:
+        from experiments.improve import plot
+
+        plot({f"from {s['start_policy']} on {s['start_data']}": s}, a.figure)
     if a.json:
         print(json.dumps(s, default=str))
         return
@@ -88,6 +92,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--seed", type=seed_int, default=0, help="seeds the round targets and candidates (default 0)")
     p.add_argument("--threads", type=int_in(1, 256), default=2, help="rollout threads (default 2)")
     device_flag(p, "training and sampling")
+    p.add_argument("--figure", metavar="PNG", help="also draw the curve of one sample over the rounds here")
     p.add_argument("-o", "--output", required=True, metavar="DIR")
     p.add_argument("--json", action="store_true", help="print one JSON object as the last line of stdout")
     p.set_defaults(func=_cmd_improve)

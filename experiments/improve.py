@@ -156,6 +156,45 @@ def record_kept(policy: Policy, kept: dict[str, Any], parent: str) -> list:
     return demos
 
 
+def _measure(policy: Policy, cfg: ImproveConfig, path: Path, log: Log) -> dict[str, Any]:
+    """One open-loop sample over ``cfg.eval_n`` uniform R_val targets (kept in ``path``: a resumed
+    run does not measure again)."""
+    if not path.is_file():
+        e = evaluate(policy, cfg.eval_n, cfg.eval_seed, cfg.steps, n_threads=cfg.n_threads)
+        e.pop("trials", None)
+        path.write_text(json.dumps(jsonable(e)))
+    ev: dict[str, Any] = json.loads(path.read_text())
+    log(f"  one sample over {cfg.eval_n} R_val targets (seed {cfg.eval_seed}): {100 * ev['success_rate']:.1f} %")
+    return ev
+
+
+def plot(runs: dict[str, dict[str, Any]], path: str | Path) -> Path:
+    """The curves: one open-loop sample over R_val after each round (round 0 = the start), with the
+    95 % band, one line per run (label -> ``improve.json``); the demos each round trained on on top."""
+    from experiments.reporting import plt
+
+    fig, ax = plt.subplots(figsize=(6.4, 3.8), dpi=120)
+    for label, s in runs.items():
+        pts: list[dict[str, Any] | None] = [s.get("start_one_sample")] + [r["one_sample"] for r in s["rounds"]]
+        known = [(i, p) for i, p in enumerate(pts) if p is not None]
+        xs = [i for i, _ in known]
+        ax.plot(xs, [100 * p["success_rate"] for _, p in known], marker="o", label=label)
+        ax.fill_between(xs, [100 * p["ci95"][0] for _, p in known], [100 * p["ci95"][1] for _, p in known], alpha=0.2)
+        for r in s["rounds"]:
+            if r["one_sample"] is not None:
+                ax.annotate(f"{r['demos']}", (r["round"] + 1, 100 * r["one_sample"]["success_rate"]),
+                            textcoords="offset points", xytext=(0, 6), ha="center", fontsize=7)
+    ax.set_xlabel("round (0 = the starting policy; numbers: demos trained on)")
+    ax.set_ylabel("one sample, uniform R_val [%]")
+    ax.set_title("Learning from its own verified grasps")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+    return Path(path)
+
+
 def _train(data: Path, parent: Policy, cfg: ImproveConfig, out: Path, log: Log) -> Path:
     """The round's training (resumed from ``out/last.pt`` when a killed run left one); returns its last.pt."""
     tc_parent = parent.meta.get("train_config", {})
@@ -179,6 +218,7 @@ def improve(policy_path: str | Path, data: str | Path, out_dir: str | Path, cfg:
         raise ImproveError(f"improve fine-tunes a flow policy; {policy_path} is a {policy.kind} policy")
     rows: list[dict[str, Any]] = []
     parent_path, data_path = Path(policy_path), Path(data)
+    start = _measure(policy, cfg, out / "start_eval.json", log) if cfg.eval_n else None  # the curve's first point
     for r in range(cfg.rounds):
         rd = out / f"round_{r}"
         rd.mkdir(exist_ok=True)
@@ -203,15 +243,7 @@ def improve(policy_path: str | Path, data: str | Path, out_dir: str | Path, cfg:
         added = n_demos - len(dataset.read(data_path))
         last = _train(round_data, policy, cfg, rd / "train", log)
         policy = load(last, cfg.device)
-        ev: dict[str, Any] | None = None
-        if cfg.eval_n:
-            ev_file = rd / "eval.json"
-            if not ev_file.is_file():
-                e = evaluate(policy, cfg.eval_n, cfg.eval_seed, cfg.steps, n_threads=cfg.n_threads)
-                e.pop("trials", None)
-                ev_file.write_text(json.dumps(jsonable(e)))
-            ev = json.loads(ev_file.read_text())
-            log(f"  one sample over {cfg.eval_n} R_val targets (seed {cfg.eval_seed}): {100 * ev['success_rate']:.1f} %")
+        ev = _measure(policy, cfg, rd / "eval.json", log) if cfg.eval_n else None
         rows.append({"round": r, "targets": kept["targets"], "grasped_targets": kept["grasped_targets"],
                      "kept": added, "not_replayable": len(kept["kept"]) - added, "demos": n_demos,
                      "rollouts": kept["rollouts"],
@@ -220,7 +252,8 @@ def improve(policy_path: str | Path, data: str | Path, out_dir: str | Path, cfg:
                      "wall_s_this_run": round(time.perf_counter() - t0, 1)})
         parent_path, data_path = last, round_data
     summary = {"what": "rounds of learning from the policy's own verified grasps", "config": asdict(cfg),
-               "start_policy": Path(policy_path).name, "start_data": Path(data).name, "rounds": rows,
-               "hardware": hardware()}
+               "start_policy": Path(policy_path).name, "start_data": Path(data).name,
+               "start_one_sample": None if start is None else {k: start[k] for k in ("n", "success_rate", "ci95")},
+               "rounds": rows, "hardware": hardware()}
     (out / "improve.json").write_text(json.dumps(jsonable(summary), indent=1))
     return summary

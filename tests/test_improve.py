@@ -58,6 +58,11 @@ def test_a_round_keeps_verified_grasps_as_policy_demos_that_replay_to_their_verd
         np.testing.assert_allclose(replay.forces, d.forces, atol=0.02)  # I refitted to 50 Hz samples: mN apart
     pol = load(out / row["policy"])
     assert pol.meta["step"] == 2 and row["one_sample"]["n"] == 2
+    # The curve starts at the starting policy, measured on the same targets, and is drawn.
+    assert s["start_one_sample"]["n"] == 2 and (out / "start_eval.json").is_file()
+    from experiments.improve import plot
+
+    assert plot({"one round": s}, out / "curve.png").read_bytes()[:4] == b"\x89PNG"
     assert json.loads((out / "improve.json").read_text())["rounds"][0]["kept"] == row["kept"]
 
 
