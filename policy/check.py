@@ -123,6 +123,6 @@ def difference(new: dict[str, Any], ref: dict[str, Any]) -> str:
     for key, what in (("one_sample", "one sample"), ("best_of", f"best of {new['set']['best_of']}")):
         a, b = np.asarray(new["hits"][key], dtype=bool), np.asarray(ref["hits"][key], dtype=bool)
         lost, won = int(np.sum(b & ~a)), int(np.sum(a & ~b))
-        parts.append(f"{what} {100 * a.mean():.0f} % against {100 * b.mean():.0f} % ({won} targets won, {lost} lost, "
-                     f"p = {paired_p(lost, won):.2f})")
+        parts.append(f"{what} {100 * a.mean():.0f} % against {100 * b.mean():.0f} % (won {won}, lost {lost} of the "
+                     f"same targets; p = {paired_p(lost, won):.2f})")
     return "; ".join(parts)
