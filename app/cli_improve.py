@@ -54,9 +54,10 @@ def _cmd_improve(a: argparse.Namespace) -> None:
     s = improve(a.policy, data, out, cfg, log=(lambda _m: None) if a.json else tqdm.write, progress=progress)
     for bar in bars.values():
         bar.close()
-    if a.figure:
-        from experiments.improve import plot
+    from experiments.improve import markdown, plot
 
+    (out / "improve.md").write_text(markdown(s) + "\n")
+    if a.figure:
         plot({f"from {s['start_policy']} on {s['start_data']}": s}, a.figure)
     if a.json:
         print(json.dumps(s, default=str))

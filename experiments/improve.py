@@ -156,6 +156,15 @@ def record_kept(policy: Policy, kept: dict[str, Any], parent: str) -> list:
     return demos
 
 
+def _phase_seconds(kept: dict[str, Any], rd: Path, ev: dict[str, Any] | None) -> dict[str, float | None]:
+    """What each phase of a round cost when it ran [s] (kept in the round's files, so a resumed run
+    still reports it; None where a file made before this was recorded has no time)."""
+    log_file = rd / "train" / "log.json"
+    train = json.loads(log_file.read_text()).get("wall_s") if log_file.is_file() else None
+    measure = None if ev is None else ev.get("sample_s", 0.0) + ev.get("simulate_s", 0.0)
+    return {"verify": kept.get("wall_s"), "train": train, "measure": measure}
+
+
 def _measure(policy: Policy, cfg: ImproveConfig, path: Path, log: Log) -> dict[str, Any]:
     """One open-loop sample over ``cfg.eval_n`` uniform R_val targets (kept in ``path``: a resumed
     run does not measure again)."""
@@ -166,6 +175,20 @@ def _measure(policy: Policy, cfg: ImproveConfig, path: Path, log: Log) -> dict[s
     ev: dict[str, Any] = json.loads(path.read_text())
     log(f"  one sample over {cfg.eval_n} R_val targets (seed {cfg.eval_seed}): {100 * ev['success_rate']:.1f} %")
     return ev
+
+
+def markdown(s: dict[str, Any]) -> str:
+    """The rounds as a table: what each found and kept, the demos it trained on, its one sample."""
+    def one(x: dict[str, Any] | None) -> str:
+        return "–" if x is None else f"{100 * x['success_rate']:.1f} % ({100 * x['ci95'][0]:.1f}–{100 * x['ci95'][1]:.1f})"
+
+    cfg = s["config"]
+    lines = [f"| round | targets grasped by one of {cfg['verify']} | grasps kept | demos trained on | rollouts "
+             f"| one sample, {cfg['eval_n']} R_val |", "| --- | --- | --- | --- | --- | --- |",
+             f"| start ({s['start_policy']}) | | | | | {one(s.get('start_one_sample'))} |"]
+    lines += [f"| {r['round'] + 1} | {r['grasped_targets']} of {r['targets']} | {r['kept']} | {r['demos']} | {r['rollouts']} "
+              f"| {one(r['one_sample'])} |" for r in s["rounds"]]
+    return "\n".join(lines)
 
 
 def plot(runs: dict[str, dict[str, Any]], path: str | Path) -> Path:
@@ -184,6 +207,7 @@ def plot(runs: dict[str, dict[str, Any]], path: str | Path) -> Path:
             if r["one_sample"] is not None:
                 ax.annotate(f"{r['demos']}", (r["round"] + 1, 100 * r["one_sample"]["success_rate"]),
                             textcoords="offset points", xytext=(0, 6), ha="center", fontsize=7)
+    ax.set_xticks(range(1 + max((len(s["rounds"]) for s in runs.values()), default=0)))
     ax.set_xlabel("round (0 = the starting policy; numbers: demos trained on)")
     ax.set_ylabel("one sample, uniform R_val [%]")
     ax.set_title("Learning from its own verified grasps")
@@ -226,7 +250,9 @@ def improve(policy_path: str | Path, data: str | Path, out_dir: str | Path, cfg:
         kept_file = rd / "kept.json"
         if not kept_file.is_file():
             tick = phase_counter(f"round {r}: verify", cfg.targets * cfg.verify, progress)
+            t_verify = time.perf_counter()
             kept = kept_grasps(policy, round_targets(cfg, r), cfg, r, progress=tick)
+            kept["wall_s"] = round(time.perf_counter() - t_verify, 1)
             tmp = kept_file.with_suffix(".partial")
             tmp.write_text(json.dumps(kept))
             tmp.replace(kept_file)
@@ -249,7 +275,7 @@ def improve(policy_path: str | Path, data: str | Path, out_dir: str | Path, cfg:
                      "rollouts": kept["rollouts"],
                      "policy": str(last.relative_to(out)), "one_sample": None if ev is None else
                      {k: ev[k] for k in ("n", "success_rate", "ci95")},
-                     "wall_s_this_run": round(time.perf_counter() - t0, 1)})
+                     "phase_s": _phase_seconds(kept, rd, ev), "wall_s_this_run": round(time.perf_counter() - t0, 1)})
         parent_path, data_path = last, round_data
     summary = {"what": "rounds of learning from the policy's own verified grasps", "config": asdict(cfg),
                "start_policy": Path(policy_path).name, "start_data": Path(data).name,

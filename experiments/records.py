@@ -90,8 +90,20 @@ def envelope(kind: str, what: str, inputs: Iterable[str | Path] = (), argv: list
 
 def stamp(result: dict[str, Any], kind: str, what: str, inputs: Iterable[str | Path] = (),
           argv: list[str] | None = None, code: tuple[str | None, bool] | None = None) -> dict[str, Any]:
-    """``result`` (unchanged) with its ``record`` block, as a JSON-safe dict."""
-    return {**jsonable(result), "record": envelope(kind, what, inputs, argv, code)}
+    """``result`` with its ``record`` block, as a JSON-safe dict; a machine path anywhere in it (a
+    checkpoint's training-data path, say) is reduced to its file name."""
+    return {**without_paths(jsonable(result)), "record": envelope(kind, what, inputs, argv, code)}
+
+
+def without_paths(x: Any) -> Any:
+    """``x`` with every string that is a machine path (see :func:`problems`) reduced to its name."""
+    if isinstance(x, str):
+        return Path(x).name if x.startswith(MACHINE_PREFIXES) else x
+    if isinstance(x, dict):
+        return {k: without_paths(v) for k, v in x.items()}
+    if isinstance(x, list):
+        return [without_paths(v) for v in x]
+    return x
 
 
 def write(path: str | Path, result: dict[str, Any], kind: str, what: str, inputs: Iterable[str | Path] = (),
@@ -133,9 +145,13 @@ def problems(rec: Any) -> list[str]:
     return out
 
 
+MACHINE_PREFIXES = ("/home/", "/work/", "/tmp/", "/root/", "/Users/")
+"""Where a string that starts so is a path on some machine, which a record never holds."""
+
+
 def _has_abs_path(x: Any) -> bool:
     if isinstance(x, str):
-        return x.startswith(("/home/", "/work/", "/tmp/", "/root/", "/Users/"))
+        return x.startswith(MACHINE_PREFIXES)
     if isinstance(x, dict):
         return any(_has_abs_path(v) for v in x.values())
     if isinstance(x, list):

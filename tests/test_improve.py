@@ -60,9 +60,10 @@ def test_a_round_keeps_verified_grasps_as_policy_demos_that_replay_to_their_verd
     assert pol.meta["step"] == 2 and row["one_sample"]["n"] == 2
     # The curve starts at the starting policy, measured on the same targets, and is drawn.
     assert s["start_one_sample"]["n"] == 2 and (out / "start_eval.json").is_file()
-    from experiments.improve import plot
+    from experiments.improve import markdown, plot
 
     assert plot({"one round": s}, out / "curve.png").read_bytes()[:4] == b"\x89PNG"
+    assert markdown(s).splitlines()[2].startswith("| start (default.pt) |") and len(markdown(s).splitlines()) == 4
     assert json.loads((out / "improve.json").read_text())["rounds"][0]["kept"] == row["kept"]
 
 

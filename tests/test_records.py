@@ -43,7 +43,9 @@ def test_a_file_without_an_envelope_is_not_a_record(tmp_path):
     (tmp_path / "bare.json").write_text(json.dumps({"n": 3}))
     with pytest.raises(records.RecordError, match="bare.json: not a result record: no record block"):
         records.load(tmp_path / "bare.json")
-    rec = records.stamp({"path": "/work/main/x.h5"}, "test", "a test")
+    rec = records.stamp({"path": "/work/main/x.h5", "meta": [{"dataset": "/tmp/a/grown.h5"}]}, "test", "a test")
+    assert rec["path"] == "x.h5" and rec["meta"][0]["dataset"] == "grown.h5" and not records.problems(rec)
+    rec["path"] = "/work/main/x.h5"  # a record made by hand with a machine path is refused
     assert "holds an absolute path" in records.problems(rec)
 
 
