@@ -127,7 +127,9 @@ class Soak:
                     if job is not None:  # a policy to sample from: stop the long job, train nearest-demo replay
                         self.call(c, "POST", f"/api/train/{job}/cancel")
                         self._wait_job(c, job)
-                        r = self.call(c, "POST", "/api/train", expect=202, json={"model": "nearest", "iters": 1})
+                        # no check: Sample 100 waits for this policy, and the check is minutes of rollouts
+                        r = self.call(c, "POST", "/api/train", expect=202,
+                                      json={"model": "nearest", "iters": 1, "check": False})
                         if r is not None and r.status_code == 202:
                             self._wait_job(c, r.json()["id"])
                         r = self.call(c, "POST", "/api/train", expect=202, json={"model": "light", "iters": 1_000_000})
