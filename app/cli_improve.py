@@ -12,7 +12,7 @@ from app.cli_args import device_flag, float_in, int_in, policy_arg, seed_int
 from data import dataset
 from data.region import REGIONS
 from sim.errors import UsageError
-from sim.limits import MAX_VERIFY
+from sim.limits import BACKENDS, MAX_VERIFY
 
 
 def _writable(out: Path) -> None:
@@ -37,7 +37,7 @@ def _cmd_improve(a: argparse.Namespace) -> None:
     dataset.validate(data)  # a bad dataset fails here, in one line, before the policy runs
     cfg = ImproveConfig(rounds=a.rounds, targets=a.targets, verify=a.verify, keep=a.keep, region=a.region,
                         iters=a.iters, lr=a.lr, warm=not a.scratch, steps=a.steps, eval_n=a.eval_n, seed=a.seed,
-                        n_threads=a.threads, device=a.device)
+                        n_threads=a.threads, device=a.device, robust=a.robust, basin_n=a.basin)
     bars: dict[str, tqdm] = {}
 
     def progress(phase: str, done: int, total: int) -> None:
@@ -51,7 +51,8 @@ def _cmd_improve(a: argparse.Namespace) -> None:
         if done >= total:
             bar.close()
 
-    s = improve(a.policy, data, out, cfg, log=(lambda _m: None) if a.json else tqdm.write, progress=progress)
+    s = improve(a.policy, data, out, cfg, log=(lambda _m: None) if a.json else tqdm.write, progress=progress,
+                backend=a.backend, address=a.address)
     for bar in bars.values():
         bar.close()
     from experiments.improve import markdown, plot
@@ -83,6 +84,12 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--targets", type=int_in(1, 5000), default=200, metavar="K", help="fresh targets per round (default 200)")
     p.add_argument("--verify", type=int_in(1, MAX_VERIFY), default=32, metavar="N", help="candidates per target (default 32)")
     p.add_argument("--keep", type=int_in(1, MAX_VERIFY), default=1, metavar="M", help="grasps kept per target (default 1)")
+    p.add_argument("--robust", action="store_true",
+                   help="robust grasps first: play each target's best 4 verified candidates again with the object "
+                        "moved 10 mm and with 0.3 N of smooth force noise, and keep those that survive the most")
+    p.add_argument("--basin", type=int_in(0, 100_000), default=0, metavar="N",
+                   help="also measure how many of each policy's own one-sample grasps at N R_val targets survive "
+                        "those perturbations (default 0: skip)")
     p.add_argument("--region", default="all", choices=sorted(REGIONS), help="where the targets are drawn (default all)")
     p.add_argument("--iters", type=int_in(0, 1_000_000), default=2000, help="training steps per round (default 2000)")
     p.add_argument("--lr", type=float_in(0.0, 1.0, lo_open=True), default=1e-3, help="Adam learning rate (default 1e-3)")
@@ -92,6 +99,8 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="R_val targets of each round's one-sample measurement, seed 0 (default 1000; 0 skips it)")
     p.add_argument("--seed", type=seed_int, default=0, help="seeds the round targets and candidates (default 0)")
     p.add_argument("--threads", type=int_in(1, 256), default=2, help="rollout threads (default 2)")
+    p.add_argument("--backend", default="local", choices=BACKENDS, help="where the candidates' rollouts run (default local)")
+    p.add_argument("--address", help="Ray cluster address (with --backend ray; default $RAY_ADDRESS or a local Ray)")
     device_flag(p, "training and sampling")
     p.add_argument("--figure", metavar="PNG", help="also draw the curve of one sample over the rounds here")
     p.add_argument("-o", "--output", required=True, metavar="DIR")

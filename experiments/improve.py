@@ -38,11 +38,14 @@ from experiments.extend import check_compatible
 from experiments.reporting import hardware, jsonable, phase_counter
 from policy.evaluate import evaluate
 from policy.policy import Policy, Samples, load
+from policy.robust import ROBUST_TOP, own_basin, survived
 from policy.train import TrainConfig, train_to
 from policy.verify import grasp_rank, verify
+from sim.backends import make_runner
 from sim.env import Env
 from sim.errors import SpiroflowError
 from sim.limits import MAX_VERIFY
+from sim.metrics import GraspResult
 from sim.rollout import BatchRunner
 
 TARGET_SEED_SALT = 7_919_000
@@ -74,6 +77,10 @@ class ImproveConfig:
         eval_seed: Their seed (an evaluation seed: 0 as the README's numbers).
         seed: Seeds the round targets and the candidate draws.
         n_threads: Rollout threads.
+        robust: Robust grasps first: the best verified candidates of a target are played again
+            under small perturbations (``policy.robust``) and those that survive the most are kept.
+        basin_n: Also measure the basin of each round's own grasps: one sample at this many R_val
+            targets (the evaluation seed), each grasp played under the same perturbations (0: skip).
     """
 
     rounds: int = 3
@@ -91,12 +98,14 @@ class ImproveConfig:
     n_threads: int = 2
     device: str = "cpu"
     """Where training and sampling run (auto|cpu|cuda)."""
+    robust: bool = False
+    basin_n: int = 0
 
     def __post_init__(self) -> None:
         checks = {"rounds": (self.rounds, 1, 100), "targets": (self.targets, 1, MAX_TARGETS_PER_ROUND),
                   "verify": (self.verify, 1, MAX_VERIFY), "keep": (self.keep, 1, MAX_VERIFY),
                   "iters": (self.iters, 0, 1_000_000), "steps": (self.steps, 1, 1000), "eval_n": (self.eval_n, 0, 100_000),
-                  "n_threads": (self.n_threads, 1, 256)}
+                  "basin_n": (self.basin_n, 0, 100_000), "n_threads": (self.n_threads, 1, 256)}
         for name, (v, lo, hi) in checks.items():
             if isinstance(v, bool) or not isinstance(v, int) or not lo <= v <= hi:
                 raise ImproveError(f"{name} must be an integer in {lo}..{hi}, got {v!r}")
@@ -113,26 +122,46 @@ def round_targets(cfg: ImproveConfig, r: int) -> np.ndarray:
     return REGIONS[cfg.region].sample(cfg.targets, seed=TARGET_SEED_SALT + 1000 * cfg.seed + r, spread=False)
 
 
+def _ranked(group: list[GraspResult]) -> list[int]:
+    """A target's enclosing candidates, best first by ``grasp_rank``."""
+    return sorted((k for k, res in enumerate(group) if res.enclosed), key=lambda k: grasp_rank(group[k]), reverse=True)
+
+
 def kept_grasps(policy: Policy, targets: np.ndarray, cfg: ImproveConfig, r: int,
-                progress: Callable[[int], None] | None = None) -> dict[str, Any]:
+                progress: Callable[[int], None] | None = None, runner: Any | None = None) -> dict[str, Any]:
     """Sample N candidates per target, run them in one batch, keep up to M grasps per target.
 
-    Returns what ``kept.json`` holds: per kept grasp its target, forces (80, 2) [N], duration [s]
-    and verdict; and the round's counts (targets with a grasp, rollouts)."""
+    Returns what ``kept.json`` holds: per kept grasp its target, forces (80, 2) [N], duration [s],
+    verdict (and with ``cfg.robust`` its surviving share); and the round's counts (targets with a
+    grasp, rollouts)."""
+    runner = runner or BatchRunner(policy.sim_config, n_threads=cfg.n_threads)
     reps = np.repeat(targets, cfg.verify, axis=0)  # (K·N, 2): a target's candidates are adjacent
     s = policy.sample(reps, steps=cfg.steps, seed=cfg.seed * 1000 + r)
-    v = verify(policy, targets, cfg.verify, steps=cfg.steps, samples=s,
-               runner=BatchRunner(policy.sim_config, n_threads=cfg.n_threads), progress=progress)
+    v = verify(policy, targets, cfg.verify, steps=cfg.steps, samples=s, runner=runner, progress=progress)
+    orders = [_ranked(g) for g in v.candidates]
+    shares: dict[int, float] = {}
+    played = 0
+    if cfg.robust:  # the best few of each target played under the perturbations; the survivors first
+        top = max(ROBUST_TOP, cfg.keep)
+        rows = [i * cfg.verify + k for i, o in enumerate(orders) for k in o[:top]]
+        part = Samples(s.forces[rows], s.durations[rows], s.seed, s.steps)
+        held, n_played = survived(policy, reps[rows], part, [(cfg.seed, r, row) for row in rows], runner=runner)
+        shares = dict(zip(rows, (held / np.maximum(n_played, 1)).tolist(), strict=True))
+        played = int(n_played.sum())
+        for i, o in enumerate(orders):
+            mine = {k: shares[i * cfg.verify + k] for k in o[:top]}
+            orders[i] = sorted(mine, key=mine.__getitem__, reverse=True)  # stable: the rank breaks ties
     kept = []
     for i, group in enumerate(v.candidates):
-        order = sorted((k for k, res in enumerate(group) if res.enclosed), key=lambda k: grasp_rank(group[k]),
-                       reverse=True)
-        for k in order[: cfg.keep]:
+        for k in orders[i][: cfg.keep]:
             row = i * cfg.verify + k
             kept.append({"target": targets[i].tolist(), "forces": s.forces[row].tolist(),
-                         "duration_s": float(s.durations[row]), "result": group[k].to_dict()})
+                         "duration_s": float(s.durations[row]), "result": group[k].to_dict(),
+                         **({"robust_share": shares[row]} if cfg.robust else {})})
     return {"round": r, "targets": len(targets), "grasped_targets": int((v.grasped > 0).sum()),
-            "candidates_grasped": int(v.grasped.sum()), "rollouts": len(targets) * cfg.verify, "kept": kept}
+            "candidates_grasped": int(v.grasped.sum()), "rollouts": len(targets) * cfg.verify,
+            "robust_rollouts": played, "kept": kept,
+            **({"robust_shares": [[shares[i * cfg.verify + k] for k in o] for i, o in enumerate(orders)]} if cfg.robust else {})}
 
 
 def record_kept(policy: Policy, kept: dict[str, Any], parent: str) -> list:
@@ -177,17 +206,37 @@ def _measure(policy: Policy, cfg: ImproveConfig, path: Path, log: Log) -> dict[s
     return ev
 
 
+def _basin(policy: Policy, cfg: ImproveConfig, path: Path, runner: Any, log: Log) -> dict[str, Any] | None:
+    """The basin of the policy's own one-sample grasps over ``cfg.basin_n`` R_val targets (kept in
+    ``path``); None when ``basin_n`` is 0."""
+    if not cfg.basin_n:
+        return None
+    if not path.is_file():
+        path.write_text(json.dumps(jsonable(own_basin(policy, cfg.basin_n, cfg.eval_seed, cfg.steps, runner=runner))))
+    b: dict[str, Any] = json.loads(path.read_text())
+    if b["share"] is not None:
+        log(f"  its {b['grasps']} one-sample grasps of {b['n']} keep {100 * b['share']:.1f} % under the perturbations")
+    return b
+
+
 def markdown(s: dict[str, Any]) -> str:
-    """The rounds as a table: what each found and kept, the demos it trained on, its one sample."""
+    """The rounds as a table: what each found and kept, the demos it trained on, its one sample (and,
+    when measured, the share of its own grasps that survive the perturbations)."""
     def one(x: dict[str, Any] | None) -> str:
         return "–" if x is None else f"{100 * x['success_rate']:.1f} % ({100 * x['ci95'][0]:.1f}–{100 * x['ci95'][1]:.1f})"
 
+    def basin(x: dict[str, Any] | None) -> str:
+        return "" if x is None or x["share"] is None else f" {100 * x['share']:.1f} % of {x['grasps']} |"
+
     cfg = s["config"]
+    has_basin = cfg.get("basin_n", 0) > 0
+    extra = (f" own grasps surviving, of {cfg['basin_n']} |", " --- |") if has_basin else ("", "")
     lines = [f"| round | targets grasped by one of {cfg['verify']} | grasps kept | demos trained on | rollouts "
-             f"| one sample, {cfg['eval_n']} R_val |", "| --- | --- | --- | --- | --- | --- |",
-             f"| start ({s['start_policy']}) | | | | | {one(s.get('start_one_sample'))} |"]
-    lines += [f"| {r['round'] + 1} | {r['grasped_targets']} of {r['targets']} | {r['kept']} | {r['demos']} | {r['rollouts']} "
-              f"| {one(r['one_sample'])} |" for r in s["rounds"]]
+             f"| one sample, {cfg['eval_n']} R_val |{extra[0]}", f"| --- | --- | --- | --- | --- | --- |{extra[1]}",
+             f"| start ({s['start_policy']}) | | | | | {one(s.get('start_one_sample'))} |{basin(s.get('start_basin'))}"]
+    lines += [f"| {r['round'] + 1} | {r['grasped_targets']} of {r['targets']} | {r['kept']} | {r['demos']} "
+              f"| {r['rollouts'] + r.get('robust_rollouts', 0)} | {one(r['one_sample'])} |{basin(r.get('basin'))}"
+              for r in s["rounds"]]
     return "\n".join(lines)
 
 
@@ -229,10 +278,28 @@ def _train(data: Path, parent: Policy, cfg: ImproveConfig, out: Path, log: Log) 
     return out / "last.pt"
 
 
+def _kept_file(policy: Policy, cfg: ImproveConfig, r: int, path: Path, runner: Any,
+               progress: Callable[[str, int, int], None] | None) -> dict[str, Any]:
+    """Round ``r``'s kept grasps, found once and kept in ``path`` (written whole: a kill mid-batch
+    leaves no file, and the batch runs again)."""
+    if not path.is_file():
+        tick = phase_counter(f"round {r}: verify", cfg.targets * cfg.verify, progress)
+        t0 = time.perf_counter()
+        kept = kept_grasps(policy, round_targets(cfg, r), cfg, r, progress=tick, runner=runner)
+        kept["wall_s"] = round(time.perf_counter() - t0, 1)
+        tmp = path.with_suffix(".partial")
+        tmp.write_text(json.dumps(kept))
+        tmp.replace(path)
+    got: dict[str, Any] = json.loads(path.read_text())
+    return got
+
+
 def improve(policy_path: str | Path, data: str | Path, out_dir: str | Path, cfg: ImproveConfig = ImproveConfig(),
-            log: Log = print, progress: Callable[[str, int, int], None] | None = None) -> dict[str, Any]:
+            log: Log = print, progress: Callable[[str, int, int], None] | None = None,
+            backend: str = "local", address: str | None = None) -> dict[str, Any]:
     """Run ``cfg.rounds`` rounds from ``policy_path`` on a copy of ``data``; returns the summary
-    (``improve.json``). ``progress(phase, done, total)`` reports each phase's rollouts or steps."""
+    (``improve.json``). ``progress(phase, done, total)`` reports each phase's rollouts or steps;
+    ``backend`` ('local' or 'ray', at ``address``) runs the candidates' rollouts."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     src = dataset.validate(data)
@@ -242,21 +309,14 @@ def improve(policy_path: str | Path, data: str | Path, out_dir: str | Path, cfg:
         raise ImproveError(f"improve fine-tunes a flow policy; {policy_path} is a {policy.kind} policy")
     rows: list[dict[str, Any]] = []
     parent_path, data_path = Path(policy_path), Path(data)
+    runner = make_runner(backend, policy.sim_config, (), cfg.n_threads, address)
     start = _measure(policy, cfg, out / "start_eval.json", log) if cfg.eval_n else None  # the curve's first point
+    start_basin = _basin(policy, cfg, out / "start_basin.json", runner, log)
     for r in range(cfg.rounds):
         rd = out / f"round_{r}"
         rd.mkdir(exist_ok=True)
         t0 = time.perf_counter()
-        kept_file = rd / "kept.json"
-        if not kept_file.is_file():
-            tick = phase_counter(f"round {r}: verify", cfg.targets * cfg.verify, progress)
-            t_verify = time.perf_counter()
-            kept = kept_grasps(policy, round_targets(cfg, r), cfg, r, progress=tick)
-            kept["wall_s"] = round(time.perf_counter() - t_verify, 1)
-            tmp = kept_file.with_suffix(".partial")
-            tmp.write_text(json.dumps(kept))
-            tmp.replace(kept_file)
-        kept = json.loads(kept_file.read_text())
+        kept = _kept_file(policy, cfg, r, rd / "kept.json", runner, progress)
         log(f"round {r}: {kept['grasped_targets']} of {kept['targets']} targets grasped by one of "
             f"{cfg.verify} candidates; keeping {len(kept['kept'])} grasps")
         round_data = rd / "demos.h5"
@@ -270,16 +330,19 @@ def improve(policy_path: str | Path, data: str | Path, out_dir: str | Path, cfg:
         last = _train(round_data, policy, cfg, rd / "train", log)
         policy = load(last, cfg.device)
         ev = _measure(policy, cfg, rd / "eval.json", log) if cfg.eval_n else None
+        basin = _basin(policy, cfg, rd / "basin.json", runner, log)
         rows.append({"round": r, "targets": kept["targets"], "grasped_targets": kept["grasped_targets"],
                      "kept": added, "not_replayable": len(kept["kept"]) - added, "demos": n_demos,
                      "rollouts": kept["rollouts"],
                      "policy": str(last.relative_to(out)), "one_sample": None if ev is None else
-                     {k: ev[k] for k in ("n", "success_rate", "ci95")},
+                     {k: ev[k] for k in ("n", "success_rate", "ci95")}, "basin": basin,
+                     "robust_rollouts": kept.get("robust_rollouts", 0),
                      "phase_s": _phase_seconds(kept, rd, ev), "wall_s_this_run": round(time.perf_counter() - t0, 1)})
         parent_path, data_path = last, round_data
     summary = {"what": "rounds of learning from the policy's own verified grasps", "config": asdict(cfg),
                "start_policy": Path(policy_path).name, "start_data": Path(data).name,
                "start_one_sample": None if start is None else {k: start[k] for k in ("n", "success_rate", "ci95")},
+               "start_basin": start_basin,
                "rounds": rows, "hardware": hardware()}
     (out / "improve.json").write_text(json.dumps(jsonable(summary), indent=1))
     return summary

@@ -94,6 +94,7 @@ def test_the_cli_resumes_a_killed_round_without_adding_its_grasps_twice(tmp_path
     (["--policy", "nope.pt"], "no such checkpoint"),
     (["--policy", "default", "--targets", "0"], "--targets"),
     (["--policy", "default", "--verify", "4", "--keep", "5"], "keep (5) cannot exceed verify (4)"),
+    (["--policy", "default", "--robust", "--basin", "-1"], "--basin"),
 ])
 def test_bad_input_is_one_line_and_exit_2(tmp_path, argv, says):
     p = _cli(*argv, "-o", str(tmp_path / "o"))

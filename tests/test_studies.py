@@ -284,6 +284,13 @@ def test_ray_backend_gives_the_local_results(nearest_ckpt, expert_file, work, tm
             lines = p.stderr.strip().splitlines()
             assert len(lines) == 1 and words in lines[0] and "RAY_AUTH_TOKEN" in lines[0], p.stderr[-2000:]
         assert not (tmp / "home" / ".ray" / "auth_token").exists()
+        # improve's candidates run through Ray too, and keep the same grasps as the local threads.
+        imp = [sys.executable, "-m", "app.cli", "improve", "--policy", "default", "--rounds", "1", "--targets", "2",
+               "--verify", "2", "--region", "train", "--iters", "1", "--eval-n", "0"]
+        for name, extra in (("ray", ["--backend", "ray", "--address", f"127.0.0.1:{port}"]), ("local", [])):
+            p = subprocess.run([*imp, *extra, "-o", str(tmp_path / f"improve_{name}")], check=False,
+                               capture_output=True, text=True, timeout=600, env=env)
+            assert p.returncode == 0, p.stderr[-2000:]
     finally:
         subprocess.run([ray_cli, "stop", "--force"], check=False, capture_output=True, timeout=120, env=env)
         shutil.rmtree(tmp, ignore_errors=True)
@@ -291,6 +298,10 @@ def test_ray_backend_gives_the_local_results(nearest_ckpt, expert_file, work, tm
     local_path = work / "friction" / "study.json"
     local = json.loads(local_path.read_text()) if local_path.exists() else \
         _study("friction", nearest_ckpt, expert_file, work / "friction")
+    kept = [json.loads((tmp_path / f"improve_{n}" / "round_0" / "kept.json").read_text()) for n in ("ray", "local")]
+    for k in kept:
+        k.pop("wall_s")
+    assert kept[0] == kept[1] and kept[0]["rollouts"] == 4
     assert remote["config"]["backend"] == "ray"
     assert remote["trials"] == local["trials"]
     assert [row[m] for row in remote["rows"] for m in METHODS] == [row[m] for row in local["rows"] for m in METHODS]
