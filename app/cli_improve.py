@@ -37,7 +37,8 @@ def _cmd_improve(a: argparse.Namespace) -> None:
     dataset.validate(data)  # a bad dataset fails here, in one line, before the policy runs
     cfg = ImproveConfig(rounds=a.rounds, targets=a.targets, verify=a.verify, keep=a.keep, region=a.region,
                         iters=a.iters, lr=a.lr, warm=not a.scratch, steps=a.steps, eval_n=a.eval_n, seed=a.seed,
-                        n_threads=a.threads, device=a.device, robust=a.robust, basin_n=a.basin)
+                        n_threads=a.threads, device=a.device, robust=a.robust, basin_n=a.basin,
+                        demo_weight=a.demo_weight)
     bars: dict[str, tqdm] = {}
 
     def progress(phase: str, done: int, total: int) -> None:
@@ -90,6 +91,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--basin", type=int_in(0, 100_000), default=0, metavar="N",
                    help="also measure how many of each policy's own one-sample grasps at N R_val targets survive "
                         "those perturbations (default 0: skip)")
+    p.add_argument("--demo-weight", type=float_in(0.0, 1000.0, lo_open=True), default=1.0, metavar="W",
+                   help="draw the original demos W times as often as the policy's own grasps in training (default 1)")
     p.add_argument("--region", default="all", choices=sorted(REGIONS), help="where the targets are drawn (default all)")
     p.add_argument("--iters", type=int_in(0, 1_000_000), default=2000, help="training steps per round (default 2000)")
     p.add_argument("--lr", type=float_in(0.0, 1.0, lo_open=True), default=1e-3, help="Adam learning rate (default 1e-3)")

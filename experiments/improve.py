@@ -81,6 +81,8 @@ class ImproveConfig:
             under small perturbations (``policy.robust``) and those that survive the most are kept.
         basin_n: Also measure the basin of each round's own grasps: one sample at this many R_val
             targets (the evaluation seed), each grasp played under the same perturbations (0: skip).
+        demo_weight: How much more often training draws the original demos than the policy's own
+            grasps (1: alike).
     """
 
     rounds: int = 3
@@ -100,6 +102,7 @@ class ImproveConfig:
     """Where training and sampling run (auto|cpu|cuda)."""
     robust: bool = False
     basin_n: int = 0
+    demo_weight: float = 1.0
 
     def __post_init__(self) -> None:
         checks = {"rounds": (self.rounds, 1, 100), "targets": (self.targets, 1, MAX_TARGETS_PER_ROUND),
@@ -115,6 +118,8 @@ class ImproveConfig:
             raise ImproveError(f"unknown region {self.region!r}; choose one of {', '.join(sorted(REGIONS))}")
         if not (0 < self.lr <= 1):
             raise ImproveError(f"lr must be in (0, 1], got {self.lr!r}")
+        if not (0 < self.demo_weight <= 1000):
+            raise ImproveError(f"demo_weight must be in (0, 1000], got {self.demo_weight!r}")
 
 
 def round_targets(cfg: ImproveConfig, r: int) -> np.ndarray:
@@ -272,7 +277,7 @@ def _train(data: Path, parent: Policy, cfg: ImproveConfig, out: Path, log: Log) 
     """The round's training (resumed from ``out/last.pt`` when a killed run left one); returns its last.pt."""
     tc_parent = parent.meta.get("train_config", {})
     tc = TrainConfig(model=str(tc_parent.get("model", "light")), patch=int(tc_parent.get("patch", 4)), iters=cfg.iters,
-                     lr=cfg.lr, seed=cfg.seed, val_every=max(1, min(500, cfg.iters or 1)))
+                     lr=cfg.lr, seed=cfg.seed, val_every=max(1, min(500, cfg.iters or 1)), demo_weight=cfg.demo_weight)
     st = train_to(data, tc, out, init=parent if cfg.warm else None, device=cfg.device).state
     log(f"  trained {st.step} steps ({'fine-tune' if cfg.warm else 'from scratch'}); validation MSE {st.best_val:.4f}")
     return out / "last.pt"

@@ -62,6 +62,8 @@ class TrainConfig:
         grad_clip: Gradient-norm clip.
         max_demos: Use only the first this many training demos (0 = all), e.g. 10 for the paper's table.
         exclude_quality: Leave out demos with these labels (e.g. ``("bad",)``), from training and validation.
+        demo_weight: How much more often a batch draws a demo that is not the policy's own (source
+            other than 'policy') than one of the policy's verified grasps (1: every demo alike).
     """
 
     model: str = "light"
@@ -79,6 +81,7 @@ class TrainConfig:
     grad_clip: float = 1.0
     max_demos: int = 0
     exclude_quality: tuple[str, ...] = ()
+    demo_weight: float = 1.0
 
     def __post_init__(self) -> None:
         if self.model not in MODELS:
@@ -89,6 +92,8 @@ class TrainConfig:
             raise TrainError("need iters >= 0, batch >= 1, 0 < lr <= 1, 0 <= ema < 1 and val_every >= 1")
         if self.max_demos < 0 or self.val_samples < 1 or self.val_steps < 1 or not (self.grad_clip > 0):
             raise TrainError("need max_demos >= 0, val_samples >= 1, val_steps >= 1 and grad_clip > 0")
+        if not (0 < self.demo_weight <= 1000):
+            raise TrainError(f"demo_weight must be in (0, 1000], got {self.demo_weight!r}")
         if not set(self.exclude_quality) <= set(QUALITIES):
             raise TrainError(f"exclude_quality: each must be one of {', '.join(QUALITIES)}, got {list(self.exclude_quality)}")
         patches = [p for p in range(1, N_SAMPLES + 1) if N_SAMPLES % p == 0]
@@ -178,6 +183,10 @@ class Trainer:
                              "(another model, size, patch or simulator configuration)")
         self.norm = init.norm if init is not None else Normalizer.fit(acts, self.ds.cfg.workspace, f_max)
         self.train_set = build_set(acts, tgts, self.norm, cfg.mirror)
+        # Per-row draw weights (rows as build_set lays them out: the demos, then their mirror images);
+        # None keeps the uniform draw, and with it every earlier run's exact batches.
+        w = np.array([1.0 if d.source == "policy" else cfg.demo_weight for d in train])
+        self.weights = None if cfg.demo_weight == 1.0 else torch.as_tensor(np.tile(w, 2 if cfg.mirror else 1))
         self.valid_set = build_set(demo_actions(valid, f_max), np.array([d.target for d in valid]), self.norm, False)
         self.n_train, self.n_valid = len(train), len(valid)
         self.memory = (tgts, acts)  # physical, for nearest-demo replay (mirrored like the training set)
@@ -227,7 +236,10 @@ class Trainer:
 
     def step(self) -> float:
         net, ema, opt = self._trained()
-        idx = torch.randint(len(self.train_set), (self.cfg.batch,), generator=self.gen)
+        if self.weights is None:
+            idx = torch.randint(len(self.train_set), (self.cfg.batch,), generator=self.gen)
+        else:
+            idx = torch.multinomial(self.weights, self.cfg.batch, replacement=True, generator=self.gen)
         net.train()
         loss = self._loss(net, idx)
         opt.zero_grad(set_to_none=True)

@@ -68,6 +68,19 @@ def test_improve_robust_keeps_the_candidate_that_survives_the_most(tmp_path):
     assert row["robust_rollouts"] == kept["robust_rollouts"]
     assert row["basin"]["n"] == 3 and s["start_basin"]["n"] == 3
     assert "own grasps surviving, of 3" in markdown(s).splitlines()[0]
+    # Weighting the original demos: training draws them W times as often as the policy's own grasps.
+    from policy.train import TrainConfig, Trainer, TrainError
+
+    data = tmp_path / "round_0" / "demos.h5"
+    t = Trainer(data, TrainConfig(iters=0, patch=4, demo_weight=5.0), tmp_path / "w")
+    ours = np.array([d.source == "policy" for d in dataset.read(data).demos if d.name not in t.ds.masks.get("valid", ())])
+    w = t.weights.numpy()
+    assert len(w) == len(t.train_set) == 2 * t.n_train  # the demos and their mirror images
+    assert set(w[: t.n_train][ours]) <= {1.0} and set(w[: t.n_train][~ours]) == {5.0}
+    np.testing.assert_array_equal(w[: t.n_train], w[t.n_train :])
+    assert Trainer(data, TrainConfig(iters=0, patch=4), tmp_path / "u").weights is None  # the uniform draw, as before
+    with pytest.raises(TrainError, match="demo_weight"):
+        TrainConfig(demo_weight=0)
 
 
 def test_survived_runs_in_slices_with_the_same_counts(shipped, monkeypatch):
