@@ -204,7 +204,7 @@ def _measure(policy: Policy, cfg: ImproveConfig, path: Path, log: Log) -> dict[s
     run does not measure again)."""
     if not path.is_file():
         e = evaluate(policy, cfg.eval_n, cfg.eval_seed, cfg.steps, n_threads=cfg.n_threads)
-        e.pop("trials", None)
+        e["hits"] = [t["success"] for t in e.pop("trials")]  # per target, for paired comparisons
         path.write_text(json.dumps(jsonable(e)))
     ev: dict[str, Any] = json.loads(path.read_text())
     log(f"  one sample over {cfg.eval_n} R_val targets (seed {cfg.eval_seed}): {100 * ev['success_rate']:.1f} %")

@@ -70,13 +70,18 @@ def until(pred, timeout=30.0, what="condition"):
     raise AssertionError(f"timed out after {timeout} s waiting for {what}")
 
 
-@pytest.fixture(scope="module")
-def page(app, pw):
+def holding_page(app, pw):
+    """A page that has taken the controls of ``app`` (a generator for a fixture to ``yield from``)."""
     ctx = launch(pw)
     page = open_viewer(ctx, app.url)
     until(lambda: app.state.controls.holder is not None, what="the first browser to hold the controls")
     yield page
     ctx.close()  # before server.stop(): otherwise viser's stop waits 6 s
+
+
+@pytest.fixture(scope="module")
+def page(app, pw):
+    yield from holding_page(app, pw)
 
 
 def test_a_slider_moves_the_arm(app, page):

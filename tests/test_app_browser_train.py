@@ -15,7 +15,7 @@ from app.cli_args import default_policy_path
 from app.server import start
 from policy.check import CheckSet, paired_p, worse_than
 from tests.test_app_api import wait_job
-from tests.test_app_browser import CHROMIUM, close_webgl_notice, launch, open_viewer, until
+from tests.test_app_browser import CHROMIUM, close_webgl_notice, holding_page, until
 
 pytest.importorskip("playwright.sync_api")
 pytestmark = pytest.mark.skipif(not CHROMIUM.exists() and not __import__("os").environ.get("CI"),
@@ -33,11 +33,7 @@ def app(tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def page(app, pw):
-    ctx = launch(pw)
-    page = open_viewer(ctx, app.url)
-    until(lambda: app.state.controls.holder is not None, what="the browser to hold the controls")
-    yield page
-    ctx.close()
+    yield from holding_page(app, pw)
 
 
 def test_the_quick_preset_fine_tunes_and_lists_its_check_beside_the_policy_in_use(app, page):

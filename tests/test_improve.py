@@ -116,3 +116,28 @@ def test_settings_out_of_range_are_refused():
         ImproveConfig(targets=0)
     with pytest.raises(ImproveError, match="unknown region"):
         ImproveConfig(region="moon")
+
+
+def test_two_measurements_compare_target_by_target(one_round, tmp_path, capsys):
+    from experiments import improve_compare
+
+    out, _ = one_round
+    start = json.loads((out / "start_eval.json").read_text())["hits"]
+    first = json.loads((out / "round_0" / "eval.json").read_text())["hits"]
+    assert len(start) == len(first) == 2
+    rec = tmp_path / "cmp.json"
+    assert improve_compare.main(["--ref", f"start={out}:start", f"round1={out}:0", "-o", str(rec)]) == 0
+    row = json.loads(rec.read_text())["comparisons"][0]
+    assert row["won"] == sum(a and not b for a, b in zip(first, start, strict=True))
+    assert row["lost"] == sum(b and not a for a, b in zip(first, start, strict=True))
+    assert 0 < row["p_two_sided"] <= 1 and row["rate"]["n"] == 2
+    assert json.loads(rec.read_text())["record"]["kind"] == "improve_compare"
+    # Different targets, a missing round or a bad spec: one line, exit 2.
+    other = tmp_path / "other"
+    other.mkdir()
+    (other / "start_eval.json").write_text(json.dumps({"n": 3, "seed": 0, "hits": [True, False, True]}))
+    capsys.readouterr()
+    for args in (["--ref", f"a={out}:start", f"b={other}:start"], ["--ref", f"a={out}:start", f"b={out}:7"],
+                 ["--ref", f"a={out}:start", f"b={out}"]):
+        assert improve_compare.main([*args, "-o", str(tmp_path / "x.json")]) == 2
+    assert len(capsys.readouterr().err.strip().splitlines()) == 3 and not (tmp_path / "x.json").exists()

@@ -1,0 +1,94 @@
+"""Improvement runs compared target by target: did a variant (robust keeping, M > 1, weighted
+demos, another start) grasp more of the same evaluation targets than a reference?
+
+Each round of ``spiroflow improve`` measures one open-loop sample over the same uniform R_val
+targets (the evaluation seed) and keeps, per target, whether it grasped (``eval.json``'s
+``hits``). Two such measurements on the same targets compare by the exact McNemar test on the
+targets where they disagree; that is far sharper than two overlapping intervals.
+
+    .venv/bin/python -m experiments.improve_compare --ref plain=runs/a:0 robust=runs/b:0 \\
+        -o results/improve_compare_seed0.json
+
+``DIR:ROUND`` names a round's measurement (``start`` for the starting policy's). The record lists,
+for each variant against the reference: both rates, the targets won and lost, and the two-sided
+p-value.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from data.stats import wilson_interval
+from experiments import records
+from policy.check import paired_p
+from sim.errors import SpiroflowError, UsageError
+
+
+class CompareError(SpiroflowError):
+    """A measurement that is missing, or two that were not made on the same targets."""
+
+
+def eval_file(spec: str) -> Path:
+    """``DIR:ROUND`` (or ``DIR:start``) -> that measurement's eval.json."""
+    where, _, rnd = spec.rpartition(":")
+    if not where or not (rnd == "start" or rnd.isdigit()):
+        raise UsageError(f"{spec!r}: expected DIR:ROUND (a round number, or start)")
+    path = Path(where) / ("start_eval.json" if rnd == "start" else f"round_{rnd}/eval.json")
+    if not path.is_file():
+        raise CompareError(f"{spec}: no measurement at {path}")
+    return path
+
+
+def _hits(path: Path) -> tuple[np.ndarray, tuple[Any, ...]]:
+    e = json.loads(path.read_text())
+    if "hits" not in e:
+        raise CompareError(f"{path}: made before measurements kept their per-target hits; delete it and resume "
+                           "the run to measure it again")
+    return np.asarray(e["hits"], dtype=bool), (e.get("n"), e.get("seed"), e.get("region"), e.get("steps"))
+
+
+def compare(ref: Path, other: Path) -> dict[str, Any]:
+    """``other`` against ``ref`` on their common targets: both rates, targets won and lost, and the
+    two-sided exact McNemar p-value."""
+    a, set_a = _hits(other)
+    b, set_b = _hits(ref)
+    if set_a != set_b:
+        raise CompareError(f"{other} and {ref} were measured on different targets ({set_a} against {set_b})")
+    won, lost = int(np.sum(a & ~b)), int(np.sum(b & ~a))
+    p = min(1.0, 2 * min(paired_p(lost, won), paired_p(won, lost)))
+    rate = lambda h: {"n": len(h), "success_rate": float(h.mean()), "ci95": list(wilson_interval(float(h.sum()), len(h)))}  # noqa: E731
+    return {"rate": rate(a), "ref_rate": rate(b), "won": won, "lost": lost, "p_two_sided": p}
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m experiments.improve_compare", description=__doc__.split("\n\n")[0])
+    ap.add_argument("--ref", required=True, metavar="NAME=DIR:ROUND", help="the reference measurement")
+    ap.add_argument("variants", nargs="+", metavar="NAME=DIR:ROUND", help="the measurements compared with it")
+    ap.add_argument("-o", "--output", required=True, metavar="RECORD.json")
+    a = ap.parse_args(argv)
+    try:
+        named = [(s.partition("=")[0], eval_file(s.partition("=")[2])) for s in (a.ref, *a.variants)]
+        if any(not name for name, _ in named):
+            raise UsageError("each measurement is NAME=DIR:ROUND")
+        (ref_name, ref), rest = named[0], named[1:]
+        rows = [{"variant": name, "against": ref_name, **compare(ref, path)} for name, path in rest]
+    except SpiroflowError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    records.write(a.output, {"comparisons": rows}, "improve_compare",
+                  "Improvement runs compared target by target on the same evaluation targets (exact McNemar)",
+                  [p for _, p in named], argv=None if argv is None else [__file__, *argv])
+    for r in rows:
+        print(f"{r['variant']} against {r['against']}: {100 * r['rate']['success_rate']:.1f} % against "
+              f"{100 * r['ref_rate']['success_rate']:.1f} %, won {r['won']}, lost {r['lost']}, p = {r['p_two_sided']:.3f}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
