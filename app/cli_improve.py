@@ -38,7 +38,7 @@ def _cmd_improve(a: argparse.Namespace) -> None:
     cfg = ImproveConfig(rounds=a.rounds, targets=a.targets, verify=a.verify, keep=a.keep, region=a.region,
                         iters=a.iters, lr=a.lr, warm=not a.scratch, steps=a.steps, eval_n=a.eval_n, seed=a.seed,
                         n_threads=a.threads, device=a.device, robust=a.robust, basin_n=a.basin,
-                        demo_weight=a.demo_weight)
+                        demo_weight=a.demo_weight, curve=a.curve)
     bars: dict[str, tqdm] = {}
 
     def progress(phase: str, done: int, total: int) -> None:
@@ -100,6 +100,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--steps", type=int_in(1, 1000), default=30, help="Euler steps (default 30)")
     p.add_argument("--eval-n", type=int_in(0, 100_000), default=1000, metavar="N",
                    help="R_val targets of each round's one-sample measurement, seed 0 (default 1000; 0 skips it)")
+    p.add_argument("--curve", action="store_true",
+                   help="also measure each round over R_val with seed 1 and over 200 training-band targets")
     p.add_argument("--seed", type=seed_int, default=0, help="seeds the round targets and candidates (default 0)")
     p.add_argument("--threads", type=int_in(1, 256), default=2, help="rollout threads (default 2)")
     p.add_argument("--backend", default="local", choices=BACKENDS, help="where the candidates' rollouts run (default local)")

@@ -83,6 +83,8 @@ class ImproveConfig:
             targets (the evaluation seed), each grasp played under the same perturbations (0: skip).
         demo_weight: How much more often training draws the original demos than the policy's own
             grasps (1: alike).
+        curve: Also measure, at the start and after each round, one sample over ``eval_n`` R_val
+            targets of the other evaluation seed and over 200 training-band targets.
     """
 
     rounds: int = 3
@@ -103,6 +105,7 @@ class ImproveConfig:
     robust: bool = False
     basin_n: int = 0
     demo_weight: float = 1.0
+    curve: bool = False
 
     def __post_init__(self) -> None:
         checks = {"rounds": (self.rounds, 1, 100), "targets": (self.targets, 1, MAX_TARGETS_PER_ROUND),
@@ -199,16 +202,35 @@ def _phase_seconds(kept: dict[str, Any], rd: Path, ev: dict[str, Any] | None) ->
     return {"verify": kept.get("wall_s"), "train": train, "measure": measure}
 
 
-def _measure(policy: Policy, cfg: ImproveConfig, path: Path, log: Log) -> dict[str, Any]:
-    """One open-loop sample over ``cfg.eval_n`` uniform R_val targets (kept in ``path``: a resumed
-    run does not measure again)."""
+def _measure(policy: Policy, cfg: ImproveConfig, path: Path, log: Log, n: int | None = None, seed: int | None = None,
+             region: str = "all") -> dict[str, Any]:
+    """One open-loop sample over ``n`` (default ``cfg.eval_n``) uniform targets of ``region`` drawn
+    with ``seed`` (default ``cfg.eval_seed``), kept in ``path``: a resumed run does not measure again."""
+    n = cfg.eval_n if n is None else n
+    seed = cfg.eval_seed if seed is None else seed
     if not path.is_file():
-        e = evaluate(policy, cfg.eval_n, cfg.eval_seed, cfg.steps, n_threads=cfg.n_threads)
+        e = evaluate(policy, n, seed, cfg.steps, region=REGIONS[region], n_threads=cfg.n_threads)
         e["hits"] = [t["success"] for t in e.pop("trials")]  # per target, for paired comparisons
         path.write_text(json.dumps(jsonable(e)))
     ev: dict[str, Any] = json.loads(path.read_text())
-    log(f"  one sample over {cfg.eval_n} R_val targets (seed {cfg.eval_seed}): {100 * ev['success_rate']:.1f} %")
+    log(f"  one sample over {n} {'R_val' if region == 'all' else region} targets (seed {seed}): "
+        f"{100 * ev['success_rate']:.1f} %")
     return ev
+
+
+CURVE_BAND_N = 200
+"""Training-band targets of the curve's band measurement."""
+
+
+def _curve(policy: Policy, cfg: ImproveConfig, folder: Path, stem: str, log: Log) -> dict[str, Any] | None:
+    """With ``cfg.curve``: one sample over ``cfg.eval_n`` R_val targets of the other evaluation seed
+    and over 200 band targets (at most ``eval_n``; files ``<stem>_seed<k>.json`` and ``<stem>_band.json`` in ``folder``)."""
+    if not (cfg.curve and cfg.eval_n):
+        return None
+    other = 1 if cfg.eval_seed != 1 else 0
+    got = {"other_seed": _measure(policy, cfg, folder / f"{stem}_seed{other}.json", log, seed=other),
+           "band": _measure(policy, cfg, folder / f"{stem}_band.json", log, n=min(CURVE_BAND_N, cfg.eval_n), region="train")}
+    return {k: {f: v[f] for f in ("n", "seed", "success_rate", "ci95")} for k, v in got.items()}
 
 
 def _basin(policy: Policy, cfg: ImproveConfig, path: Path, runner: Any, log: Log) -> dict[str, Any] | None:
@@ -231,17 +253,27 @@ def markdown(s: dict[str, Any]) -> str:
         return "–" if x is None else f"{100 * x['success_rate']:.1f} % ({100 * x['ci95'][0]:.1f}–{100 * x['ci95'][1]:.1f})"
 
     def basin(x: dict[str, Any] | None) -> str:
-        return "" if x is None or x["share"] is None else f" {100 * x['share']:.1f} % of {x['grasps']} |"
+        return "–" if x is None or x["share"] is None else f"{100 * x['share']:.1f} % of {x['grasps']}"
 
     cfg = s["config"]
-    has_basin = cfg.get("basin_n", 0) > 0
-    extra = (f" own grasps surviving, of {cfg['basin_n']} |", " --- |") if has_basin else ("", "")
-    lines = [f"| round | targets grasped by one of {cfg['verify']} | grasps kept | demos trained on | rollouts "
-             f"| one sample, {cfg['eval_n']} R_val |{extra[0]}", f"| --- | --- | --- | --- | --- | --- |{extra[1]}",
-             f"| start ({s['start_policy']}) | | | | | {one(s.get('start_one_sample'))} |{basin(s.get('start_basin'))}"]
+    # (header, the row's key, the key inside it or None, the cell's format); the start's key is "start_" + it
+    cols: list[tuple[str, str, str | None, Callable[[Any], str]]] = [(f"one sample, {cfg['eval_n']} R_val", "one_sample", None, one)]
+    if cfg.get("curve"):
+        other = 1 if cfg.get("eval_seed", 0) != 1 else 0
+        cols += [(f"the same, seed {other}", "curve", "other_seed", one),
+                 (f"one sample, {min(CURVE_BAND_N, cfg['eval_n'])} band", "curve", "band", one)]
+    if cfg.get("basin_n", 0) > 0:
+        cols.append((f"own grasps surviving, of {cfg['basin_n']}", "basin", None, basin))
+
+    def cells(r: dict[str, Any], start: bool) -> str:
+        got = [r.get(("start_" if start else "") + key) for _, key, _, _ in cols]
+        return " | ".join(f(g if sub is None else (g or {}).get(sub)) for g, (_, _, sub, f) in zip(got, cols, strict=True))
+
+    lines = [f"| round | targets grasped by one of {cfg['verify']} | grasps kept | demos trained on | rollouts | "
+             + " | ".join(c[0] for c in cols) + " |", "| --- " * (5 + len(cols)) + "|",
+             f"| start ({s['start_policy']}) | | | | | {cells(s, True)} |"]
     lines += [f"| {r['round'] + 1} | {r['grasped_targets']} of {r['targets']} | {r['kept']} | {r['demos']} "
-              f"| {r['rollouts'] + r.get('robust_rollouts', 0)} | {one(r['one_sample'])} |{basin(r.get('basin'))}"
-              for r in s["rounds"]]
+              f"| {r['rollouts'] + r.get('robust_rollouts', 0)} | {cells(r, False)} |" for r in s["rounds"]]
     return "\n".join(lines)
 
 
@@ -316,6 +348,7 @@ def improve(policy_path: str | Path, data: str | Path, out_dir: str | Path, cfg:
     parent_path, data_path = Path(policy_path), Path(data)
     runner = make_runner(backend, policy.sim_config, (), cfg.n_threads, address)
     start = _measure(policy, cfg, out / "start_eval.json", log) if cfg.eval_n else None  # the curve's first point
+    start_curve = _curve(policy, cfg, out, "start_eval", log)
     start_basin = _basin(policy, cfg, out / "start_basin.json", runner, log)
     for r in range(cfg.rounds):
         rd = out / f"round_{r}"
@@ -335,19 +368,20 @@ def improve(policy_path: str | Path, data: str | Path, out_dir: str | Path, cfg:
         last = _train(round_data, policy, cfg, rd / "train", log)
         policy = load(last, cfg.device)
         ev = _measure(policy, cfg, rd / "eval.json", log) if cfg.eval_n else None
+        curve = _curve(policy, cfg, rd, "eval", log)
         basin = _basin(policy, cfg, rd / "basin.json", runner, log)
         rows.append({"round": r, "targets": kept["targets"], "grasped_targets": kept["grasped_targets"],
                      "kept": added, "not_replayable": len(kept["kept"]) - added, "demos": n_demos,
                      "rollouts": kept["rollouts"],
                      "policy": str(last.relative_to(out)), "one_sample": None if ev is None else
-                     {k: ev[k] for k in ("n", "success_rate", "ci95")}, "basin": basin,
+                     {k: ev[k] for k in ("n", "success_rate", "ci95")}, "curve": curve, "basin": basin,
                      "robust_rollouts": kept.get("robust_rollouts", 0),
                      "phase_s": _phase_seconds(kept, rd, ev), "wall_s_this_run": round(time.perf_counter() - t0, 1)})
         parent_path, data_path = last, round_data
     summary = {"what": "rounds of learning from the policy's own verified grasps", "config": asdict(cfg),
                "start_policy": Path(policy_path).name, "start_data": Path(data).name,
                "start_one_sample": None if start is None else {k: start[k] for k in ("n", "success_rate", "ci95")},
-               "start_basin": start_basin,
+               "start_curve": start_curve, "start_basin": start_basin,
                "rounds": rows, "hardware": hardware()}
     (out / "improve.json").write_text(json.dumps(jsonable(summary), indent=1))
     return summary

@@ -37,7 +37,7 @@ def one_round(tmp_path_factory):
 
     out = tmp_path_factory.mktemp("improve")
     before = _sha(SHIPPED)
-    cfg = ImproveConfig(rounds=1, targets=3, verify=4, region="train", iters=2, eval_n=2)
+    cfg = ImproveConfig(rounds=1, targets=3, verify=4, region="train", iters=2, eval_n=2, curve=True)
     s = improve(policy_arg("default"), SHIPPED, out, cfg, log=lambda _m: None)
     assert _sha(SHIPPED) == before  # the input dataset is never written
     return out, s
@@ -64,6 +64,10 @@ def test_a_round_keeps_verified_grasps_as_policy_demos_that_replay_to_their_verd
 
     assert plot({"one round": s}, out / "curve.png").read_bytes()[:4] == b"\x89PNG"
     assert markdown(s).splitlines()[2].startswith("| start (default.pt) |") and len(markdown(s).splitlines()) == 4
+    # --curve: the other evaluation seed and the band, at the start and after the round.
+    for c in (s["start_curve"], row["curve"]):
+        assert c["other_seed"]["seed"] == 1 and c["other_seed"]["n"] == 2 and c["band"]["n"] == 2
+    assert "the same, seed 1" in markdown(s).splitlines()[0] and markdown(s).count("|") == 4 * 9
     assert json.loads((out / "improve.json").read_text())["rounds"][0]["kept"] == row["kept"]
 
 
