@@ -46,3 +46,17 @@ def test_a_merged_variant_keeps_what_was_measured_before():
     assert merged["basin"] == rec["variants"][-1]["basin"] and merged["reproduce"]["flow_light_30_steps"] == 0.5
     assert set(merged["inputs"]) == set(rec["variants"][-1]["inputs"]) | {"reproduce"}
     assert out["variants"][:-2] == rec["variants"][:-1] and "reproduce" not in rec["variants"][-1]  # old unchanged
+
+
+def test_the_generated_tables_in_docs_are_their_records():
+    from experiments import doc_tables as T
+
+    marked = 0
+    for path in sorted(DOCS.glob("*.md")):
+        doc = path.read_text()
+        marked += len(T.MARK.findall(doc))
+        assert T.refresh(doc) == doc, f"{path.name}: run python -m experiments.doc_tables"
+    assert marked >= 1
+    doc = (DOCS / "grasping.md").read_text()
+    edited = doc.replace("31.5 % (28.7–34.4)", "41.5 % (28.7–34.4)", 1)
+    assert edited != doc and T.refresh(edited) == doc  # an edited cell is rendered back from its record

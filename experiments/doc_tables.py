@@ -1,0 +1,73 @@
+"""Tables in docs/ generated from result records, between markers, so that none is retyped.
+
+A generated table sits between two comment lines::
+
+    <!-- table: improve improve_30demo_seed0.json -->
+    | ... the table ... |
+    <!-- /table -->
+
+The first names the renderer (a key of :data:`RENDERERS`) and the record in ``results/``.
+``python -m experiments.doc_tables`` rewrites every such table in docs/*.md from its record;
+``tests/test_docs_tables.py`` fails when a table and its record disagree.
+"""
+
+from __future__ import annotations
+
+import re
+import sys
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+from experiments import improve, records
+
+DOCS = records.ROOT / "docs"
+MARK = re.compile(r"<!-- table: (?P<kind>[\w-]+) (?P<record>[\w.-]+\.json) -->\n(?P<body>.*?)<!-- /table -->", re.S)
+
+
+def compare_markdown(rec: dict[str, Any]) -> str:
+    """An ``improve_compare`` record as a table: each variant against its reference, target by target."""
+    def pct(r: dict[str, Any]) -> str:
+        return f"{100 * r['success_rate']:.1f} % ({100 * r['ci95'][0]:.1f}–{100 * r['ci95'][1]:.1f})"
+
+    lines = ["| variant | one sample | against | its one sample | targets won | lost | p (two-sided) |",
+             "| --- | --- | --- | --- | --- | --- | --- |"]
+    lines += [f"| {r['variant']} | {pct(r['rate'])} | {r['against']} | {pct(r['ref_rate'])} | {r['won']} | {r['lost']} "
+              f"| {r['p_two_sided']:.2f} |" for r in rec["comparisons"]]
+    return "\n".join(lines)
+
+
+RENDERERS: dict[str, Callable[[dict[str, Any]], str]] = {
+    "improve": improve.markdown,
+    "improve_compare": compare_markdown,
+}
+
+
+def refresh(doc: str, folder: Path = records.RESULTS) -> str:
+    """``doc`` with every marked table rendered again from its record in ``folder``."""
+    def one(m: re.Match[str]) -> str:
+        kind, name = m["kind"], m["record"]
+        if kind not in RENDERERS:
+            raise records.RecordError(f"unknown table kind {kind!r} (one of {', '.join(RENDERERS)})")
+        if not (folder / name).is_file():
+            raise records.RecordError(f"a generated table names {name}, which is not in {folder.name}/")
+        rec = records.load(folder / name)
+        return f"<!-- table: {kind} {name} -->\n{RENDERERS[kind](rec)}\n<!-- /table -->"
+
+    return MARK.sub(one, doc)
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Rewrite the generated tables of docs/*.md; print the files that changed."""
+    del argv
+    for path in sorted(DOCS.glob("*.md")):
+        text = path.read_text()
+        new = refresh(text)
+        if new != text:
+            path.write_text(new)
+            print(f"rewrote the generated tables of {path.relative_to(records.ROOT)}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))
