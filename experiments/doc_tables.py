@@ -26,14 +26,21 @@ MARK = re.compile(r"<!-- table: (?P<kind>[\w-]+) (?P<record>[\w.-]+\.json) -->\n
 
 
 def compare_markdown(rec: dict[str, Any]) -> str:
-    """An ``improve_compare`` record as a table: each variant against its reference, target by target."""
+    """An ``improve_compare`` record as a table: each variant against its reference, target by target
+    (and, where measured, the share of its own one-sample grasps that survive the perturbations)."""
     def pct(r: dict[str, Any]) -> str:
         return f"{100 * r['success_rate']:.1f} % ({100 * r['ci95'][0]:.1f}–{100 * r['ci95'][1]:.1f})"
 
-    lines = ["| variant | one sample | against | its one sample | targets won | lost | p (two-sided) |",
-             "| --- | --- | --- | --- | --- | --- | --- |"]
+    def basin(b: dict[str, Any] | None) -> str:
+        return "–" if b is None or b["share"] is None else f"{100 * b['share']:.1f} % of {b['grasps']}"
+
+    rows = rec["comparisons"]
+    has_basin = any(r.get("basin") for r in rows)
+    lines = ["| variant | one sample | against | its one sample | targets won | lost | p (two-sided) |"
+             + (" own grasps surviving |" if has_basin else ""),
+             "| --- " * (7 + has_basin) + "|"]
     lines += [f"| {r['variant']} | {pct(r['rate'])} | {r['against']} | {pct(r['ref_rate'])} | {r['won']} | {r['lost']} "
-              f"| {r['p_two_sided']:.2f} |" for r in rec["comparisons"]]
+              f"| {r['p_two_sided']:.2f} |" + (f" {basin(r.get('basin'))} |" if has_basin else "") for r in rows]
     return "\n".join(lines)
 
 

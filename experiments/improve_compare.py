@@ -53,9 +53,18 @@ def _hits(path: Path) -> tuple[np.ndarray, tuple[Any, ...]]:
     return np.asarray(e["hits"], dtype=bool), (e.get("n"), e.get("seed"), e.get("region"), e.get("steps"))
 
 
+def basin_of(eval_path: Path) -> dict[str, Any] | None:
+    """The basin measured beside a measurement (``--basin``), or None."""
+    b = eval_path.parent / ("start_basin.json" if eval_path.name == "start_eval.json" else "basin.json")
+    if not b.is_file():
+        return None
+    got = json.loads(b.read_text())
+    return {k: got[k] for k in ("n", "grasps", "share", "ci95")}
+
+
 def compare(ref: Path, other: Path) -> dict[str, Any]:
-    """``other`` against ``ref`` on their common targets: both rates, targets won and lost, and the
-    two-sided exact McNemar p-value."""
+    """``other`` against ``ref`` on their common targets: both rates, targets won and lost, the
+    two-sided exact McNemar p-value, and each one's basin where it was measured."""
     a, set_a = _hits(other)
     b, set_b = _hits(ref)
     if set_a != set_b:
@@ -63,7 +72,8 @@ def compare(ref: Path, other: Path) -> dict[str, Any]:
     won, lost = int(np.sum(a & ~b)), int(np.sum(b & ~a))
     p = min(1.0, 2 * min(paired_p(lost, won), paired_p(won, lost)))
     rate = lambda h: {"n": len(h), "success_rate": float(h.mean()), "ci95": list(wilson_interval(float(h.sum()), len(h)))}  # noqa: E731
-    return {"rate": rate(a), "ref_rate": rate(b), "won": won, "lost": lost, "p_two_sided": p}
+    return {"rate": rate(a), "ref_rate": rate(b), "won": won, "lost": lost, "p_two_sided": p,
+            "basin": basin_of(other), "ref_basin": basin_of(ref)}
 
 
 def main(argv: list[str] | None = None) -> int:
