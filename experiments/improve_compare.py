@@ -7,9 +7,10 @@ targets (the evaluation seed) and keeps, per target, whether it grasped (``eval.
 targets where they disagree; that is far sharper than two overlapping intervals.
 
     .venv/bin/python -m experiments.improve_compare --ref plain=runs/a:0 robust=runs/b:0 \\
-        -o results/improve_compare_seed0.json
+        [--pair "round 3, seed 1=runs/a:2/seed1" "start, seed 1=runs/a:start/seed1"] -o RECORD.json
 
-``DIR:ROUND`` names a round's measurement (``start`` for the starting policy's). The record lists,
+``DIR:ROUND`` names a round's measurement (``start`` for the starting policy's), and
+``DIR:ROUND/seed1`` or ``/band`` the ``--curve`` measurements beside it. The record lists,
 for each variant against the reference: both rates, the targets won and lost, and the two-sided
 p-value.
 """
@@ -34,12 +35,18 @@ class CompareError(SpiroflowError):
     """A measurement that is missing, or two that were not made on the same targets."""
 
 
+MEASURES = {"": "", "seed1": "_seed1", "seed0": "_seed0", "band": "_band"}
+"""``DIR:ROUND/WHICH``: the round's main measurement, or the ``--curve`` ones beside it."""
+
+
 def eval_file(spec: str) -> Path:
-    """``DIR:ROUND`` (or ``DIR:start``) -> that measurement's eval.json."""
-    where, _, rnd = spec.rpartition(":")
-    if not where or not (rnd == "start" or rnd.isdigit()):
-        raise UsageError(f"{spec!r}: expected DIR:ROUND (a round number, or start)")
-    path = Path(where) / ("start_eval.json" if rnd == "start" else f"round_{rnd}/eval.json")
+    """``DIR:ROUND`` (or ``DIR:start``), optionally ``/seed1`` or ``/band`` -> that measurement's file."""
+    where, _, rest = spec.rpartition(":")
+    rnd, _, which = rest.partition("/")
+    if not where or not (rnd == "start" or rnd.isdigit()) or which not in MEASURES:
+        raise UsageError(f"{spec!r}: expected DIR:ROUND (a round number, or start), optionally /seed1 or /band")
+    stem = "start_eval" if rnd == "start" else f"round_{rnd}/eval"
+    path = Path(where) / f"{stem}{MEASURES[which]}.json"
     if not path.is_file():
         raise CompareError(f"{spec}: no measurement at {path}")
     return path
@@ -55,7 +62,9 @@ def _hits(path: Path) -> tuple[np.ndarray, tuple[Any, ...]]:
 
 def basin_of(eval_path: Path) -> dict[str, Any] | None:
     """The basin measured beside a measurement (``--basin``), or None."""
-    b = eval_path.parent / ("start_basin.json" if eval_path.name == "start_eval.json" else "basin.json")
+    b = eval_path.parent / ("start_basin.json" if eval_path.name.startswith("start_") else "basin.json")
+    if eval_path.stem not in ("eval", "start_eval"):  # the basin belongs to the main measurement
+        return None
     if not b.is_file():
         return None
     got = json.loads(b.read_text())
@@ -76,24 +85,34 @@ def compare(ref: Path, other: Path) -> dict[str, Any]:
             "basin": basin_of(other), "ref_basin": basin_of(ref)}
 
 
+def _named(spec: str) -> tuple[str, Path]:
+    name, _, where = spec.partition("=")
+    if not name or not where:
+        raise UsageError(f"{spec!r}: each measurement is NAME=DIR:ROUND")
+    return name, eval_file(where)
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m experiments.improve_compare", description=__doc__.split("\n\n")[0])
-    ap.add_argument("--ref", required=True, metavar="NAME=DIR:ROUND", help="the reference measurement")
-    ap.add_argument("variants", nargs="+", metavar="NAME=DIR:ROUND", help="the measurements compared with it")
+    ap.add_argument("--ref", metavar="NAME=DIR:ROUND", help="the reference of the positional measurements")
+    ap.add_argument("variants", nargs="*", metavar="NAME=DIR:ROUND", help="the measurements compared with --ref")
+    ap.add_argument("--pair", nargs=2, action="append", default=[], metavar=("NAME=DIR:ROUND", "REF=DIR:ROUND"),
+                    help="one more comparison, with its own reference (repeatable)")
     ap.add_argument("-o", "--output", required=True, metavar="RECORD.json")
     a = ap.parse_args(argv)
     try:
-        named = [(s.partition("=")[0], eval_file(s.partition("=")[2])) for s in (a.ref, *a.variants)]
-        if any(not name for name, _ in named):
-            raise UsageError("each measurement is NAME=DIR:ROUND")
-        (ref_name, ref), rest = named[0], named[1:]
-        rows = [{"variant": name, "against": ref_name, **compare(ref, path)} for name, path in rest]
+        if bool(a.ref) != bool(a.variants) or not (a.variants or a.pair):
+            raise UsageError("give --ref with the measurements compared to it, or --pair VARIANT REF")
+        pairs = [(v, a.ref) for v in a.variants] + [tuple(p) for p in a.pair]
+        named = [(_named(v), _named(r)) for v, r in pairs]
+        rows = [{"variant": vn, "against": rn, **compare(rp, vp)} for (vn, vp), (rn, rp) in named]
     except SpiroflowError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
+    inputs = sorted({p for pair in named for _, p in pair})
     records.write(a.output, {"comparisons": rows}, "improve_compare",
                   "Improvement runs compared target by target on the same evaluation targets (exact McNemar)",
-                  [p for _, p in named], argv=None if argv is None else [__file__, *argv])
+                  inputs, argv=None if argv is None else [__file__, *argv])
     for r in rows:
         print(f"{r['variant']} against {r['against']}: {100 * r['rate']['success_rate']:.1f} % against "
               f"{100 * r['ref_rate']['success_rate']:.1f} %, won {r['won']}, lost {r['lost']}, p = {r['p_two_sided']:.3f}")

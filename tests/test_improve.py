@@ -136,12 +136,18 @@ def test_two_measurements_compare_target_by_target(one_round, tmp_path, capsys):
     assert row["lost"] == sum(b and not a for a, b in zip(first, start, strict=True))
     assert 0 < row["p_two_sided"] <= 1 and row["rate"]["n"] == 2
     assert json.loads(rec.read_text())["record"]["kind"] == "improve_compare"
+    # The --curve measurements compare the same way (and carry no basin: it belongs to the main one).
+    assert improve_compare.main(["--ref", f"s={out}:start/seed1", f"r={out}:0/band", "-o", str(rec)]) == 2  # other targets
+    assert improve_compare.main(["--pair", f"r={out}:0/band", f"s={out}:start/band", "--pair", f"r={out}:0",
+                                 f"s={out}:start", "-o", str(rec)]) == 0
+    assert [r["variant"] for r in json.loads(rec.read_text())["comparisons"]] == ["r", "r"]
+    assert json.loads(rec.read_text())["comparisons"][0]["basin"] is None
     # Different targets, a missing round or a bad spec: one line, exit 2.
     other = tmp_path / "other"
     other.mkdir()
     (other / "start_eval.json").write_text(json.dumps({"n": 3, "seed": 0, "hits": [True, False, True]}))
     capsys.readouterr()
     for args in (["--ref", f"a={out}:start", f"b={other}:start"], ["--ref", f"a={out}:start", f"b={out}:7"],
-                 ["--ref", f"a={out}:start", f"b={out}"]):
+                 ["--ref", f"a={out}:start", f"b={out}"], ["--ref", f"a={out}:start", f"b={out}:0/moon"], []):
         assert improve_compare.main([*args, "-o", str(tmp_path / "x.json")]) == 2
-    assert len(capsys.readouterr().err.strip().splitlines()) == 3 and not (tmp_path / "x.json").exists()
+    assert len(capsys.readouterr().err.strip().splitlines()) == 5 and not (tmp_path / "x.json").exists()
