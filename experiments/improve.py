@@ -222,12 +222,17 @@ CURVE_BAND_N = 200
 """Training-band targets of the curve's band measurement."""
 
 
+def other_seed(eval_seed: int) -> int:
+    """The evaluation seed the curve measures beside ``eval_seed`` (seeds 0 and 1 are the evaluation seeds)."""
+    return 1 if eval_seed != 1 else 0
+
+
 def _curve(policy: Policy, cfg: ImproveConfig, folder: Path, stem: str, log: Log) -> dict[str, Any] | None:
     """With ``cfg.curve``: one sample over ``cfg.eval_n`` R_val targets of the other evaluation seed
     and over 200 band targets (at most ``eval_n``; files ``<stem>_seed<k>.json`` and ``<stem>_band.json`` in ``folder``)."""
     if not (cfg.curve and cfg.eval_n):
         return None
-    other = 1 if cfg.eval_seed != 1 else 0
+    other = other_seed(cfg.eval_seed)
     got = {"other_seed": _measure(policy, cfg, folder / f"{stem}_seed{other}.json", log, seed=other),
            "band": _measure(policy, cfg, folder / f"{stem}_band.json", log, n=min(CURVE_BAND_N, cfg.eval_n), region="train")}
     return {k: {f: v[f] for f in ("n", "seed", "success_rate", "ci95")} for k, v in got.items()}
@@ -259,8 +264,7 @@ def markdown(s: dict[str, Any]) -> str:
     # (header, the row's key, the key inside it or None, the cell's format); the start's key is "start_" + it
     cols: list[tuple[str, str, str | None, Callable[[Any], str]]] = [(f"one sample, {cfg['eval_n']} R_val", "one_sample", None, one)]
     if cfg.get("curve"):
-        other = 1 if cfg.get("eval_seed", 0) != 1 else 0
-        cols += [(f"the same, seed {other}", "curve", "other_seed", one),
+        cols += [(f"the same, seed {other_seed(cfg.get('eval_seed', 0))}", "curve", "other_seed", one),
                  (f"one sample, {min(CURVE_BAND_N, cfg['eval_n'])} band", "curve", "band", one)]
     if cfg.get("basin_n", 0) > 0:
         cols.append((f"own grasps surviving, of {cfg['basin_n']}", "basin", None, basin))

@@ -47,13 +47,12 @@ def perturbed(policy: Policy, target: tuple[float, float], samples: Samples, i: 
     """The trials of sample ``i`` at ``target`` under each perturbation (shifts outside R_val left
     out); ``key`` seeds its noise draws, so a candidate gets the same noise wherever it runs."""
     cfg = policy.sim_config
-    curve, dur = samples.curve(i, cfg.f_max_n), float(samples.durations[i])
+    base = make_trial(samples.curve(i, cfg.f_max_n), float(samples.durations[i]), target, cfg)
     out = []
-    for dx, dz in SHIFTS:
+    for dx, dz in SHIFTS:  # the same controls (built once), the object elsewhere
         pos = (target[0] + dx * SHIFT_M, target[1] + dz * SHIFT_M)
         if bool(cfg.workspace.contains(*pos)):
-            out.append(make_trial(curve, dur, pos, cfg))
-    base = make_trial(curve, dur, target, cfg)
+            out.append(replace(base, target=cfg.workspace.validate(pos)))
     for d in range(NOISE_DRAWS):
         noise = hand_noise(len(base.controls), cfg.timestep_s, NOISE_SD_N, np.random.default_rng([*key, d]))
         out.append(replace(base, controls=perturbed_controls(base.controls, noise, cfg)))
