@@ -59,8 +59,9 @@ studies: $(STAMP)
 	$(BIN)/spiroflow report $(STUDIES_OUT) -o $(STUDIES_OUT)/report
 
 # The shipped default policy (policy/assets/default.pt + default.json) from the shipped grown dataset:
-# train 20 000 steps, export the last weights, evaluate (1000 R_val, 200 band, best of 32 over 200 R_val),
-# copy. About 25 min on 2 cores.
+# train 20 000 steps, export the last weights, the rounds of learning from its own verified grasps
+# that policy/recipe.py SHIPPED_IMPROVE names (none today; about 10 min each), evaluate (1000 R_val,
+# 200 band, best of 32 over 200 R_val), copy. About 25 min on 2 cores.
 policy: $(STAMP)
 	$(BIN)/python -m experiments.ship
 

@@ -38,7 +38,7 @@ def _cmd_improve(a: argparse.Namespace) -> None:
     cfg = ImproveConfig(rounds=a.rounds, targets=a.targets, verify=a.verify, keep=a.keep, region=a.region,
                         iters=a.iters, lr=a.lr, warm=not a.scratch, steps=a.steps, eval_n=a.eval_n, seed=a.seed,
                         n_threads=a.threads, device=a.device, robust=a.robust, basin_n=a.basin,
-                        demo_weight=a.demo_weight, curve=a.curve)
+                        demo_weight=a.demo_weight, curve=a.curve, confirm_seed=a.confirm_seed)
     bars: dict[str, tqdm] = {}
 
     def progress(phase: str, done: int, total: int) -> None:
@@ -56,7 +56,7 @@ def _cmd_improve(a: argparse.Namespace) -> None:
                 backend=a.backend, address=a.address)
     for bar in bars.values():
         bar.close()
-    from experiments.improve import markdown, plot
+    from experiments.improve_report import markdown, plot
 
     (out / "improve.md").write_text(markdown(s) + "\n")
     if a.figure:
@@ -102,6 +102,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="R_val targets of each round's one-sample measurement, seed 0 (default 1000; 0 skips it)")
     p.add_argument("--curve", action="store_true",
                    help="also measure each round over R_val with seed 1 and over 200 training-band targets")
+    p.add_argument("--confirm-seed", type=int_in(2, 7_918_999), metavar="S",
+                   help="also measure the start and each round over as many R_val targets of seed S: targets no "
+                        "choice was made on, to confirm one made on seeds 0 and 1 (a resumed run measures only this)")
     p.add_argument("--seed", type=seed_int, default=0, help="seeds the round targets and candidates (default 0)")
     p.add_argument("--threads", type=int_in(1, 256), default=2, help="rollout threads (default 2)")
     p.add_argument("--backend", default="local", choices=BACKENDS, help="where the candidates' rollouts run (default local)")

@@ -19,7 +19,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from experiments import improve, records
+from experiments import improve_report, records
 
 DOCS = records.ROOT / "docs"
 MARK = re.compile(r"<!-- table: (?P<kind>[\w-]+) (?P<record>[\w.-]+\.json) -->\n(?P<body>.*?)<!-- /table -->", re.S)
@@ -45,7 +45,7 @@ def compare_markdown(rec: dict[str, Any]) -> str:
 
 
 RENDERERS: dict[str, Callable[[dict[str, Any]], str]] = {
-    "improve": improve.markdown,
+    "improve": improve_report.markdown,
     "improve_compare": compare_markdown,
 }
 

@@ -85,6 +85,9 @@ class ImproveConfig:
             grasps (1: alike).
         curve: Also measure, at the start and after each round, one sample over ``eval_n`` R_val
             targets of the other evaluation seed and over 200 training-band targets.
+        confirm_seed: Also measure, at the start and after each round, one sample over ``eval_n``
+            R_val targets of this seed: targets that neither the start nor a choice between rounds
+            was made on, to confirm a decision taken on the evaluation seeds (None: skip).
     """
 
     rounds: int = 3
@@ -106,6 +109,7 @@ class ImproveConfig:
     basin_n: int = 0
     demo_weight: float = 1.0
     curve: bool = False
+    confirm_seed: int | None = None
 
     def __post_init__(self) -> None:
         checks = {"rounds": (self.rounds, 1, 100), "targets": (self.targets, 1, MAX_TARGETS_PER_ROUND),
@@ -115,6 +119,10 @@ class ImproveConfig:
         for name, (v, lo, hi) in checks.items():
             if isinstance(v, bool) or not isinstance(v, int) or not lo <= v <= hi:
                 raise ImproveError(f"{name} must be an integer in {lo}..{hi}, got {v!r}")
+        if self.confirm_seed is not None and (isinstance(self.confirm_seed, bool) or not isinstance(self.confirm_seed, int)
+                                              or not 2 <= self.confirm_seed < TARGET_SEED_SALT):
+            raise ImproveError(f"confirm_seed must be an integer in 2..{TARGET_SEED_SALT - 1} (0 and 1 are the "
+                               f"evaluation seeds), got {self.confirm_seed!r}")
         if self.keep > self.verify:
             raise ImproveError(f"keep ({self.keep}) cannot exceed verify ({self.verify}): it keeps verified candidates")
         if self.region not in REGIONS:
@@ -229,12 +237,19 @@ def other_seed(eval_seed: int) -> int:
 
 def _curve(policy: Policy, cfg: ImproveConfig, folder: Path, stem: str, log: Log) -> dict[str, Any] | None:
     """With ``cfg.curve``: one sample over ``cfg.eval_n`` R_val targets of the other evaluation seed
-    and over 200 band targets (at most ``eval_n``; files ``<stem>_seed<k>.json`` and ``<stem>_band.json`` in ``folder``)."""
-    if not (cfg.curve and cfg.eval_n):
+    and over 200 band targets (at most ``eval_n``; files ``<stem>_seed<k>.json`` and ``<stem>_band.json``
+    in ``folder``); with ``cfg.confirm_seed``, also over ``eval_n`` R_val targets of that seed
+    (``<stem>_seed<S>.json``, key ``confirm``). None when neither is asked or ``eval_n`` is 0."""
+    if not cfg.eval_n or not (cfg.curve or cfg.confirm_seed is not None):
         return None
-    other = other_seed(cfg.eval_seed)
-    got = {"other_seed": _measure(policy, cfg, folder / f"{stem}_seed{other}.json", log, seed=other),
-           "band": _measure(policy, cfg, folder / f"{stem}_band.json", log, n=min(CURVE_BAND_N, cfg.eval_n), region="train")}
+    got: dict[str, dict[str, Any]] = {}
+    if cfg.curve:
+        other = other_seed(cfg.eval_seed)
+        got["other_seed"] = _measure(policy, cfg, folder / f"{stem}_seed{other}.json", log, seed=other)
+        got["band"] = _measure(policy, cfg, folder / f"{stem}_band.json", log, n=min(CURVE_BAND_N, cfg.eval_n),
+                               region="train")
+    if cfg.confirm_seed is not None:
+        got["confirm"] = _measure(policy, cfg, folder / f"{stem}_seed{cfg.confirm_seed}.json", log, seed=cfg.confirm_seed)
     return {k: {f: v[f] for f in ("n", "seed", "success_rate", "ci95")} for k, v in got.items()}
 
 
@@ -249,64 +264,6 @@ def _basin(policy: Policy, cfg: ImproveConfig, path: Path, runner: Any, log: Log
     if b["share"] is not None:
         log(f"  its {b['grasps']} one-sample grasps of {b['n']} keep {100 * b['share']:.1f} % under the perturbations")
     return b
-
-
-def markdown(s: dict[str, Any]) -> str:
-    """The rounds as a table: what each found and kept, the demos it trained on, its one sample (and,
-    when measured, the share of its own grasps that survive the perturbations)."""
-    def one(x: dict[str, Any] | None) -> str:
-        return "–" if x is None else f"{100 * x['success_rate']:.1f} % ({100 * x['ci95'][0]:.1f}–{100 * x['ci95'][1]:.1f})"
-
-    def basin(x: dict[str, Any] | None) -> str:
-        return "–" if x is None or x["share"] is None else f"{100 * x['share']:.1f} % of {x['grasps']}"
-
-    cfg = s["config"]
-    # (header, the row's key, the key inside it or None, the cell's format); the start's key is "start_" + it
-    cols: list[tuple[str, str, str | None, Callable[[Any], str]]] = [(f"one sample, {cfg['eval_n']} R_val", "one_sample", None, one)]
-    if cfg.get("curve"):
-        cols += [(f"the same, seed {other_seed(cfg.get('eval_seed', 0))}", "curve", "other_seed", one),
-                 (f"one sample, {min(CURVE_BAND_N, cfg['eval_n'])} band", "curve", "band", one)]
-    if cfg.get("basin_n", 0) > 0:
-        cols.append((f"own grasps surviving, of {cfg['basin_n']}", "basin", None, basin))
-
-    def cells(r: dict[str, Any], start: bool) -> str:
-        got = [r.get(("start_" if start else "") + key) for _, key, _, _ in cols]
-        return " | ".join(f(g if sub is None else (g or {}).get(sub)) for g, (_, _, sub, f) in zip(got, cols, strict=True))
-
-    lines = [f"| round | targets grasped by one of {cfg['verify']} | grasps kept | demos trained on | rollouts | "
-             + " | ".join(c[0] for c in cols) + " |", "| --- " * (5 + len(cols)) + "|",
-             f"| start ({s['start_policy']}) | | | | | {cells(s, True)} |"]
-    lines += [f"| {r['round'] + 1} | {r['grasped_targets']} of {r['targets']} | {r['kept']} | {r['demos']} "
-              f"| {r['rollouts'] + r.get('robust_rollouts', 0)} | {cells(r, False)} |" for r in s["rounds"]]
-    return "\n".join(lines)
-
-
-def plot(runs: dict[str, dict[str, Any]], path: str | Path) -> Path:
-    """The curves: one open-loop sample over R_val after each round (round 0 = the start), with the
-    95 % band, one line per run (label -> ``improve.json``); the demos each round trained on on top."""
-    from experiments.reporting import plt
-
-    fig, ax = plt.subplots(figsize=(6.4, 3.8), dpi=120)
-    for label, s in runs.items():
-        pts: list[dict[str, Any] | None] = [s.get("start_one_sample")] + [r["one_sample"] for r in s["rounds"]]
-        known = [(i, p) for i, p in enumerate(pts) if p is not None]
-        xs = [i for i, _ in known]
-        ax.plot(xs, [100 * p["success_rate"] for _, p in known], marker="o", label=label)
-        ax.fill_between(xs, [100 * p["ci95"][0] for _, p in known], [100 * p["ci95"][1] for _, p in known], alpha=0.2)
-        for r in s["rounds"]:
-            if r["one_sample"] is not None:
-                ax.annotate(f"{r['demos']}", (r["round"] + 1, 100 * r["one_sample"]["success_rate"]),
-                            textcoords="offset points", xytext=(0, 6), ha="center", fontsize=7)
-    ax.set_xticks(range(1 + max((len(s["rounds"]) for s in runs.values()), default=0)))
-    ax.set_xlabel("round (0 = the starting policy; numbers: demos trained on)")
-    ax.set_ylabel("one sample, uniform R_val [%]")
-    ax.set_title("Learning from its own verified grasps")
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize=8)
-    fig.tight_layout()
-    fig.savefig(path)
-    plt.close(fig)
-    return Path(path)
 
 
 def _train(data: Path, parent: Policy, cfg: ImproveConfig, out: Path, log: Log) -> Path:

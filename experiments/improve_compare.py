@@ -10,7 +10,8 @@ targets where they disagree; that is far sharper than two overlapping intervals.
         [--pair "round 3, seed 1=runs/a:2/seed1" "start, seed 1=runs/a:start/seed1"] -o RECORD.json
 
 ``DIR:ROUND`` names a round's measurement (``start`` for the starting policy's), and
-``DIR:ROUND/seed1`` or ``/band`` the ``--curve`` measurements beside it. The record lists,
+``DIR:ROUND/seedS`` or ``/band`` the ``--curve`` and ``--confirm-seed`` measurements beside it. The
+record lists,
 for each variant against the reference: both rates, the targets won and lost, and the two-sided
 p-value.
 """
@@ -35,18 +36,21 @@ class CompareError(SpiroflowError):
     """A measurement that is missing, or two that were not made on the same targets."""
 
 
-MEASURES = {"": "", "seed1": "_seed1", "seed0": "_seed0", "band": "_band"}
-"""``DIR:ROUND/WHICH``: the round's main measurement, or the ``--curve`` ones beside it."""
+MEASURES = {"": "", "band": "_band"}
+"""``DIR:ROUND/WHICH``: the round's main measurement, or the ``--curve`` band one beside it; ``/seedS``
+names the R_val measurement of seed S (``--curve``'s other evaluation seed, or ``--confirm-seed``)."""
 
 
 def eval_file(spec: str) -> Path:
-    """``DIR:ROUND`` (or ``DIR:start``), optionally ``/seed1`` or ``/band`` -> that measurement's file."""
+    """``DIR:ROUND`` (or ``DIR:start``), optionally ``/seedS`` or ``/band`` -> that measurement's file."""
     where, _, rest = spec.rpartition(":")
     rnd, _, which = rest.partition("/")
-    if not where or not (rnd == "start" or rnd.isdigit()) or which not in MEASURES:
-        raise UsageError(f"{spec!r}: expected DIR:ROUND (a round number, or start), optionally /seed1 or /band")
+    seed = which[4:] if which.startswith("seed") else ""
+    if not where or not (rnd == "start" or rnd.isdigit()) or not (which in MEASURES or seed.isdigit()):
+        raise UsageError(f"{spec!r}: expected DIR:ROUND (a round number, or start), optionally /seedS or /band")
     stem = "start_eval" if rnd == "start" else f"round_{rnd}/eval"
-    path = Path(where) / f"{stem}{MEASURES[which]}.json"
+    suffix = MEASURES[which] if which in MEASURES else f"_seed{int(seed)}"
+    path = Path(where) / f"{stem}{suffix}.json"
     if not path.is_file():
         raise CompareError(f"{spec}: no measurement at {path}")
     return path

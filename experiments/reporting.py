@@ -55,17 +55,26 @@ def file_identity(path: str | Path) -> dict[str, str]:
 
 
 def hardware() -> dict[str, Any]:
-    """What ran it: CPU model and count, OS, Python (stated beside every timing)."""
-    cpu = platform.processor() or ""
+    """What ran it: CPU model and count, OS, Python (stated beside every timing).
+
+    ``cpu_id`` (family and model) and ``simd`` say more than a virtual machine's model name (often
+    just "AMD EPYC"): two CPUs of one name with different vector units round the policy's float
+    arithmetic differently, and a few chaotic rollouts at the edge of a grasp flip with those bits."""
+    info: dict[str, str] = {}
     try:
         for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                cpu = line.split(":", 1)[1].strip()
-                break
+            key, _, val = line.partition(":")
+            info.setdefault(key.strip(), val.strip())  # the first processor's
     except OSError:
         pass
-    return {"cpu": cpu, "cores": os.cpu_count(), "system": f"{platform.system()} {platform.release()}",
-            "python": platform.python_version()}
+    cpu = info.get("model name") or platform.processor() or ""
+    flags = set(info.get("flags", "").split())
+    out: dict[str, Any] = {"cpu": cpu, "cores": os.cpu_count(), "system": f"{platform.system()} {platform.release()}",
+                           "python": platform.python_version()}
+    if "cpu family" in info:
+        out["cpu_id"] = f"family {info['cpu family']} model {info.get('model', '?')}"
+        out["simd"] = sorted(flags & {"avx2", "avx512f", "avx512_bf16", "amx_tile"})
+    return out
 
 
 def write_result(r: dict[str, Any], out_dir: str | Path, stem: str, md: str, plot: Callable[[dict[str, Any], Path], None],

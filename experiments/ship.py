@@ -1,35 +1,49 @@
-"""Make the shipped default policy: train on the app's dataset, measure it, write it into ``policy/assets``.
+"""Make the shipped default policy: train on the app's dataset, let it learn from its own grasps,
+measure it, write it into ``policy/assets``.
 
-``make policy`` runs this. It trains the light DiT with the budget below, evaluates the chosen
-checkpoint (the last one by default; see ``CHECKPOINT``) the way the README reports it (one open-loop sample over 1000 uniform R_val targets and
-200 training-band targets; the best of 32 verified over 200 R_val targets), and writes
-``policy/assets/default.pt`` with ``default.json`` beside it (the settings, the training time and the
-measured rates, which the app shows next to the policy). Every phase is a step of
-``experiments.steps`` in ``--work`` (training resumes from its last checkpoint), so an interrupted
-run goes on where it stopped.
+``make policy`` runs this. It trains the light DiT with the budget below, exports the chosen
+checkpoint (the last one by default; see ``CHECKPOINT``), runs the rounds of ``SHIPPED_IMPROVE``
+from it (``experiments.improve``: the best verified of 32 candidates at fresh targets, fine-tuned
+on), evaluates the result the way the README reports it (one open-loop sample over 1000 uniform
+R_val targets and 200 training-band targets; the best of 32 verified over 200 R_val targets), and
+writes ``policy/assets/default.pt`` with ``default.json`` beside it (the settings, the training and
+round costs and the measured rates, which the app shows next to the policy). Every phase is a step
+of ``experiments.steps`` in ``--work`` (training and the rounds resume from their own files), so an
+interrupted run goes on where it stopped. ``--base CKPT`` starts the rounds from weights trained
+before (their ``.json`` beside them, if any, gives the training record) instead of training.
 
-    .venv/bin/python -m experiments.ship [--data FILE] [--iters 20000] [--checkpoint last] [--work runs/ship]
+    .venv/bin/python -m experiments.ship [--data FILE] [--iters 20000] [--checkpoint last]
+        [--rounds 2] [--base CKPT] [--work runs/ship]
 """
 
 from __future__ import annotations
 
 import argparse
+import hashlib
 import json
 import shutil
+from dataclasses import asdict, replace
 from pathlib import Path
 from typing import Any, NamedTuple
 
 from data.region import REGIONS
+from experiments.improve import ImproveConfig, improve
 from experiments.steps import Steps
 from policy.evaluate import evaluate
 from policy.policy import load as load_policy
-from policy.recipe import SHIPPED_CHECKPOINT, SHIPPED_RECIPE
+from policy.recipe import SHIPPED_CHECKPOINT, SHIPPED_IMPROVE, SHIPPED_RECIPE
 from policy.train import TrainConfig, train_to
 
 ASSETS = Path(__file__).resolve().parent.parent / "policy" / "assets"
 SHIPPED = ASSETS / "default.pt"
 TRAIN = SHIPPED_RECIPE
 CHECKPOINT = SHIPPED_CHECKPOINT
+IMPROVE = ImproveConfig(rounds=int(SHIPPED_IMPROVE["rounds"]) or 1, targets=int(SHIPPED_IMPROVE["targets"]),
+                        verify=int(SHIPPED_IMPROVE["verify"]), keep=int(SHIPPED_IMPROVE["keep"]),
+                        iters=int(SHIPPED_IMPROVE["iters"]), lr=float(SHIPPED_IMPROVE["lr"]),
+                        seed=int(SHIPPED_IMPROVE["seed"]), eval_n=0)
+"""The rounds after training (``eval_n`` = 0: the shipped weights are measured once, below)."""
+ROUNDS = int(SHIPPED_IMPROVE["rounds"])
 EVALS = {  # name -> (targets, region, verified candidates)
     "r_val": (1000, "all", 1),
     "band": (200, "train", 1),
@@ -73,33 +87,66 @@ def export(run: Path, checkpoint: str, work: Path) -> Exported:
     return Exported(out, step, val)
 
 
-def main(argv: list[str] | None = None) -> None:
+def _improved(base: Path, data: str, rounds: int, work: Path, cfg: ImproveConfig) -> tuple[Path, dict[str, Any] | None]:
+    """The weights after ``rounds`` rounds from ``base`` (``base`` itself for 0) and what the rounds cost.
+
+    The rounds' folder is named by the base weights' content, so other weights never resume them."""
+    if rounds == 0:
+        return base, None
+    tag = f"{base.stem}_{hashlib.sha256(base.read_bytes()).hexdigest()[:8]}"
+    s = improve(base, data, work / f"improve_{tag}", replace(cfg, rounds=rounds), log=print)
+    out = work / f"{tag}_improved_{rounds}.pt"
+    if not out.exists():  # policy-only: the optimiser state of last.pt is dropped
+        load_policy(work / f"improve_{tag}" / s["rounds"][-1]["policy"]).save(out)
+    rows = [{k: r[k] for k in ("round", "grasped_targets", "kept", "demos", "rollouts", "phase_s")} for r in s["rounds"]]
+    return out, {"config": {**asdict(cfg), "rounds": rounds}, "start": base.name, "rounds": rows}
+
+
+def _base(a: argparse.Namespace, work: Path, steps: Steps) -> tuple[Path, dict[str, Any], dict[str, Any]]:
+    """The trained weights the rounds start from, the recipe's training part and its training record."""
+    recipe = {**TRAIN, "iters": a.iters, "checkpoint": a.checkpoint, "data": Path(a.data).name}
+    if a.base:  # trained before: its own record says how
+        base = Path(a.base)
+        side = base.with_suffix(".json")
+        prior = json.loads(side.read_text()) if side.is_file() else {}
+        return base, {**recipe, **prior.get("recipe", {}), "base": base.name}, prior.get("training", {})
+    run = work / "train"
+    steps.run(f"train_{a.iters}", _train, a.data, int(a.iters), run)
+    train_log = json.loads((run / "log.json").read_text())
+    chosen, step, val = export(run, a.checkpoint, work)
+    training = {**{k: train_log.get(k) for k in ("step", "best_val", "best_step", "wall_s", "n_train_demos",
+                                                 "n_valid_demos", "params")}, "shipped_val": val}
+    return chosen, {**recipe, "shipped_step": step}, training
+
+
+def main(argv: list[str] | None = None, improve_cfg: ImproveConfig = IMPROVE,
+         evals: dict[str, tuple[int, str, int]] = EVALS) -> None:
+    """``make policy`` (``improve_cfg`` and ``evals``: smaller budgets, for tests)."""
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--data", default=str(ASSETS.parent.parent / "data" / "assets" / "grown_demos.h5"),
                     help="training dataset (default: the shipped grown dataset, data/assets/grown_demos.h5)")
     ap.add_argument("--iters", default=TRAIN["iters"])
     ap.add_argument("--checkpoint", choices=("best", "last"), default=CHECKPOINT,
                     help="ship the weights with the lowest validation MSE or the last ones (default: %(default)s)")
-    ap.add_argument("--work", default="runs/ship", help="training run and evaluations (default runs/ship)")
+    ap.add_argument("--rounds", type=int, default=ROUNDS,
+                    help="rounds of learning from its own grasps after training (default %(default)s; 0: none)")
+    ap.add_argument("--base", help="start the rounds from these trained weights instead of training")
+    ap.add_argument("--work", default="runs/ship", help="training run, rounds and evaluations (default runs/ship)")
     ap.add_argument("--out", default=str(SHIPPED), help="where the policy goes (default policy/assets/default.pt)")
     a = ap.parse_args(argv)
+    if a.rounds < 0:
+        ap.error("--rounds must be 0 or more")
     work = Path(a.work)
-    run = work / "train"
     steps = Steps(work)
-    steps.run(f"train_{a.iters}", _train, a.data, int(a.iters), run)
-    train_log = json.loads((run / "log.json").read_text())
-    chosen, step, val = export(run, a.checkpoint, work)
-    measured = {name: steps.run(f"eval_{name}_{a.checkpoint}_{step}", _measure, chosen, n, where, k)  # named by the
-                for name, (n, where, k) in EVALS.items()}  # weights, so a longer run never reuses them
+    base, recipe, training = _base(a, work, steps)
+    chosen, rounds = _improved(base, a.data, a.rounds, work, improve_cfg)
+    # each measurement is named by the weights it measures, so a longer run never reuses them
+    measured = {name: steps.run(f"eval_{name}_{chosen.stem}", _measure, chosen, n, where, k)
+                for name, (n, where, k) in evals.items()}
     out = Path(a.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     shutil.copyfile(chosen, out)
-    record = {"recipe": {**TRAIN, "iters": a.iters, "checkpoint": a.checkpoint, "shipped_step": step,
-                         "data": Path(a.data).name},
-              "training": {**{k: train_log.get(k) for k in ("step", "best_val", "best_step", "wall_s", "n_train_demos",
-                                                            "n_valid_demos", "params")},
-                           "shipped_val": val},
-              "measured": measured}
+    record = {"recipe": recipe, "training": training, "improve": rounds, "measured": measured}
     out.with_suffix(".json").write_text(json.dumps(record, indent=1) + "\n")
     print(json.dumps(record["measured"]))
 

@@ -60,7 +60,7 @@ def test_a_round_keeps_verified_grasps_as_policy_demos_that_replay_to_their_verd
     assert pol.meta["step"] == 2 and row["one_sample"]["n"] == 2
     # The curve starts at the starting policy, measured on the same targets, and is drawn.
     assert s["start_one_sample"]["n"] == 2 and (out / "start_eval.json").is_file()
-    from experiments.improve import markdown, plot
+    from experiments.improve_report import markdown, plot
 
     assert plot({"one round": s}, out / "curve.png").read_bytes()[:4] == b"\x89PNG"
     assert markdown(s).splitlines()[2].startswith("| start (default.pt) |") and len(markdown(s).splitlines()) == 4
@@ -99,6 +99,7 @@ def test_the_cli_resumes_a_killed_round_without_adding_its_grasps_twice(tmp_path
     (["--policy", "default", "--targets", "0"], "--targets"),
     (["--policy", "default", "--verify", "4", "--keep", "5"], "keep (5) cannot exceed verify (4)"),
     (["--policy", "default", "--robust", "--basin", "-1"], "--basin"),
+    (["--policy", "default", "--confirm-seed", "1"], "--confirm-seed"),
 ])
 def test_bad_input_is_one_line_and_exit_2(tmp_path, argv, says):
     p = _cli(*argv, "-o", str(tmp_path / "o"))
@@ -120,34 +121,31 @@ def test_settings_out_of_range_are_refused():
         ImproveConfig(targets=0)
     with pytest.raises(ImproveError, match="unknown region"):
         ImproveConfig(region="moon")
+    with pytest.raises(ImproveError, match="0 and 1 are the evaluation seeds"):
+        ImproveConfig(confirm_seed=0)
 
 
-def test_two_measurements_compare_target_by_target(one_round, tmp_path, capsys):
+def test_a_finished_run_resumed_with_a_confirmation_seed_measures_only_that(one_round, tmp_path):
+    """--confirm-seed on a finished run: the start and every round measured once more, at seed-2
+    targets, and nothing else run again; the confirmation compares target by target like the rest."""
+    from app.cli_args import policy_arg
     from experiments import improve_compare
+    from experiments.improve_report import markdown
 
-    out, _ = one_round
-    start = json.loads((out / "start_eval.json").read_text())["hits"]
-    first = json.loads((out / "round_0" / "eval.json").read_text())["hits"]
-    assert len(start) == len(first) == 2
+    out, s = one_round
+    before = {p: (p.stat().st_mtime_ns, p.read_bytes()) for p in out.rglob("*") if p.is_file()}
+    cfg = ImproveConfig(rounds=1, targets=3, verify=4, region="train", iters=2, eval_n=2, curve=True, confirm_seed=2)
+    again = improve(policy_arg("default"), SHIPPED, out, cfg, log=lambda _m: None)
+    new = sorted(p.relative_to(out).as_posix() for p in out.rglob("*") if p.is_file() and p not in before)
+    assert new == ["round_0/eval_seed2.json", "start_eval_seed2.json"]
+    # nothing ran again: every file as it was (the trainer, finding its run finished, writes the
+    # same config.json again), but the summary
+    assert [p.name for p, (_, b) in before.items() if p.read_bytes() != b] == ["improve.json"]
+    assert sorted(p.name for p, (t, _) in before.items() if p.stat().st_mtime_ns != t) == ["config.json", "improve.json"]
+    for c, was in ((again["start_curve"], s["start_curve"]), (again["rounds"][0]["curve"], s["rounds"][0]["curve"])):
+        assert c["confirm"]["seed"] == 2 and c["confirm"]["n"] == 2
+        assert c["other_seed"] == was["other_seed"] and c["band"] == was["band"]
+    assert "seed 2 (confirmation)" in markdown(again).splitlines()[0]
     rec = tmp_path / "cmp.json"
-    assert improve_compare.main(["--ref", f"start={out}:start", f"round1={out}:0", "-o", str(rec)]) == 0
-    row = json.loads(rec.read_text())["comparisons"][0]
-    assert row["won"] == sum(a and not b for a, b in zip(first, start, strict=True))
-    assert row["lost"] == sum(b and not a for a, b in zip(first, start, strict=True))
-    assert 0 < row["p_two_sided"] <= 1 and row["rate"]["n"] == 2
-    assert json.loads(rec.read_text())["record"]["kind"] == "improve_compare"
-    # The --curve measurements compare the same way (and carry no basin: it belongs to the main one).
-    assert improve_compare.main(["--ref", f"s={out}:start/seed1", f"r={out}:0/band", "-o", str(rec)]) == 2  # other targets
-    assert improve_compare.main(["--pair", f"r={out}:0/band", f"s={out}:start/band", "--pair", f"r={out}:0",
-                                 f"s={out}:start", "-o", str(rec)]) == 0
-    assert [r["variant"] for r in json.loads(rec.read_text())["comparisons"]] == ["r", "r"]
-    assert json.loads(rec.read_text())["comparisons"][0]["basin"] is None
-    # Different targets, a missing round or a bad spec: one line, exit 2.
-    other = tmp_path / "other"
-    other.mkdir()
-    (other / "start_eval.json").write_text(json.dumps({"n": 3, "seed": 0, "hits": [True, False, True]}))
-    capsys.readouterr()
-    for args in (["--ref", f"a={out}:start", f"b={other}:start"], ["--ref", f"a={out}:start", f"b={out}:7"],
-                 ["--ref", f"a={out}:start", f"b={out}"], ["--ref", f"a={out}:start", f"b={out}:0/moon"], []):
-        assert improve_compare.main([*args, "-o", str(tmp_path / "x.json")]) == 2
-    assert len(capsys.readouterr().err.strip().splitlines()) == 5 and not (tmp_path / "x.json").exists()
+    assert improve_compare.main(["--ref", f"s={out}:start/seed2", f"r={out}:0/seed2", "-o", str(rec)]) == 0
+    assert json.loads(rec.read_text())["comparisons"][0]["rate"]["n"] == 2

@@ -8,7 +8,8 @@ import pytest
 
 from data import dataset
 from data.region import TRAINING_BAND
-from experiments.improve import ImproveConfig, improve, markdown
+from experiments.improve import ImproveConfig, improve
+from experiments.improve_report import markdown
 from policy.policy import Samples, load
 from policy.robust import NOISE_DRAWS, PERTURBATIONS, SHIFT_M, own_basin, perturbed, survival, survived
 from sim.rollout import make_trial
