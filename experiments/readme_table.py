@@ -69,6 +69,11 @@ ROWS = (
         "hand_model_stickslip04_face_seed0.json", lambda r: r["enclosed"]),
     Row("The same, then *Refine* on each miss", "hand_model_stickslip04_face_seed0.json",
         lambda r: r["refine"]["enclosed_after_refine"]),
+    Row("The hand model in the hardware-fit physics (ζ = 0.13, face mount; ghosts: 30 `demos generate --physics "
+        "hardware-fit` band demos), the first 30 of those targets", "hand_model_hardware_fit_seed0.json",
+        lambda r: r["enclosed"]),
+    Row("The same, then *Refine* on each miss", "hand_model_hardware_fit_seed0.json",
+        lambda r: r["refine"]["enclosed_after_refine"]),
     Row("The expert demonstrator's own reach, 200 R_val targets (`spiroflow coverage`)", "coverage_seed0.json",
         lambda r: r),
     Row("The same with the face mount", "coverage_face_seed0.json", lambda r: r),
