@@ -13,7 +13,7 @@ interrupted run goes on where it stopped. ``--base CKPT`` starts the rounds from
 before (their ``.json`` beside them, if any, gives the training record) instead of training.
 
     .venv/bin/python -m experiments.ship [--data FILE] [--iters 20000] [--checkpoint last]
-        [--rounds 2] [--base CKPT] [--work runs/ship]
+        [--rounds N] [--base CKPT] [--work runs/ship]
 """
 
 from __future__ import annotations
@@ -38,11 +38,11 @@ ASSETS = Path(__file__).resolve().parent.parent / "policy" / "assets"
 SHIPPED = ASSETS / "default.pt"
 TRAIN = SHIPPED_RECIPE
 CHECKPOINT = SHIPPED_CHECKPOINT
-IMPROVE = ImproveConfig(rounds=int(SHIPPED_IMPROVE["rounds"]) or 1, targets=int(SHIPPED_IMPROVE["targets"]),
+IMPROVE = ImproveConfig(rounds=1, targets=int(SHIPPED_IMPROVE["targets"]),  # how many: --rounds
                         verify=int(SHIPPED_IMPROVE["verify"]), keep=int(SHIPPED_IMPROVE["keep"]),
                         iters=int(SHIPPED_IMPROVE["iters"]), lr=float(SHIPPED_IMPROVE["lr"]),
                         seed=int(SHIPPED_IMPROVE["seed"]), eval_n=0)
-"""The rounds after training (``eval_n`` = 0: the shipped weights are measured once, below)."""
+"""One round after training (``eval_n`` = 0: the shipped weights are measured once, below)."""
 ROUNDS = int(SHIPPED_IMPROVE["rounds"])
 EVALS = {  # name -> (targets, region, verified candidates)
     "r_val": (1000, "all", 1),
@@ -87,13 +87,18 @@ def export(run: Path, checkpoint: str, work: Path) -> Exported:
     return Exported(out, step, val)
 
 
+def _tag(weights: Path) -> str:
+    """``weights``' name with the start of its SHA-256: what the folders and steps made from it are named by."""
+    return f"{weights.stem}_{hashlib.sha256(weights.read_bytes()).hexdigest()[:8]}"
+
+
 def _improved(base: Path, data: str, rounds: int, work: Path, cfg: ImproveConfig) -> tuple[Path, dict[str, Any] | None]:
     """The weights after ``rounds`` rounds from ``base`` (``base`` itself for 0) and what the rounds cost.
 
     The rounds' folder is named by the base weights' content, so other weights never resume them."""
     if rounds == 0:
         return base, None
-    tag = f"{base.stem}_{hashlib.sha256(base.read_bytes()).hexdigest()[:8]}"
+    tag = _tag(base)
     s = improve(base, data, work / f"improve_{tag}", replace(cfg, rounds=rounds), log=print)
     out = work / f"{tag}_improved_{rounds}.pt"
     if not out.exists():  # policy-only: the optimiser state of last.pt is dropped
@@ -140,8 +145,9 @@ def main(argv: list[str] | None = None, improve_cfg: ImproveConfig = IMPROVE,
     steps = Steps(work)
     base, recipe, training = _base(a, work, steps)
     chosen, rounds = _improved(base, a.data, a.rounds, work, improve_cfg)
-    # each measurement is named by the weights it measures, so a longer run never reuses them
-    measured = {name: steps.run(f"eval_{name}_{chosen.stem}", _measure, chosen, n, where, k)
+    # each measurement is named by the weights it measures, so other weights never reuse it
+    tag = _tag(chosen)
+    measured = {name: steps.run(f"eval_{name}_{tag}", _measure, chosen, n, where, k)
                 for name, (n, where, k) in evals.items()}
     out = Path(a.out)
     out.parent.mkdir(parents=True, exist_ok=True)
