@@ -44,9 +44,29 @@ def compare_markdown(rec: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
+def verify_rates_markdown(rec: dict[str, Any]) -> str:
+    """A ``verify-rates`` record: the best of the first N candidates per region, for every N drawn."""
+    from experiments.verify_rates import markdown  # loads torch: only when a doc has such a table
+
+    return markdown(rec)
+
+
+def bench_markdown(rec: dict[str, Any]) -> str:
+    """A benchmark's record (``--record``): the tables it printed, as it printed them."""
+    out = []
+    for t in rec["tables"]:
+        cols = t["columns"]
+        out += ["| " + " | ".join(cols) + " |", "| --- " * len(cols) + "|"]
+        out += ["| " + " | ".join(row[c] for c in cols) + " |" for row in t["rows"]]
+        out.append("")
+    return "\n".join(out[:-1])
+
+
 RENDERERS: dict[str, Callable[[dict[str, Any]], str]] = {
+    "bench": bench_markdown,
     "improve": improve_report.markdown,
     "improve_compare": compare_markdown,
+    "verify_rates": verify_rates_markdown,
 }
 
 

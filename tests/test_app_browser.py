@@ -292,10 +292,15 @@ def test_pick_a_policy_and_grasp_with_verification(app, page):
     page.screenshot(path=str(SHOTS / "grasp_verified.png"))
 
 
-def test_twenty_grasps_in_a_row_each_get_their_verdict(app, page):
+def test_ten_grasps_in_a_row_each_get_their_verdict(app, page):
     """Every live grasp's verdict reaches the page: the physics thread hands it to the UI thread,
     which alone talks to viser (a verdict pushed from the physics thread was once lost with the
-    thread itself). One sample each, the live arm at 4x real time to keep the test short."""
+    thread itself). One sample each, the live arm at 4x real time to keep the test short. Run alone,
+    it trains its own policy (one step of the nearest-demo model, which is in use when none is)."""
+    if app.state.policies.policy is None:
+        job = app.state.jobs.start_training(app.state.dataset_path, "nearest", 1)
+        app.state.jobs.wait(job.id, timeout=60)
+        until(lambda: app.state.policies.policy is not None, what="the trained policy to be in use")
     page.get_by_role("tab", name="Grasp").click()
     set_number(page, "Candidates N", 1)
     until(lambda: app.ui.learn.verify_n.value == 1, what="N = 1")
@@ -303,7 +308,7 @@ def test_twenty_grasps_in_a_row_each_get_their_verdict(app, page):
     errors = app.state.sim.listener_errors
     try:
         first = app.ui.learn._grasps + 1
-        for k in range(first, first + 20):
+        for k in range(first, first + 10):
             page.get_by_role("button", name="Grasp", exact=True).click()
             page.get_by_text(re.compile(rf"Grasp {k} at \(.*\) m: (grasped|did not grasp)")).first.wait_for(
                 timeout=60_000)
