@@ -103,7 +103,8 @@ class AppState:
         init = self.policies.policy if p.warm else None
         if p.warm and (init is None or init.net is None):
             raise RequestError("a fine-tune needs a policy in use with weights: pick one or train from scratch", 409)
-        replay = own_dataset(init) if init is not None else None
+        entry = self.policies.current
+        replay = own_dataset(init, entry.checkpoint if entry is not None else None) if init is not None else None
         ref_id = self.policies.in_use
         spec = None
         if check and self.check_set is not None:
@@ -148,8 +149,8 @@ class AppState:
         spec = None
         if check and self.check_set is not None:
             spec = CheckSpec(self.check_set, entry.id, entry.policy, self.policies.check_of(entry.id, self.check_set))
-        return self.jobs.start_improve(self.dataset_path, Path(entry.checkpoint), cfg, own_dataset(entry.policy), spec,
-                                       entry.id)
+        return self.jobs.start_improve(self.dataset_path, Path(entry.checkpoint), cfg,
+                                       own_dataset(entry.policy, entry.checkpoint), spec, entry.id)
 
     def start_extend(self, n: Any = 10, seed: Any = 0, candidates: Any = None) -> JobStatus:
         """Background job: add ``n`` expert demos where the policy in use fails (see ``experiments.extend``)."""

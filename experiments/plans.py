@@ -55,17 +55,24 @@ def covers(path: Path, targets: np.ndarray) -> bool:
     return all(_key(x, z) in table for x, z in targets)
 
 
-def own_dataset(policy: Policy) -> Path | None:
-    """The dataset a policy was trained on, where it is on this machine: the path its checkpoint
-    names, or a shipped dataset of that name (a checkpoint made on another machine names that
-    machine's path, e.g. the shipped policy's grown_demos.h5); None when neither is here."""
+def own_dataset(policy: Policy, checkpoint: str | Path | None = None) -> Path | None:
+    """The dataset a policy was trained on, where it is on this machine: the shipped dataset that
+    the record beside its ``checkpoint`` names (``<name>.json``'s ``trained_on``, as ``make policy``
+    writes it), the path the checkpoint names, or a shipped dataset of that name (a checkpoint made on
+    another machine names that machine's path); None when none is here."""
+    names: list[Path] = []
+    side = Path(checkpoint).with_suffix(".json") if checkpoint else None
+    if side is not None and side.is_file():
+        try:
+            trained_on = json.loads(side.read_text()).get("trained_on")
+        except (OSError, ValueError, AttributeError):
+            trained_on = None
+        if isinstance(trained_on, str) and trained_on:  # a name, never a path from the file
+            names.append(DEFAULT_DATASET.parent / Path(trained_on).name)
     own = policy.meta.get("dataset")
-    if not own:
-        return None
-    for path in (Path(str(own)), DEFAULT_DATASET.parent / Path(str(own)).name):
-        if path.is_file():
-            return path
-    return None
+    if own:
+        names += [Path(str(own)), DEFAULT_DATASET.parent / Path(str(own)).name]
+    return next((path for path in names if path.is_file()), None)
 
 
 def nearest_baseline(policy: Policy, data: str | Path | None = None) -> tuple[Policy, str]:

@@ -7,13 +7,14 @@ from it (``experiments.improve``: the best verified of 32 candidates at fresh ta
 on), evaluates the result the way the README reports it (one open-loop sample over 1000 uniform
 R_val targets and 200 training-band targets; the best of 32 verified over 200 R_val targets), and
 writes ``policy/assets/default.pt`` with ``default.json`` beside it (the settings, the training and
-round costs and the measured rates, which the app shows next to the policy). Every phase is a step
+round costs, the name of the data it was trained on and the measured rates, which the app shows next
+to the policy), and the last round's dataset as ``data/assets/improved_demos.h5``. Every phase is a step
 of ``experiments.steps`` in ``--work`` (training and the rounds resume from their own files), so an
 interrupted run goes on where it stopped. ``--base CKPT`` starts the rounds from weights trained
 before (their ``.json`` beside them, if any, gives the training record) instead of training.
 
     .venv/bin/python -m experiments.ship [--data FILE] [--iters 20000] [--checkpoint last]
-        [--rounds N] [--base CKPT] [--work runs/ship]
+        [--rounds N] [--base CKPT] [--work runs/ship] [--out default.pt] [--data-out improved_demos.h5]
 """
 
 from __future__ import annotations
@@ -36,6 +37,8 @@ from policy.train import TrainConfig, train_to
 
 ASSETS = Path(__file__).resolve().parent.parent / "policy" / "assets"
 SHIPPED = ASSETS / "default.pt"
+IMPROVED_DATA = ASSETS.parent.parent / "data" / "assets" / "improved_demos.h5"
+"""The shipped weights' training data when rounds made it (the grown demos and the policy's own)."""
 TRAIN = SHIPPED_RECIPE
 CHECKPOINT = SHIPPED_CHECKPOINT
 IMPROVE = ImproveConfig(rounds=1, targets=int(SHIPPED_IMPROVE["targets"]),  # how many: --rounds
@@ -92,19 +95,47 @@ def _tag(weights: Path) -> str:
     return f"{weights.stem}_{hashlib.sha256(weights.read_bytes()).hexdigest()[:8]}"
 
 
-def _improved(base: Path, data: str, rounds: int, work: Path, cfg: ImproveConfig) -> tuple[Path, dict[str, Any] | None]:
-    """The weights after ``rounds`` rounds from ``base`` (``base`` itself for 0) and what the rounds cost.
+class Improved(NamedTuple):
+    weights: Path
+    data: Path | None
+    """The dataset the last round trained on (the start's demos and the grasps the rounds kept)."""
+    record: dict[str, Any] | None
+
+
+def _improved(base: Path, data: str, rounds: int, work: Path, cfg: ImproveConfig) -> Improved:
+    """The weights after ``rounds`` rounds from ``base`` (``base`` itself for 0), their training
+    data and what the rounds cost.
 
     The rounds' folder is named by the base weights' content, so other weights never resume them."""
     if rounds == 0:
-        return base, None
+        return Improved(base, None, None)
     tag = _tag(base)
     s = improve(base, data, work / f"improve_{tag}", replace(cfg, rounds=rounds), log=print)
     out = work / f"{tag}_improved_{rounds}.pt"
     if not out.exists():  # policy-only: the optimiser state of last.pt is dropped
         load_policy(work / f"improve_{tag}" / s["rounds"][-1]["policy"]).save(out)
     rows = [{k: r[k] for k in ("round", "grasped_targets", "kept", "demos", "rollouts", "phase_s")} for r in s["rounds"]]
-    return out, {"config": {**asdict(cfg), "rounds": rounds}, "start": base.name, "rounds": rows}
+    return Improved(out, work / f"improve_{tag}" / f"round_{rounds - 1}" / "demos.h5",
+                    {"config": {**asdict(cfg), "rounds": rounds}, "start": base.name, "rounds": rows})
+
+
+def _ship_data(improved: Path | None, data_out: Path, recipe: dict[str, Any], prior: dict[str, Any]) -> str:
+    """The name of the dataset the shipped weights were trained on, copied to ``data_out`` when the
+    rounds made it: a fine-tune from the page replays it beside the working dataset, so the policy
+    keeps what it learnt (``experiments.plans.own_dataset``)."""
+    if improved is None:  # the base ships as it is: its own data
+        return str(prior.get("trained_on") or recipe["data"])
+    data_out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = data_out.with_name(data_out.name + ".partial")
+    shutil.copyfile(improved, tmp)
+    tmp.replace(data_out)  # a kill leaves the old file or the new one
+    return data_out.name
+
+
+def _prior(base: Path) -> dict[str, Any]:
+    """The record beside weights trained before (``<name>.json``), if any."""
+    side = base.with_suffix(".json")
+    return json.loads(side.read_text()) if side.is_file() else {}
 
 
 def _base(a: argparse.Namespace, work: Path, steps: Steps) -> tuple[Path, dict[str, Any], dict[str, Any]]:
@@ -112,8 +143,7 @@ def _base(a: argparse.Namespace, work: Path, steps: Steps) -> tuple[Path, dict[s
     recipe = {**TRAIN, "iters": a.iters, "checkpoint": a.checkpoint, "data": Path(a.data).name}
     if a.base:  # trained before: its own record says how
         base = Path(a.base)
-        side = base.with_suffix(".json")
-        prior = json.loads(side.read_text()) if side.is_file() else {}
+        prior = _prior(base)
         return base, {**recipe, **prior.get("recipe", {}), "base": base.name}, prior.get("training", {})
     run = work / "train"
     steps.run(f"train_{a.iters}", _train, a.data, int(a.iters), run)
@@ -138,13 +168,16 @@ def main(argv: list[str] | None = None, improve_cfg: ImproveConfig = IMPROVE,
     ap.add_argument("--base", help="start the rounds from these trained weights instead of training")
     ap.add_argument("--work", default="runs/ship", help="training run, rounds and evaluations (default runs/ship)")
     ap.add_argument("--out", default=str(SHIPPED), help="where the policy goes (default policy/assets/default.pt)")
+    ap.add_argument("--data-out", default=str(IMPROVED_DATA),
+                    help="where the rounds' dataset goes, the one the shipped weights were trained on "
+                         "(default data/assets/improved_demos.h5)")
     a = ap.parse_args(argv)
     if a.rounds < 0:
         ap.error("--rounds must be 0 or more")
     work = Path(a.work)
     steps = Steps(work)
     base, recipe, training = _base(a, work, steps)
-    chosen, rounds = _improved(base, a.data, a.rounds, work, improve_cfg)
+    chosen, improved_data, rounds = _improved(base, a.data, a.rounds, work, improve_cfg)
     # each measurement is named by the weights it measures, so other weights never reuse it
     tag = _tag(chosen)
     measured = {name: steps.run(f"eval_{name}_{tag}", _measure, chosen, n, where, k)
@@ -152,7 +185,10 @@ def main(argv: list[str] | None = None, improve_cfg: ImproveConfig = IMPROVE,
     out = Path(a.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     shutil.copyfile(chosen, out)
-    record = {"recipe": recipe, "training": training, "improve": rounds, "measured": measured}
+    prior = _prior(Path(a.base)) if a.base else {}
+    trained_on = _ship_data(improved_data, Path(a.data_out), recipe, prior)
+    record = {"recipe": recipe, "training": training, "improve": rounds, "trained_on": trained_on,
+              "measured": measured}
     out.with_suffix(".json").write_text(json.dumps(record, indent=1) + "\n")
     print(json.dumps(record["measured"]))
 

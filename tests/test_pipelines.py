@@ -97,12 +97,20 @@ def test_pipelines_refuse_bad_input_in_one_line(tmp_path, capsys, argv, words):
     assert len(err.splitlines()) == 1 and words in err
 
 
-def test_a_checkpoint_from_another_machine_finds_its_shipped_dataset_by_name():
+def test_a_checkpoint_from_another_machine_finds_its_shipped_dataset_by_name(tmp_path):
     from experiments.plans import own_dataset
     from policy.policy import load
 
-    pol = load(dataset.DEFAULT_DATASET.parent.parent.parent / "policy" / "assets" / "default.pt")
+    shipped = dataset.DEFAULT_DATASET.parent.parent.parent / "policy" / "assets" / "default.pt"
+    pol = load(shipped)
+    # The shipped weights name the data they were trained on in their record, and it is shipped too.
+    assert own_dataset(pol, shipped) == dataset.DEFAULT_DATASET.parent / "improved_demos.h5"
     pol.meta["dataset"] = "/elsewhere/checkout/data/assets/grown_demos.h5"  # as written on the machine that trained it
     assert own_dataset(pol) == dataset.DEFAULT_DATASET.parent / "grown_demos.h5"
     pol.meta["dataset"] = "/elsewhere/mine.h5"
     assert own_dataset(pol) is None
+    # A record's name is only ever looked up among the shipped datasets, never followed as a path.
+    (tmp_path / "p.json").write_text('{"trained_on": "../../../etc/default_demos.h5"}')
+    assert own_dataset(pol, tmp_path / "p.pt") == dataset.DEFAULT_DATASET
+    (tmp_path / "p.json").write_text('{"trained_on": "nowhere.h5"}')
+    assert own_dataset(pol, tmp_path / "p.pt") is None

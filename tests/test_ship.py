@@ -21,7 +21,7 @@ def _sha(p) -> str:
 
 def _ship(work, out, *extra):
     ship.main(["--data", str(dataset.DEFAULT_DATASET), "--iters", "20", "--work", str(work), "--out", str(out),
-               *extra], ROUNDS, EVALS)
+               "--data-out", str(out.with_name(out.stem + "_demos.h5")), *extra], ROUNDS, EVALS)
     return json.loads(out.with_suffix(".json").read_text())
 
 
@@ -42,6 +42,10 @@ def test_the_shipped_weights_are_the_rounds_fine_tune_of_the_trained_ones(shippe
     assert pol.meta["step"] == 3 and pol.meta["dataset"].endswith("demos.h5")  # 3 fine-tune steps on the round's data
     assert _sha(work / "out" / "default.pt") != _sha(work / "last_20.pt")
     assert rec["measured"]["band"]["n"] == 2 and 0 <= rec["measured"]["band"]["success_rate"] <= 1
+    # The data the round trained on ships beside it, named in its record, with its kept grasps.
+    data = work / "out" / "default_demos.h5"
+    assert rec["trained_on"] == data.name and len(dataset.read(data)) == row["demos"]
+    assert [d.source for d in dataset.read(data).demos].count("policy") == row["kept"]
 
 
 def test_a_second_run_resumes_every_step_and_ships_the_same_weights(shipped, capsys):
@@ -55,6 +59,7 @@ def test_no_rounds_ships_the_trained_weights_and_base_skips_training(shipped, tm
     work, _ = shipped
     plain = _ship(work, tmp_path / "plain.pt", "--rounds", "0")
     assert plain["improve"] is None and _sha(tmp_path / "plain.pt") == _sha(work / "last_20.pt")
+    assert plain["trained_on"] == dataset.DEFAULT_DATASET.name and not (tmp_path / "plain_demos.h5").exists()
     (tmp_path / "other.pt").write_bytes((work / "out" / "default.pt").read_bytes())
     based = _ship(tmp_path / "w", tmp_path / "based.pt", "--rounds", "0", "--base", str(tmp_path / "other.pt"))
     assert based["recipe"]["base"] == "other.pt" and not (tmp_path / "w" / "train").exists()  # nothing trained
