@@ -192,7 +192,8 @@ def _add_displacement_replay(sub: argparse._SubParsersAction) -> None:
 
 
 def _cmd_preset_check(a: argparse.Namespace) -> None:
-    from app.preset_check import markdown, preset_check
+    from app.preset_check import preset_check
+    from experiments.preset_report import markdown
     from policy.check import CheckSet
 
     cs = CheckSet(n_band=a.n_band, n_rval=a.n_rval, best_of=a.best_of)

@@ -16,7 +16,7 @@ from typing import Any
 from app.cli_args import default_policy_path
 from app.state import AppState
 from app.train_presets import PRESETS
-from policy.check import CheckSet, difference
+from policy.check import CheckSet
 
 
 def _wait(st: AppState, job_id: str, log: Any) -> Any:
@@ -58,28 +58,3 @@ def preset_check(out_dir: Path, preset: str = "quick", new_demos: int = 1, seed:
             "estimated_train_s": estimate.seconds(iters), "train_s": measured.step_s * iters if measured else None,
             "job_s": time.perf_counter() - t0, "settings": job.settings, "check": job.check,
             "reference": job.reference, "warning": job.warning, "no_worse": job.warning is None}
-
-
-def markdown(r: dict[str, Any]) -> str:
-    """The preset's check beside the policy in use's, per region."""
-    ref = r["reference"]["check"]
-    rows = ["| policy | region | one sample | best of {k} |".format(k=r["check"]["set"]["best_of"]), "| --- | --- | --- | --- |"]
-    st = r["settings"]
-    mixed = f" + {st['replayed']}" if st.get("replayed") else ""
-    for name, c in ((f"{st['preset']} preset ({r['demos_trained']} working demos{mixed}: {st['n_train_demos']} trained on)",
-                     r["check"]),
-                    (f"in use ({r['reference']['id']})", ref)):
-        for key in ("band", "r_val"):
-            if key in c:
-                rows.append(f"| {name} | {key} | {_pct(c[key]['one_sample'])} | {_pct(c[key]['best_of'])} |")
-        rows.append(f"| {name} | all | {_pct(c['one_sample'])} | {_pct(c['best_of'])} |")
-    verdict = ("no worse than the policy in use" if r["no_worse"] else f"worse: {r['warning']}") + \
-        f". Target by target: {difference(r['check'], ref)}"
-    took = f"training took {r['train_s']:.0f} s, " if r.get("train_s") else ""
-    return "\n".join(rows) + (f"\n\nEstimated {r['estimated_train_s']:.0f} s of training before the run; {took}"
-                              f"the whole job {r['job_s']:.0f} s with its check. Verdict: {verdict}.")
-
-
-def _pct(rate: dict[str, Any]) -> str:
-    lo, hi = rate["ci95"]
-    return f"{100 * rate['success_rate']:.1f} % ({100 * lo:.1f}–{100 * hi:.1f})"

@@ -51,6 +51,13 @@ def verify_rates_markdown(rec: dict[str, Any]) -> str:
     return markdown(rec)
 
 
+def preset_check_markdown(rec: dict[str, Any]) -> str:
+    """A ``preset-check`` record: the preset's run beside the policy in use, per region."""
+    from experiments.preset_report import markdown  # loads torch: only when a doc has such a table
+
+    return markdown(rec)
+
+
 def bench_markdown(rec: dict[str, Any]) -> str:
     """A benchmark's record (``--record``): the tables it printed, as it printed them."""
     out = []
@@ -66,6 +73,7 @@ RENDERERS: dict[str, Callable[[dict[str, Any]], str]] = {
     "bench": bench_markdown,
     "improve": improve_report.markdown,
     "improve_compare": compare_markdown,
+    "preset_check": preset_check_markdown,
     "verify_rates": verify_rates_markdown,
 }
 
