@@ -6,7 +6,8 @@ A generated table sits between two comment lines::
     | ... the table ... |
     <!-- /table -->
 
-The first names the renderer (a key of :data:`RENDERERS`) and the record in ``results/``.
+The first names the renderer (a key of :data:`RENDERERS`) and the record in ``results/``, or, for
+a kind of :data:`ROWS`, several records, one row each.
 ``python -m experiments.doc_tables`` rewrites every such table in docs/*.md from its record;
 ``tests/test_docs_tables.py`` fails when a table and its record disagree.
 """
@@ -22,7 +23,8 @@ from typing import Any
 from experiments import improve_report, records
 
 DOCS = records.ROOT / "docs"
-MARK = re.compile(r"<!-- table: (?P<kind>[\w-]+) (?P<record>[\w.-]+\.json) -->\n(?P<body>.*?)<!-- /table -->", re.S)
+MARK = re.compile(r"<!-- table: (?P<kind>[\w-]+) (?P<record>[\w.-]+\.json(?: [\w.-]+\.json)*) -->\n"
+                  r"(?P<body>.*?)<!-- /table -->", re.S)
 
 
 def compare_markdown(rec: dict[str, Any]) -> str:
@@ -78,16 +80,41 @@ RENDERERS: dict[str, Callable[[dict[str, Any]], str]] = {
 }
 
 
+def evals_markdown(recs: list[dict[str, Any]]) -> str:
+    """``spiroflow eval`` records, one row each: the weights (file and hash), the targets, the noise
+    scale and the verified candidates, and the success rate."""
+    lines = ["| weights | targets | noise scale S | candidates | grasped |", "| --- | --- | --- | --- | --- |"]
+    for r in recs:
+        ins = r["record"]["inputs"]
+        weights = f"`{ins[0]['file']}` ({ins[0]['sha256'][:8]})" if ins else "–"
+        where = "uniform R_val" if r["region"] == "all" else "training-band"
+        best = "one open-loop sample" if r["verify"] == 1 else f"best of {r['verify']} verified"
+        lo, hi = r["ci95"]
+        lines.append(f"| {weights} | {r['n']} {where}, seed {r['seed']} | {r['noise_scale']:g} | {best} "
+                     f"| {100 * r['success_rate']:.1f} % ({100 * lo:.1f}–{100 * hi:.1f}) |")
+    return "\n".join(lines)
+
+
+ROWS: dict[str, Callable[[list[dict[str, Any]]], str]] = {
+    "evals": evals_markdown,
+}
+"""Kinds whose table has a row per record (the marker names several)."""
+
+
 def refresh(doc: str, folder: Path = records.RESULTS) -> str:
-    """``doc`` with every marked table rendered again from its record in ``folder``."""
+    """``doc`` with every marked table rendered again from its records in ``folder``."""
     def one(m: re.Match[str]) -> str:
-        kind, name = m["kind"], m["record"]
-        if kind not in RENDERERS:
-            raise records.RecordError(f"unknown table kind {kind!r} (one of {', '.join(RENDERERS)})")
-        if not (folder / name).is_file():
-            raise records.RecordError(f"a generated table names {name}, which is not in {folder.name}/")
-        rec = records.load(folder / name)
-        return f"<!-- table: {kind} {name} -->\n{RENDERERS[kind](rec)}\n<!-- /table -->"
+        kind, names = m["kind"], m["record"].split()
+        if kind not in RENDERERS and kind not in ROWS:
+            raise records.RecordError(f"unknown table kind {kind!r} (one of {', '.join([*RENDERERS, *ROWS])})")
+        if kind in RENDERERS and len(names) > 1:
+            raise records.RecordError(f"a {kind} table renders one record, not {len(names)}")
+        for name in names:
+            if not (folder / name).is_file():
+                raise records.RecordError(f"a generated table names {name}, which is not in {folder.name}/")
+        recs = [records.load(folder / name) for name in names]
+        body = ROWS[kind](recs) if kind in ROWS else RENDERERS[kind](recs[0])
+        return f"<!-- table: {kind} {m['record']} -->\n{body}\n<!-- /table -->"
 
     return MARK.sub(one, doc)
 

@@ -60,3 +60,18 @@ def test_the_generated_tables_in_docs_are_their_records():
     doc = (DOCS / "grasping.md").read_text()
     edited = doc.replace("31.5 % (28.7–34.4)", "41.5 % (28.7–34.4)", 1)
     assert edited != doc and T.refresh(edited) == doc  # an edited cell is rendered back from its record
+
+
+def test_a_table_of_eval_records_has_a_row_per_record_and_a_one_record_kind_refuses_two():
+    import pytest
+
+    from experiments import doc_tables as T
+    from experiments.records import RecordError
+
+    two = "eval_shipped_noise1_rval_seed0.json eval_shipped_noise0_rval_seed0.json"
+    doc = T.refresh(f"<!-- table: evals {two} -->\n<!-- /table -->")
+    rows = [line for line in doc.splitlines() if line.startswith("| `default.pt`")]
+    assert len(rows) == 2 and "| 1 | one open-loop sample | 41.8 % (38.8–44.9) |" in rows[0]
+    assert "| 0 | one open-loop sample | 46.6 % (43.5–49.7) |" in rows[1]
+    with pytest.raises(RecordError, match="renders one record, not 2"):
+        T.refresh(f"<!-- table: bench {two} -->\n<!-- /table -->")
