@@ -40,7 +40,7 @@ def _cmd_study(a: argparse.Namespace) -> None:
     if a.expert and not Path(a.expert).is_file():
         raise UsageError(f"--expert {a.expert}: no such file")
     pol = load(a.policy)
-    nearest, data = nearest_baseline(pol, a.data)
+    nearest, data = nearest_baseline(pol, a.data, a.policy)
     bars: list[tqdm] = []  # made at the first rollout, so an early error prints only its line
 
     def progress(done: int, total: int) -> None:

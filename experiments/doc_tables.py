@@ -60,6 +60,13 @@ def preset_check_markdown(rec: dict[str, Any]) -> str:
     return markdown(rec)
 
 
+def study_markdown(rec: dict[str, Any]) -> str:
+    """A ``spiroflow study`` record: its table and its cost, as ``study.md`` gives them (without the heading)."""
+    from experiments.output import markdown
+
+    return "\n".join(markdown(rec).splitlines()[2:]).strip()
+
+
 def bench_markdown(rec: dict[str, Any]) -> str:
     """A benchmark's record (``--record``): the tables it printed, as it printed them."""
     out = []
@@ -76,6 +83,7 @@ RENDERERS: dict[str, Callable[[dict[str, Any]], str]] = {
     "improve": improve_report.markdown,
     "improve_compare": compare_markdown,
     "preset_check": preset_check_markdown,
+    "study": study_markdown,
     "verify_rates": verify_rates_markdown,
 }
 

@@ -75,12 +75,14 @@ def own_dataset(policy: Policy, checkpoint: str | Path | None = None) -> Path | 
     return next((path for path in names if path.is_file()), None)
 
 
-def nearest_baseline(policy: Policy, data: str | Path | None = None) -> tuple[Policy, str]:
-    """Nearest-demo replay on ``data``, else the policy's own training dataset, else the shipped one."""
+def nearest_baseline(policy: Policy, data: str | Path | None = None,
+                     checkpoint: str | Path | None = None) -> tuple[Policy, str]:
+    """Nearest-demo replay on ``data``, else the policy's own training dataset (:func:`own_dataset`
+    of the policy loaded from ``checkpoint``), else the shipped one."""
     from policy.train import TrainConfig, Trainer
 
     if data is None:
-        data = own_dataset(policy) or DEFAULT_DATASET
+        data = own_dataset(policy, checkpoint) or DEFAULT_DATASET
     mirror = bool(policy.meta.get("train_config", {}).get("mirror", True))
     trainer = Trainer(data, TrainConfig(model="nearest", iters=0, mirror=mirror), Path("."))
     return trainer.policy(), str(data)

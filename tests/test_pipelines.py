@@ -1,6 +1,7 @@
 """The research pipelines as library functions and subcommands: resumable steps, records, bad input."""
 
 import json
+from pathlib import Path
 
 import pytest
 
@@ -105,6 +106,10 @@ def test_a_checkpoint_from_another_machine_finds_its_shipped_dataset_by_name(tmp
     pol = load(shipped)
     # The shipped weights name the data they were trained on in their record, and it is shipped too.
     assert own_dataset(pol, shipped) == dataset.DEFAULT_DATASET.parent / "improved_demos.h5"
+    # ...and the studies' nearest-demo baseline replays it.
+    from experiments.plans import nearest_baseline
+
+    assert Path(nearest_baseline(pol, None, shipped)[1]).name == "improved_demos.h5"
     pol.meta["dataset"] = "/elsewhere/checkout/data/assets/grown_demos.h5"  # as written on the machine that trained it
     assert own_dataset(pol) == dataset.DEFAULT_DATASET.parent / "grown_demos.h5"
     pol.meta["dataset"] = "/elsewhere/mine.h5"
