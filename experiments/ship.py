@@ -119,12 +119,12 @@ def _improved(base: Path, data: str, rounds: int, work: Path, cfg: ImproveConfig
                     {"config": {**asdict(cfg), "rounds": rounds}, "start": base.name, "rounds": rows})
 
 
-def _ship_data(improved: Path | None, data_out: Path, recipe: dict[str, Any], prior: dict[str, Any]) -> str:
+def _ship_data(improved: Path | None, data_out: Path, base_data: str) -> str:
     """The name of the dataset the shipped weights were trained on, copied to ``data_out`` when the
-    rounds made it: a fine-tune from the page replays it beside the working dataset, so the policy
-    keeps what it learnt (``experiments.plans.own_dataset``)."""
-    if improved is None:  # the base ships as it is: its own data
-        return str(prior.get("trained_on") or recipe["data"])
+    rounds made it (else ``base_data``, the base's): a fine-tune from the page replays it beside the
+    working dataset, so the policy keeps what it learnt (``experiments.plans.own_dataset``)."""
+    if improved is None:  # the base ships as it is
+        return base_data
     data_out.parent.mkdir(parents=True, exist_ok=True)
     tmp = data_out.with_name(data_out.name + ".partial")
     shutil.copyfile(improved, tmp)
@@ -185,8 +185,8 @@ def main(argv: list[str] | None = None, improve_cfg: ImproveConfig = IMPROVE,
     out = Path(a.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     shutil.copyfile(chosen, out)
-    prior = _prior(Path(a.base)) if a.base else {}
-    trained_on = _ship_data(improved_data, Path(a.data_out), recipe, prior)
+    # weights trained here have no record beside them: their data is the recipe's
+    trained_on = _ship_data(improved_data, Path(a.data_out), str(_prior(base).get("trained_on") or recipe["data"]))
     record = {"recipe": recipe, "training": training, "improve": rounds, "trained_on": trained_on,
               "measured": measured}
     out.with_suffix(".json").write_text(json.dumps(record, indent=1) + "\n")
