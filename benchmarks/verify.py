@@ -36,7 +36,7 @@ def main() -> None:
     runner = BatchRunner(pol.sim_config, n_threads=a.threads)
     targets = np.vstack([TRAINING_BAND.sample(a.repeats, seed=1, spread=False), WHOLE.sample(a.repeats, seed=1, spread=False)])
     verify(pol, targets[:1], 2, steps=a.steps, runner=runner)  # warm-up: model compile, torch kernels
-    print(f"policy {a.policy} ({pol.kind}, {pol.num_params():,} parameters), {a.steps} Euler steps, "
+    print(f"policy {a.policy.name} ({pol.kind}, {pol.num_params():,} parameters), {a.steps} Euler steps, "
           f"{a.threads} rollout threads, {len(targets)} clicks per N (band and R_val targets)\n")
     print("| N | sampling [s] | rollouts + judging [s] | click total [s] | grasping candidates (mean) |")
     print("| --- | --- | --- | --- | --- |")

@@ -20,6 +20,7 @@ from __future__ import annotations
 import datetime as dt
 import json
 import os
+import re
 import shlex
 import subprocess
 import sys
@@ -96,9 +97,10 @@ def stamp(result: dict[str, Any], kind: str, what: str, inputs: Iterable[str | P
 
 
 def without_paths(x: Any) -> Any:
-    """``x`` with every string that is a machine path (see :func:`problems`) reduced to its name."""
+    """``x`` with every machine path (see :func:`problems`) reduced to its name, also where a string
+    holds one among other words (a benchmark's printed text)."""
     if isinstance(x, str):
-        return Path(x).name if x.startswith(MACHINE_PREFIXES) else x
+        return MACHINE_PATH.sub(lambda m: Path(m[0]).name, x)
     if isinstance(x, dict):
         return {k: without_paths(v) for k, v in x.items()}
     if isinstance(x, list):
@@ -146,12 +148,14 @@ def problems(rec: Any) -> list[str]:
 
 
 MACHINE_PREFIXES = ("/home/", "/work/", "/tmp/", "/root/", "/Users/")
-"""Where a string that starts so is a path on some machine, which a record never holds."""
+"""Where a path on some machine starts, which a record never holds."""
+MACHINE_PATH = re.compile(r"(?<![\w.~/])(?:" + "|".join(map(re.escape, MACHINE_PREFIXES)) + r")[^\s'\"`,;()]*")
+"""Such a path, at the start of a string or after a space or punctuation."""
 
 
 def _has_abs_path(x: Any) -> bool:
     if isinstance(x, str):
-        return x.startswith(MACHINE_PREFIXES)
+        return MACHINE_PATH.search(x) is not None
     if isinstance(x, dict):
         return any(_has_abs_path(v) for v in x.values())
     if isinstance(x, list):

@@ -47,6 +47,12 @@ def test_a_file_without_an_envelope_is_not_a_record(tmp_path):
     assert rec["path"] == "x.h5" and rec["meta"][0]["dataset"] == "grown.h5" and not records.problems(rec)
     rec["path"] = "/work/main/x.h5"  # a record made by hand with a machine path is refused
     assert "holds an absolute path" in records.problems(rec)
+    # ...also inside a benchmark's printed text, which keeps the words around it.
+    rec = records.stamp({"printed": "policy /work/main/policy/assets/default.pt (flow), 30 steps"}, "test", "a test")
+    assert rec["printed"] == "policy default.pt (flow), 30 steps" and not records.problems(rec)
+    rec["printed"] = "policy /work/main/policy/assets/default.pt (flow)"
+    assert "holds an absolute path" in records.problems(rec)
+    assert not records.problems({**rec, "printed": "R_val/work/x and runs/tmp/y"})  # not a machine's path
 
 
 def test_benchmark_tables_are_kept_as_rows():
