@@ -19,6 +19,7 @@ from sim import ObjectSpec
 from sim.errors import UsageError
 from sim.limits import (
     DEFAULT_OBJECT,
+    LR_SCHEDULES,
     MAX_ITERS,
     MAX_NOISE_SCALE,
     MAX_TARGETS,
@@ -108,7 +109,8 @@ def run_sample(ckpt: str | Path, target: tuple[float, float], n: int = 100, step
 # -- handlers ----------------------------------------------------------------------------------
 TRAIN_FLAGS = {"model": "--model", "iters": "--iters", "batch": "--batch", "lr": "--lr", "seed": "--seed",
                "tau": "--tau", "patch": "--patch", "val_every": "--val-every", "max_demos": "--max-demos",
-               "exclude_quality": "--exclude-quality", "no_mirror": "--no-mirror"}
+               "exclude_quality": "--exclude-quality", "no_mirror": "--no-mirror", "lr_schedule": "--lr-schedule",
+               "cond_octaves": "--cond-octaves"}
 """The flags a run's config.json replaces (``train --config``)."""
 
 
@@ -122,7 +124,7 @@ def _train_config(a: argparse.Namespace) -> tuple[Any, str | Path | None]:
         try:
             return TrainConfig(model=a.model, iters=a.iters, batch=a.batch, lr=a.lr, seed=a.seed, tau=a.tau,
                                patch=a.patch, val_every=a.val_every, mirror=not a.no_mirror, max_demos=a.max_demos,
-                               exclude_quality=tuple(a.exclude_quality)), a.data
+                               exclude_quality=tuple(a.exclude_quality), lr_schedule=a.lr_schedule, cond_octaves=a.cond_octaves), a.data
         except ValueError as e:
             raise UsageError(str(e)) from None
     given = [flag for dest, flag in TRAIN_FLAGS.items() if getattr(a, dest) != a.train_defaults[dest]]
@@ -231,9 +233,13 @@ def _add_train(sub: argparse._SubParsersAction) -> None:
     t.add_argument("--iters", type=int_in(0, MAX_ITERS), default=TRAIN_ITERS, help=f"optimiser steps (default {TRAIN_ITERS})")
     t.add_argument("--batch", type=int_in(1, 65_536), default=TRAIN_BATCH)
     t.add_argument("--lr", type=float_in(0.0, 1.0, lo_open=True), default=TRAIN_LR, help=f"Adam learning rate (default {TRAIN_LR:g}, the paper's)")
+    t.add_argument("--lr-schedule", default="constant", choices=LR_SCHEDULES,
+                   help="constant (the paper) or cosine: the rate falls to 0 over --iters (default constant)")
     t.add_argument("--seed", type=seed_int, default=0)
     t.add_argument("--tau", default="uniform", help="flow-time sampler: uniform|beta|logit_normal")
     t.add_argument("--patch", type=int, choices=PATCHES, default=1, help="timesteps per DiT token (1 = the paper)")
+    t.add_argument("--cond-octaves", type=int_in(0, 12), default=0,
+                   help="Fourier features of the target, octaves (flow; default 0 = the raw target, as the paper)")
     t.add_argument("--val-every", type=int_in(1, 10_000_000), default=TRAIN_VAL_EVERY)
     t.add_argument("--max-demos", type=int_in(0, 1_000_000), default=0, help="use only the first K training demos (0 = all)")
     t.add_argument("--exclude-quality", action="append", default=[], choices=QUALITIES, metavar="QUALITY",

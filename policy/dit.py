@@ -49,6 +49,11 @@ class DiTConfig:
         cond_tokens: State-encoder tokens the actions cross-attend to.
         patch: Timesteps per token (1 = the paper; 4 or 8 = DiT-style temporal patches, fewer tokens).
         decoder_kernel: Kernel size of the 1-D CNN decoder.
+        cond_octaves: Fourier features of the target ahead of the state encoder: sin and cos of
+            2^k·π·o for k < cond_octaves beside o itself (0 = o alone, as the paper). A small MLP of
+            two raw coordinates can only vary smoothly over the workspace (its spectral bias), while a
+            grasp here holds within a few centimetres of its own target (Tancik et al., "Fourier
+            Features Let Networks Learn High Frequency Functions in Low Dimensional Domains", 2020).
     """
 
     n_steps: int = N_SAMPLES
@@ -61,10 +66,13 @@ class DiTConfig:
     cond_tokens: int = 4
     patch: int = 1
     decoder_kernel: int = 5
+    cond_octaves: int = 0
 
     def __post_init__(self) -> None:
         if min(self.layers, self.width, self.heads, self.cond_tokens, self.patch) < 1:
             raise ValueError("DiTConfig sizes must be positive")
+        if not 0 <= self.cond_octaves <= 12:
+            raise ValueError(f"cond_octaves must be in 0..12, got {self.cond_octaves}")
         if self.n_steps % self.patch:
             raise ValueError(f"patch {self.patch} must divide the sequence length {self.n_steps}")
         if self.width % self.heads:
@@ -73,6 +81,11 @@ class DiTConfig:
     @property
     def tokens(self) -> int:
         return self.n_steps // self.patch
+
+    @property
+    def cond_features(self) -> int:
+        """Inputs of the state encoder: o and, per octave, its sin and cos."""
+        return self.cond_dim * (1 + 2 * self.cond_octaves)
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -90,6 +103,15 @@ def timestep_embedding(tau: torch.Tensor, dim: int, max_period: float = 10_000.0
     freqs = torch.exp(-math.log(max_period) * torch.arange(half, dtype=torch.float32, device=tau.device) / half)  # (half,)
     args = (tau.float() * TAU_SCALE)[:, None] * freqs[None]  # (B, half)
     return torch.cat([torch.cos(args), torch.sin(args)], dim=-1)
+
+
+def fourier_features(cond: torch.Tensor, octaves: int) -> torch.Tensor:
+    """(B, c) → (B, c·(1 + 2·octaves)): o, then sin(2^k·π·o) and cos(2^k·π·o) for k < octaves."""
+    if octaves == 0:
+        return cond
+    freqs = math.pi * 2.0 ** torch.arange(octaves, dtype=cond.dtype, device=cond.device)  # (K,)
+    ang = (cond[:, :, None] * freqs).flatten(1)  # (B, c·K)
+    return torch.cat([cond, torch.sin(ang), torch.cos(ang)], dim=1)
 
 
 def modulate(x: torch.Tensor, shift: torch.Tensor, scale: torch.Tensor) -> torch.Tensor:
@@ -181,7 +203,7 @@ class VelocityDiT(nn.Module):
         d, p = cfg.width, cfg.patch
         self.action_enc = nn.Sequential(nn.Linear(cfg.channels * p, d), nn.SiLU(), nn.Linear(d, d))
         self.pos = nn.Parameter(torch.randn(1, cfg.tokens, d) * 0.02)
-        self.state_enc = nn.Sequential(nn.Linear(cfg.cond_dim, d), nn.SiLU(), nn.Linear(d, cfg.cond_tokens * d))
+        self.state_enc = nn.Sequential(nn.Linear(cfg.cond_features, d), nn.SiLU(), nn.Linear(d, cfg.cond_tokens * d))
         self.state_pos = nn.Parameter(torch.randn(1, cfg.cond_tokens, d) * 0.02)
         self.tau_mlp = nn.Sequential(nn.Linear(d, d), nn.SiLU(), nn.Linear(d, d))
         self.blocks = nn.ModuleList(DiTBlock(d, cfg.heads, cfg.mlp_ratio) for _ in range(cfg.layers))
@@ -219,7 +241,8 @@ class VelocityDiT(nn.Module):
     def state_tokens(self, cond: torch.Tensor) -> torch.Tensor:
         """(B, 2) → (B, M, d)."""
         b = cond.shape[0]
-        return self.state_enc(cond).view(b, self.cfg.cond_tokens, self.cfg.width) + self.state_pos
+        feats = fourier_features(cond, self.cfg.cond_octaves)  # (B, 2·(1 + 2K))
+        return self.state_enc(feats).view(b, self.cfg.cond_tokens, self.cfg.width) + self.state_pos
 
     def _encode(self, u: torch.Tensor) -> torch.Tensor:
         b = u.shape[0]

@@ -219,7 +219,15 @@ class Policy:
         memory = None
         if "memory" in ck:
             memory = (ck["memory"]["targets"].numpy(), ck["memory"]["actions"].numpy())
-        return cls(kind, net, ck["model_config"], norm, sim_cfg, memory, ck.get("meta", {}))
+        return cls(kind, net, canonical_config(kind, ck["model_config"]), norm, sim_cfg, memory, ck.get("meta", {}))
+
+
+def canonical_config(kind: str, model_config: dict | None) -> dict | None:
+    """A flow's model config with every field (a checkpoint written before a field existed holds its
+    default), so two configs of one network compare equal."""
+    if kind == "flow":
+        return DiTConfig(**(model_config or {})).to_dict()
+    return model_config
 
 
 def build_net(kind: str, model_config: dict | None) -> torch.nn.Module | None:

@@ -30,9 +30,10 @@ from policy.baselines import REGRESSORS, RegressorConfig
 from policy.device import resolve as resolve_device
 from policy.dit import SIZES
 from policy.flow import TAU_SAMPLERS, flow_loss
-from policy.policy import KINDS, Policy, build_net
+from policy.policy import KINDS, Policy, build_net, canonical_config
+from policy.tensorboard import TensorBoardCurves
 from sim.errors import SpiroflowError
-from sim.limits import MODELS, TRAIN_BATCH, TRAIN_ITERS, TRAIN_LR, TRAIN_VAL_EVERY
+from sim.limits import LR_SCHEDULES, MODELS, TRAIN_BATCH, TRAIN_ITERS, TRAIN_LR, TRAIN_VAL_EVERY
 
 MIN_DEMOS = 2
 
@@ -61,9 +62,14 @@ class TrainConfig:
         val_steps: Euler steps for validation sampling.
         grad_clip: Gradient-norm clip.
         max_demos: Use only the first this many training demos (0 = all), e.g. 10 for the paper's table.
+        cond_octaves: Fourier features of the target for the flow's state encoder (DiTConfig; 0 = the
+            raw target, as the paper).
         exclude_quality: Leave out demos with these labels (e.g. ``("bad",)``), from training and validation.
         demo_weight: How much more often a batch draws a demo that is not the policy's own (source
             other than 'policy') than one of the policy's verified grasps (1: every demo alike).
+        lr_schedule: 'constant' (the paper) or 'cosine': the learning rate falls from ``lr`` to 0 over
+            ``iters`` steps as ½·(1 + cos(π·step/iters)) (Loshchilov & Hutter, SGDR, 2017), so the last
+            weights settle instead of wandering at the full step size.
     """
 
     model: str = "light"
@@ -82,6 +88,8 @@ class TrainConfig:
     max_demos: int = 0
     exclude_quality: tuple[str, ...] = ()
     demo_weight: float = 1.0
+    lr_schedule: str = "constant"
+    cond_octaves: int = 0
 
     def __post_init__(self) -> None:
         if self.model not in MODELS:
@@ -92,6 +100,10 @@ class TrainConfig:
             raise TrainError("need iters >= 0, batch >= 1, 0 < lr <= 1, 0 <= ema < 1 and val_every >= 1")
         if self.max_demos < 0 or self.val_samples < 1 or self.val_steps < 1 or not (self.grad_clip > 0):
             raise TrainError("need max_demos >= 0, val_samples >= 1, val_steps >= 1 and grad_clip > 0")
+        if not 0 <= self.cond_octaves <= 12:
+            raise TrainError(f"cond_octaves must be in 0..12, got {self.cond_octaves}")
+        if self.lr_schedule not in LR_SCHEDULES:
+            raise TrainError(f"unknown lr_schedule {self.lr_schedule!r}; choose one of {', '.join(LR_SCHEDULES)}")
         if not (0 < self.demo_weight <= 1000):
             raise TrainError(f"demo_weight must be in (0, 1000], got {self.demo_weight!r}")
         if not set(self.exclude_quality) <= set(QUALITIES):
@@ -107,10 +119,17 @@ class TrainConfig:
 
     def model_config(self) -> dict | None:
         if self.kind == "flow":
-            return replace(SIZES[self.model], patch=self.patch).to_dict()
+            return replace(SIZES[self.model], patch=self.patch, cond_octaves=self.cond_octaves).to_dict()
         if self.kind in REGRESSORS:
             return RegressorConfig(kind=self.kind).to_dict()
         return None
+
+
+def learning_rate(cfg: TrainConfig, step: int) -> float:
+    """The learning rate of optimiser step ``step`` (0-based) under ``cfg.lr_schedule``."""
+    if cfg.lr_schedule == "cosine" and cfg.iters > 0:
+        return cfg.lr * 0.5 * (1.0 + math.cos(math.pi * min(step, cfg.iters) / cfg.iters))
+    return cfg.lr
 
 
 @dataclass
@@ -243,6 +262,8 @@ class Trainer:
         net.train()
         loss = self._loss(net, idx)
         opt.zero_grad(set_to_none=True)
+        for g in opt.param_groups:  # a function of the step alone, so a resumed run follows the same curve
+            g["lr"] = learning_rate(self.cfg, self.state.step)
         loss.backward()
         torch.nn.utils.clip_grad_norm_(net.parameters(), self.cfg.grad_clip)
         opt.step()
@@ -292,7 +313,7 @@ class Trainer:
         if not isinstance(ck, dict) or ck.get("kind") not in KINDS:
             raise TrainError(f"{path}: not a spiroflow policy checkpoint")
         mine = {"kind": self.cfg.kind, "model_config": self.cfg.model_config()}
-        if ck["kind"] != mine["kind"] or ck["model_config"] != mine["model_config"]:
+        if ck["kind"] != mine["kind"] or canonical_config(ck["kind"], ck["model_config"]) != mine["model_config"]:
             raise TrainError(f"{path} is a checkpoint of another model ({ck['kind']}); this run trains {self.cfg.model}")
         ts = ck.get("train_state") or {}
         if self.net is None or not ts:
@@ -349,26 +370,6 @@ class Trainer:
         payload = {"config": asdict(self.cfg), "dataset": self.data_path, "params": self.policy().num_params(),
                    "n_train_demos": self.n_train, "n_valid_demos": self.n_valid, **asdict(self.state)}
         (self.out / "log.json").write_text(json.dumps(payload, indent=1, default=float))
-
-
-class TensorBoardCurves:
-    """The training loss and the validation MSE as TensorBoard scalars (``train/loss``, ``val/mse``),
-    written at every validation; a resumed run appends to the same folder."""
-
-    def __init__(self, log_dir: Path) -> None:
-        try:
-            from torch.utils.tensorboard import SummaryWriter
-        except ImportError:
-            raise TrainError("--tensorboard needs the tensorboard package: pip install 'spiroflow[tensorboard]'") from None
-        self.writer = SummaryWriter(log_dir=str(log_dir))
-
-    def add(self, step: int, loss: float, val: float) -> None:
-        self.writer.add_scalar("train/loss", loss, step)
-        self.writer.add_scalar("val/mse", val, step)
-        self.writer.flush()
-
-    def close(self) -> None:
-        self.writer.close()
 
 
 def train_to(data: str | Path, cfg: TrainConfig, out: str | Path, init: Policy | None = None,

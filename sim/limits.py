@@ -9,10 +9,12 @@ from __future__ import annotations
 
 # -- names ---------------------------------------------------------------------------------------
 MODELS = ("light", "paper", "mlp", "cnn", "transformer", "nearest")
-DEVICES = ("cpu", "auto", "cuda")
-"""Where networks run (policy/device.py): the CPU (the default), a GPU when torch sees one, or CUDA."""
 """What ``spiroflow train --model`` and the page's Model dropdown accept: the two rectified-flow DiT
 sizes, three regression baselines, and nearest-demo replay."""
+LR_SCHEDULES = ("constant", "cosine")
+"""Learning-rate schedules of a training run (policy.train.learning_rate)."""
+DEVICES = ("cpu", "auto", "cuda")
+"""Where networks run (policy/device.py): the CPU (the default), a GPU when torch sees one, or CUDA."""
 STUDIES = ("size", "shape", "timescale", "friction", "obstacles", "distribution")
 """The robustness studies of the paper (``spiroflow study NAME``)."""
 BACKENDS = ("local", "ray")

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 import torch
 
-from policy.dit import SIZES, DiTConfig, VelocityDiT, timestep_embedding
+from policy.dit import SIZES, DiTConfig, VelocityDiT, fourier_features, timestep_embedding
 from policy.flow import euler_grid, euler_sample, flow_loss, interpolate, sample_tau
 
 
@@ -62,10 +62,10 @@ def test_tau_embedding_is_not_nearly_linear():
     assert float((e[0] - e[1]).norm()) > 10 * float((raw[0] - raw[1]).norm())
 
 
-@pytest.mark.parametrize("patch", [1, 4])
-def test_shapes_zero_init_and_cached_sampling_path(patch):
+@pytest.mark.parametrize(("patch", "octaves"), [(1, 0), (4, 0), (4, 6)])
+def test_shapes_zero_init_and_cached_sampling_path(patch, octaves):
     torch.manual_seed(0)
-    net = VelocityDiT(DiTConfig(width=32, layers=2, heads=4, patch=patch))
+    net = VelocityDiT(DiTConfig(width=32, layers=2, heads=4, patch=patch, cond_octaves=octaves))
     u, tau, cond = torch.randn(5, 80, 3), torch.rand(5), torch.randn(5, 2)
     assert torch.equal(net(u, tau, cond), torch.zeros(5, 80, 3))  # zero-initialised decoder and gates
     for p in net.parameters():  # perturb so the check below is not trivially 0 == 0
@@ -78,8 +78,24 @@ def test_shapes_zero_init_and_cached_sampling_path(patch):
         assert torch.allclose(net.velocity_at(u, k, prep), full, atol=1e-5)
 
 
+def test_fourier_features_of_the_target():
+    o = torch.tensor([[0.25, -0.5], [1.0, 0.0]])
+    assert torch.equal(fourier_features(o, 0), o)
+    f = fourier_features(o, 3)  # (B, 2·(1 + 2·3)): o, then sin and cos of 2^k·π·o, coordinate-major, k = 0, 1, 2
+    assert f.shape == (2, 14) and DiTConfig(cond_octaves=3).cond_features == 14
+    assert torch.equal(f[:, :2], o)
+    k = torch.tensor([1.0, 2.0, 4.0]) * np.pi
+    np.testing.assert_allclose(f[0, 2:8].numpy(), torch.sin(torch.cat([0.25 * k, -0.5 * k])).numpy(), atol=1e-6)
+    np.testing.assert_allclose(f[1, 8:].numpy(), torch.cos(torch.cat([1.0 * k, 0.0 * k])).numpy(), atol=1e-6)
+    # the highest octave separates targets 2 cm apart (0.08 normalised units) that the raw input barely does
+    near = fourier_features(torch.tensor([[0.0, 0.3], [0.08, 0.3]]), 6)
+    assert float((near[0] - near[1]).norm()) > 10 * 0.08
+
+
 def test_bad_configs():
     with pytest.raises(ValueError, match="patch 3 must divide"):
         DiTConfig(patch=3)
     with pytest.raises(ValueError, match="divisible by heads"):
         DiTConfig(width=30, heads=4)
+    with pytest.raises(ValueError, match="cond_octaves"):
+        DiTConfig(cond_octaves=13)

@@ -11,7 +11,7 @@ from app import cli
 from data import dataset as D
 from policy.evaluate import evaluate
 from policy.policy import PolicyError, load
-from policy.train import TrainConfig, Trainer, TrainError
+from policy.train import TrainConfig, Trainer, TrainError, learning_rate
 
 DATA = D.DEFAULT_DATASET
 
@@ -99,6 +99,31 @@ def test_resume_continues_exactly(tmp_path):
     for (k, v), (_, w) in zip(straight.ema.state_dict().items(), resumed.ema.state_dict().items(), strict=True):
         assert torch.equal(v, w), k
     assert straight.state.history == resumed.state.history
+
+
+def test_a_cosine_schedule_falls_to_zero_and_resumes_on_the_same_curve(tmp_path):
+    cfg = _fast(iters=20, lr_schedule="cosine")
+    assert learning_rate(cfg, 0) == pytest.approx(1e-3) and learning_rate(cfg, 10) == pytest.approx(5e-4)
+    assert learning_rate(cfg, 20) == pytest.approx(0.0, abs=1e-12)
+    rates = [learning_rate(cfg, s) for s in range(21)]
+    assert all(a > b for a, b in zip(rates, rates[1:], strict=False))
+    assert learning_rate(_fast(iters=20), 15) == 1e-3  # constant: the paper's
+    straight = Trainer(DATA, cfg, tmp_path / "a")
+    for _ in range(15):
+        straight.step()
+    assert straight.opt.param_groups[0]["lr"] == pytest.approx(learning_rate(cfg, 14))
+    straight.run()
+    killed = Trainer(DATA, cfg, tmp_path / "b")
+    killed.run(cancel=lambda: killed.state.step >= 10)  # stopped where it had just saved last.pt
+    resumed = Trainer(DATA, cfg, tmp_path / "b")
+    resumed.resume(tmp_path / "b" / "last.pt")
+    assert resumed.state.step == 10
+    resumed.run()  # the rate is a function of the step: the resumed run follows the same curve
+    assert straight.state.history[-1] == resumed.state.history[-1]
+    for (k, v), (_, w) in zip(straight.ema.state_dict().items(), resumed.ema.state_dict().items(), strict=True):
+        assert torch.equal(v, w), k
+    with pytest.raises(TrainError, match="unknown lr_schedule"):
+        TrainConfig(lr_schedule="step")
 
 
 def test_bad_training_inputs(tmp_path):
