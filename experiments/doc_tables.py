@@ -103,8 +103,36 @@ def evals_markdown(recs: list[dict[str, Any]]) -> str:
     return "\n".join(lines)
 
 
+def _trained(r: dict[str, Any]) -> str:
+    """An eval record's policy in words: its kind and size, and how its weights were last trained."""
+    t = r.get("training") or {}
+    if r["policy"] == "nearest":
+        return f"nearest-demo replay of {t.get('n_train_demos', '?')} demos (mirrored)"
+    bits = [f"{t.get('model', r['policy'])} ({r['params'] / 1e6:.2f} M)"]
+    if t.get("cond_octaves"):
+        bits.append(f"target Fourier features, {t['cond_octaves']} octaves")
+    if "iters" in t:
+        bits.append(f"{t['iters']} steps at {t['lr']:g}" + (f" {t['lr_schedule']}" if "lr_schedule" in t else ""))
+    return ", ".join(bits)
+
+
+def candidates_markdown(recs: list[dict[str, Any]]) -> str:
+    """``spiroflow eval`` records of policies trained differently, one row each: the policy as its
+    training made it, its data, the targets and the success rate."""
+    lines = ["| policy | trained on | targets | grasped |", "| --- | --- | --- | --- |"]
+    for r in recs:
+        data = (r.get("training") or {}).get("data", "–")
+        where = "uniform R_val" if r["region"] == "all" else "training-band"
+        best = "" if r["verify"] == 1 else f", best of {r['verify']}"
+        lo, hi = r["ci95"]
+        lines.append(f"| {_trained(r)} | `{data}` | {r['n']} {where}, seed {r['seed']}, S = {r['noise_scale']:g}{best} "
+                     f"| {100 * r['success_rate']:.1f} % ({100 * lo:.1f}–{100 * hi:.1f}) |")
+    return "\n".join(lines)
+
+
 ROWS: dict[str, Callable[[list[dict[str, Any]]], str]] = {
     "evals": evals_markdown,
+    "candidates": candidates_markdown,
 }
 """Kinds whose table has a row per record (the marker names several)."""
 

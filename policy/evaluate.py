@@ -78,7 +78,7 @@ def evaluate(
     ]
     summary = {
         **rate(ok), "caged": rate(caged) if check_cage else None, "training_region": rate(ok[in_train]),
-        "policy": policy.kind, "params": policy.num_params(), "steps": samples.steps, "seed": seed, "noise_scale": noise_scale,
+        "policy": policy.kind, "params": policy.num_params(), "training": policy.training(), "steps": samples.steps, "seed": seed, "noise_scale": noise_scale,
         "region": region.name, "object": obj.to_dict(), "time_scale": time_scale, "verify": verify_n,
         "candidates_grasped": rate(np.concatenate([[r.enclosed for r in g] for g in checked.candidates])),
         "sample_s": round(t_sample, 2), "simulate_s": round(t_sim, 2),

@@ -32,6 +32,10 @@ SAMPLE_CHUNK = 256
 """Sequences per forward pass when sampling many (bounds memory for 1000-target evaluations)."""
 
 
+TRAINING_KEYS = ("model", "patch", "cond_octaves", "iters", "lr", "lr_schedule", "seed")
+"""The training settings a record names a policy by (``Policy.training``)."""
+
+
 class PolicyError(SpiroflowError):
     """A checkpoint that is not a spiroflow policy, or of another model, or bad sampling input."""
 
@@ -117,6 +121,17 @@ class Policy:
 
     def num_params(self) -> int:
         return 0 if self.net is None else sum(p.numel() for p in self.net.parameters())
+
+    def training(self) -> dict[str, Any]:
+        """How these weights were last trained, as a record states it: the settings that tell runs
+        apart and the data by file name (the training of a fine-tune, not of its parent)."""
+        tc = self.meta.get("train_config") or {}
+        out: dict[str, Any] = {k: tc[k] for k in TRAINING_KEYS if k in tc}
+        if self.meta.get("dataset"):
+            out["data"] = Path(str(self.meta["dataset"])).name
+        if "n_train_demos" in self.meta:
+            out["n_train_demos"] = int(self.meta["n_train_demos"])
+        return out
 
     # -- sampling ----------------------------------------------------------------------------------
     def sample(self, targets: np.ndarray, steps: int = 30, seed: int = 0, noise_scale: float = 1.0) -> Samples:
