@@ -105,7 +105,10 @@ def evals_markdown(recs: list[dict[str, Any]]) -> str:
 
 def _trained(r: dict[str, Any]) -> str:
     """An eval record's policy in words: its kind and size, and how its weights were last trained."""
-    t = r.get("training") or {}
+    t = r.get("training")
+    if t is None:  # a record from before evals named the training: the weights by file and hash
+        ins = r["record"]["inputs"]
+        return f"`{ins[0]['file']}` ({ins[0]['sha256'][:8]}, {r['params'] / 1e6:.2f} M)" if ins else r["policy"]
     if r["policy"] == "nearest":
         return f"nearest-demo replay of {t.get('n_train_demos', '?')} demos (mirrored)"
     bits = [f"{t.get('model', r['policy'])} ({r['params'] / 1e6:.2f} M)"]
