@@ -115,7 +115,9 @@ def _trained(r: dict[str, Any]) -> str:
     if t.get("cond_octaves"):
         bits.append(f"target Fourier features, {t['cond_octaves']} octaves")
     if "iters" in t:
-        bits.append(f"{t['iters']} steps at {t['lr']:g}" + (f" {t['lr_schedule']}" if "lr_schedule" in t else ""))
+        lr = f"{t['lr']:.0e}".replace("e-0", "e-")
+        steps = f"{t['iters']:,}".replace(",", " ")
+        bits.append(f"{steps} steps, Adam {lr}, {t.get('lr_schedule', 'constant')} rate")
     return ", ".join(bits)
 
 
@@ -124,11 +126,11 @@ def candidates_markdown(recs: list[dict[str, Any]]) -> str:
     training made it, its data, the targets and the success rate."""
     lines = ["| policy | trained on | targets | grasped |", "| --- | --- | --- | --- |"]
     for r in recs:
-        data = (r.get("training") or {}).get("data", "–")
+        data = f"`{r['training']['data']}`" if (r.get("training") or {}).get("data") else "–"
         where = "uniform R_val" if r["region"] == "all" else "training-band"
         best = "" if r["verify"] == 1 else f", best of {r['verify']}"
         lo, hi = r["ci95"]
-        lines.append(f"| {_trained(r)} | `{data}` | {r['n']} {where}, seed {r['seed']}, S = {r['noise_scale']:g}{best} "
+        lines.append(f"| {_trained(r)} | {data} | {r['n']} {where}, seed {r['seed']}, S = {r['noise_scale']:g}{best} "
                      f"| {100 * r['success_rate']:.1f} % ({100 * lo:.1f}–{100 * hi:.1f}) |")
     return "\n".join(lines)
 

@@ -75,3 +75,17 @@ def test_a_table_of_eval_records_has_a_row_per_record_and_a_one_record_kind_refu
     assert "| 0 | one open-loop sample | 46.6 % (43.5–49.7) |" in rows[1]
     with pytest.raises(RecordError, match="renders one record, not 2"):
         T.refresh(f"<!-- table: bench {two} -->\n<!-- /table -->")
+
+
+def test_a_candidates_table_names_each_policy_by_its_training():
+    from experiments import doc_tables as T
+
+    names = "eval_cosine_f6_improved_rval_seed0.json eval_nearest_improved_band_seed0.json eval_shipped_noise1_rval_seed0.json"
+    rows = [line for line in T.refresh(f"<!-- table: candidates {names} -->\n<!-- /table -->").splitlines()
+            if line.startswith("| ") and not line.startswith("| policy") and not line.startswith("| ---")]
+    assert len(rows) == 3
+    assert rows[0].startswith("| light (0.69 M), target Fourier features, 6 octaves, 20 000 steps, Adam 1e-3, cosine rate "
+                              "| `improved_demos.h5` | 1000 uniform R_val, seed 0")
+    assert rows[1].startswith("| nearest-demo replay of 232 demos (mirrored) | `improved_demos.h5` | 200 training-band")
+    assert rows[2].startswith("| `default.pt` (2bc09e06, 0.69 M) | – |")  # before evals named the training
+    assert rows[1].endswith("| 93.5 % (89.2–96.2) |")
