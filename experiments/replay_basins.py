@@ -42,7 +42,9 @@ def _basins(pol: Policy, tg: np.ndarray, acts: np.ndarray, offs: np.ndarray, out
         if z["offsets"].shape == offs.shape and np.allclose(z["offsets"], offs) and len(z["outcomes"]) == len(tg):
             return z["outcomes"], float(z["seconds"])
     t0 = time.perf_counter()
-    with tqdm(total=len(tg) * len(offs), desc="basins", unit="rollout") as bar:
+    q = (tg[:, None] + offs[None]).reshape(-1, 2)
+    inside = int(pol.sim_config.workspace.contains(q[:, 0], q[:, 1]).sum())  # the offsets measure() plays
+    with tqdm(total=inside, desc="basins", unit="rollout") as bar:
         ok = measure(pol, tg, acts, offs, runner, progress=bar.update)
     secs = time.perf_counter() - t0
     tmp = out / "basins.partial.npz"
