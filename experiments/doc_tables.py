@@ -21,6 +21,7 @@ from pathlib import Path
 from typing import Any
 
 from experiments import improve_report, records
+from experiments.reporting import pct
 
 DOCS = records.ROOT / "docs"
 MARK = re.compile(r"<!-- table: (?P<kind>[\w-]+) (?P<record>[\w.-]+\.json(?: [\w.-]+\.json)*) -->\n"
@@ -30,9 +31,6 @@ MARK = re.compile(r"<!-- table: (?P<kind>[\w-]+) (?P<record>[\w.-]+\.json(?: [\w
 def compare_markdown(rec: dict[str, Any]) -> str:
     """An ``improve_compare`` record as a table: each variant against its reference, target by target
     (and, where measured, the share of its own one-sample grasps that survive the perturbations)."""
-    def pct(r: dict[str, Any]) -> str:
-        return f"{100 * r['success_rate']:.1f} % ({100 * r['ci95'][0]:.1f}–{100 * r['ci95'][1]:.1f})"
-
     def basin(b: dict[str, Any] | None) -> str:
         return "–" if b is None or b["share"] is None else f"{100 * b['share']:.1f} % of {b['grasps']}"
 
@@ -88,18 +86,24 @@ RENDERERS: dict[str, Callable[[dict[str, Any]], str]] = {
 }
 
 
+def _weights(r: dict[str, Any], more: str = "") -> str:
+    """An eval record's weights by file and hash, ``more`` inside the brackets ("–" when it names no input)."""
+    ins = r["record"]["inputs"]
+    return f"`{ins[0]['file']}` ({ins[0]['sha256'][:8]}{more})" if ins else "–"
+
+
+def _targets(r: dict[str, Any]) -> str:
+    where = "uniform R_val" if r["region"] == "all" else "training-band"
+    return f"{r['n']} {where}, seed {r['seed']}"
+
+
 def evals_markdown(recs: list[dict[str, Any]]) -> str:
     """``spiroflow eval`` records, one row each: the weights (file and hash), the targets, the noise
     scale and the verified candidates, and the success rate."""
     lines = ["| weights | targets | noise scale S | candidates | grasped |", "| --- | --- | --- | --- | --- |"]
     for r in recs:
-        ins = r["record"]["inputs"]
-        weights = f"`{ins[0]['file']}` ({ins[0]['sha256'][:8]})" if ins else "–"
-        where = "uniform R_val" if r["region"] == "all" else "training-band"
         best = "one open-loop sample" if r["verify"] == 1 else f"best of {r['verify']} verified"
-        lo, hi = r["ci95"]
-        lines.append(f"| {weights} | {r['n']} {where}, seed {r['seed']} | {r['noise_scale']:g} | {best} "
-                     f"| {100 * r['success_rate']:.1f} % ({100 * lo:.1f}–{100 * hi:.1f}) |")
+        lines.append(f"| {_weights(r)} | {_targets(r)} | {r['noise_scale']:g} | {best} | {pct(r)} |")
     return "\n".join(lines)
 
 
@@ -107,8 +111,7 @@ def _trained(r: dict[str, Any]) -> str:
     """An eval record's policy in words: its kind and size, and how its weights were last trained."""
     t = r.get("training")
     if t is None:  # a record from before evals named the training: the weights by file and hash
-        ins = r["record"]["inputs"]
-        return f"`{ins[0]['file']}` ({ins[0]['sha256'][:8]}, {r['params'] / 1e6:.2f} M)" if ins else r["policy"]
+        return _weights(r, f", {r['params'] / 1e6:.2f} M") if r["record"]["inputs"] else r["policy"]
     if r["policy"] == "nearest":
         return f"nearest-demo replay of {t.get('n_train_demos', '?')} demos (mirrored)"
     bits = [f"{t.get('model', r['policy'])} ({r['params'] / 1e6:.2f} M)"]
@@ -127,11 +130,8 @@ def candidates_markdown(recs: list[dict[str, Any]]) -> str:
     lines = ["| policy | trained on | targets | grasped |", "| --- | --- | --- | --- |"]
     for r in recs:
         data = f"`{r['training']['data']}`" if (r.get("training") or {}).get("data") else "–"
-        where = "uniform R_val" if r["region"] == "all" else "training-band"
         best = "" if r["verify"] == 1 else f", best of {r['verify']}"
-        lo, hi = r["ci95"]
-        lines.append(f"| {_trained(r)} | {data} | {r['n']} {where}, seed {r['seed']}, S = {r['noise_scale']:g}{best} "
-                     f"| {100 * r['success_rate']:.1f} % ({100 * lo:.1f}–{100 * hi:.1f}) |")
+        lines.append(f"| {_trained(r)} | {data} | {_targets(r)}, S = {r['noise_scale']:g}{best} | {pct(r)} |")
     return "\n".join(lines)
 
 
