@@ -328,8 +328,18 @@ def test_a_second_browser_cannot_take_the_controls(app, page, pw):
     try:
         page2 = open_viewer(ctx2, app.url)
         page2.get_by_text("Watching").first.wait_for(timeout=20_000)
-        page2.get_by_role("button", name="Take controls", exact=True).dispatch_event("click")
-        page2.get_by_text("Controls are taken").first.wait_for(timeout=20_000)
+        # The notice lives 5 s; a click the starved page lost (seen once in CI after 45 min of tests)
+        # is sent again, so the test waits on the refusal, not on one websocket message.
+        take = page2.get_by_role("button", name="Take controls", exact=True)
+        refused = page2.get_by_text("Controls are taken").first
+        for attempt in range(3):
+            take.dispatch_event("click")
+            try:
+                refused.wait_for(timeout=20_000)
+                break
+            except Exception:
+                if attempt == 2:
+                    raise
         set_number(page2, "Left tendon", 1)
         time.sleep(1.5)
         assert app.state.controls.holder == holder
