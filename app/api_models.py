@@ -88,7 +88,7 @@ class TrainRequest(BaseModel):
     preset: str = Field("custom", pattern="^(quick|shipped|custom)$",
                         description="quick: fine-tune the policy in use (400 steps); shipped: the shipped recipe "
                                     "from scratch (20 000 steps); custom: `model` and `iters`")
-    model: str = Field("light", description="light | paper | mlp | cnn | transformer | nearest (preset custom)")
+    model: str = Field("light", description="light | paper | mlp | cnn | transformer | nearest | basin (preset custom)")
     iters: int = Field(APP_ITERS, ge=1, le=MAX_ITERS, description="optimiser steps (preset custom)")
     check: bool = Field(True, description="check the result on the app's fixed targets against the policy in use")
     seed: int = Field(0, ge=0, le=2**31 - 1)

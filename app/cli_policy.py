@@ -56,8 +56,11 @@ def run_train(data: str | Path | None, cfg: Any, out: str | Path, resume: str | 
                dynamic_ncols=True, disable=not show_progress)
 
     def on_progress(p: Progress) -> None:
+        if p.total != bar.total:  # 'basin' counts the rollouts that measure its basins, not steps
+            bar.reset(total=p.total)
+            bar.unit, bar.desc = "rollout", "basins"
         bar.update(p.step - bar.n)
-        post = {"loss": f"{p.loss:.4f}"}
+        post = {"loss": f"{p.loss:.4f}"} if p.loss == p.loss else {}  # NaN: no loss (the replay kinds)
         if trainer.state.history:
             post["val"] = f"{trainer.state.history[-1]['val']:.4f}"
         bar.set_postfix(post)

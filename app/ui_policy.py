@@ -201,6 +201,13 @@ class PolicyTabs:
         if key[0] == "nearest":
             self.eta_md.content = "nearest-demo replay: no training, ready in seconds"
             return
+        if key[0] == "basin":
+            n = len(self.state.data.demo_summaries())
+            rate = self.state.jobs.check_s_per_rollout
+            self.eta_md.content = (f"replay with measured basins: no training; each of about {n} demos is played at "
+                                   f"25 targets around its own ({25 * n} rollouts"
+                                   + (f", about {duration_text(rate * 25 * n)}" if rate else "") + ").")
+            return
         iters = int(self.iters.value)
         known = self.state.jobs.step_times.get(key)
         cs = self.state.check_set

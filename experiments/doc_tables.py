@@ -114,6 +114,8 @@ def _trained(r: dict[str, Any]) -> str:
         return _weights(r, f", {r['params'] / 1e6:.2f} M") if r["record"]["inputs"] else r["policy"]
     if r["policy"] == "nearest":
         return f"nearest-demo replay of {t.get('n_train_demos', '?')} demos (mirrored)"
+    if r["policy"] == "basin":
+        return f"replay with measured basins of {t.get('n_train_demos', '?')} demos (mirrored)"
     bits = [f"{t.get('model', r['policy'])} ({r['params'] / 1e6:.2f} M)"]
     if t.get("cond_octaves"):
         bits.append(f"target Fourier features, {t['cond_octaves']} octaves")

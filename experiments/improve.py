@@ -13,6 +13,11 @@ round turns that search into data:
 5. train the next policy (a fine-tune of the previous weights by default, or from scratch) and
    measure it: one open-loop sample over uniform R_val targets.
 
+A 'basin' policy (replay with measured basins) learns differently: its candidates are replays of
+its own demos, so a kept grasp would only copy one of them. Instead every verified try, a miss as
+much as a grasp, is one more measurement of the tried demo's basin at that target; the next policy
+is the parent with them added (``policy.basins.add_tries``), and no demo is appended.
+
 Every phase leaves its output in the round's folder, so a killed run goes on where it stopped:
 ``kept.json`` (after the batch), ``demos.h5`` (after the append), ``train/last.pt`` (training
 resumes exactly), ``eval.json``; ``improve.json`` sums the rounds up.
@@ -36,6 +41,7 @@ from data.region import REGIONS
 from data.schema import stored_forces
 from experiments.extend import check_compatible
 from experiments.reporting import hardware, jsonable, phase_counter
+from policy.basins import add_tries, mirror_rows
 from policy.evaluate import evaluate
 from policy.policy import Policy, Samples, load
 from policy.robust import ROBUST_TOP, own_basin, survived
@@ -174,9 +180,13 @@ def kept_grasps(policy: Policy, targets: np.ndarray, cfg: ImproveConfig, r: int,
             kept.append({"target": targets[i].tolist(), "forces": s.forces[row].tolist(),
                          "duration_s": float(s.durations[row]), "result": group[k].to_dict(),
                          **({"robust_share": shares[row]} if cfg.robust else {})})
+    tries = {}
+    if policy.kind == "basin":  # which demo each candidate replayed, and whether it grasped: all of it is learnt
+        tries = {"tries": {"demos": policy.replay_indices(reps).tolist(),
+                           "hits": [int(res.enclosed) for g in v.candidates for res in g]}}
     return {"round": r, "targets": len(targets), "grasped_targets": int((v.grasped > 0).sum()),
             "candidates_grasped": int(v.grasped.sum()), "rollouts": len(targets) * cfg.verify,
-            "robust_rollouts": played, "kept": kept,
+            "robust_rollouts": played, "kept": kept, **tries,
             **({"robust_shares": [[shares[i * cfg.verify + k] for k in o] for i, o in enumerate(orders)]} if cfg.robust else {})}
 
 
@@ -276,6 +286,24 @@ def _train(data: Path, parent: Policy, cfg: ImproveConfig, out: Path, log: Log) 
     return out / "last.pt"
 
 
+def _learned(parent: Policy, kept: dict[str, Any], cfg: ImproveConfig, out: Path, log: Log) -> Path:
+    """A basin policy's round: each verified try (a memory demo replayed at a round target) is one
+    more measurement of that demo's basin, a miss as much as a grasp. The next policy is the parent
+    with them added; nothing is trained and no demo is added. Returns its ``out/last.pt``."""
+    last = out / "last.pt"
+    if not last.is_file():
+        assert parent.memory is not None and parent.basins is not None
+        t = kept["tries"]
+        queries = np.repeat(round_targets(cfg, int(kept["round"])), cfg.verify, axis=0)
+        mirror = bool(parent.meta.get("train_config", {}).get("mirror", True))
+        basins = add_tries(parent.memory[0], *parent.basins, np.array(t["demos"], dtype=int), queries,
+                           np.array(t["hits"]), mirror_rows(len(parent.memory[0]), mirror))
+        meta = {**parent.meta, "basin_tries": int(parent.meta.get("basin_tries", 0)) + len(t["hits"])}
+        Policy("basin", None, parent.model_config, parent.norm, parent.sim_config, parent.memory, meta, basins).save(last)
+    log(f"  learnt {len(kept['tries']['hits'])} tries into the basins (no training)")
+    return last
+
+
 def _kept_file(policy: Policy, cfg: ImproveConfig, r: int, path: Path, runner: Any,
                progress: Callable[[str, int, int], None] | None) -> dict[str, Any]:
     """Round ``r``'s kept grasps, found once and kept in ``path`` (written whole: a kill mid-batch
@@ -303,8 +331,8 @@ def improve(policy_path: str | Path, data: str | Path, out_dir: str | Path, cfg:
     src = dataset.validate(data)
     policy = load(policy_path, cfg.device)
     check_compatible(policy, src)
-    if policy.kind != "flow":
-        raise ImproveError(f"improve fine-tunes a flow policy; {policy_path} is a {policy.kind} policy")
+    if policy.kind not in ("flow", "basin"):
+        raise ImproveError(f"improve learns a flow or basin policy; {policy_path} is a {policy.kind} policy")
     rows: list[dict[str, Any]] = []
     parent_path, data_path = Path(policy_path), Path(data)
     runner = make_runner(backend, policy.sim_config, (), cfg.n_threads, address)
@@ -322,11 +350,13 @@ def improve(policy_path: str | Path, data: str | Path, out_dir: str | Path, cfg:
         if not round_data.is_file():
             tmp_data = rd / ".demos.h5.building"
             shutil.copyfile(data_path, tmp_data)
-            dataset.append(tmp_data, record_kept(policy, kept, parent_path.name), cfg=src.cfg)
+            if policy.kind == "flow":  # a basin policy's grasps replay its own demos: it learns their basins instead
+                dataset.append(tmp_data, record_kept(policy, kept, parent_path.name), cfg=src.cfg)
             tmp_data.replace(round_data)
         n_demos = len(dataset.read(round_data))
         added = n_demos - len(dataset.read(data_path))
-        last = _train(round_data, policy, cfg, rd / "train", log)
+        last = (_train(round_data, policy, cfg, rd / "train", log) if policy.kind == "flow"
+                else _learned(policy, kept, cfg, rd / "train", log))
         policy = load(last, cfg.device)
         ev = _measure(policy, cfg, rd / "eval.json", log) if cfg.eval_n else None
         curve = _curve(policy, cfg, rd, "eval", log)

@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import argparse
 import sys
-import time
 from pathlib import Path
 from typing import Any
 
@@ -22,9 +21,10 @@ from tqdm import tqdm
 
 from data.region import TRAINING_BAND, WHOLE, Region
 from experiments import records
-from policy.basins import BasinConfig, measure, mirrored, offsets, ranked, replay_samples
+from policy.basin_measure import inside, measured
+from policy.basins import BasinConfig, mirrored, offsets, ranked
 from policy.evaluate import rate
-from policy.policy import Policy
+from policy.policy import Policy, replayed
 from policy.train import TrainConfig, Trainer
 from policy.verify import verify
 from sim.errors import SpiroflowError, UsageError
@@ -36,25 +36,12 @@ WHAT = "Replay with measured basins against nearest-demo replay: one open-loop s
 def _basins(pol: Policy, tg: np.ndarray, acts: np.ndarray, offs: np.ndarray, out: Path,
             runner: BatchRunner) -> tuple[np.ndarray, float]:
     """Each demo's outcomes at the offsets, measured once and kept in ``out/basins.npz``."""
-    cache = out / "basins.npz"
-    if cache.is_file():
-        z = np.load(cache)
-        if z["offsets"].shape == offs.shape and np.allclose(z["offsets"], offs) and len(z["outcomes"]) == len(tg):
-            return z["outcomes"], float(z["seconds"])
-    t0 = time.perf_counter()
-    q = (tg[:, None] + offs[None]).reshape(-1, 2)
-    inside = int(pol.sim_config.workspace.contains(q[:, 0], q[:, 1]).sum())  # the offsets measure() plays
-    with tqdm(total=inside, desc="basins", unit="rollout") as bar:
-        ok = measure(pol, tg, acts, offs, runner, progress=bar.update)
-    secs = time.perf_counter() - t0
-    tmp = out / "basins.partial.npz"
-    np.savez(tmp, offsets=offs, outcomes=ok, seconds=secs)
-    tmp.replace(cache)
-    return ok, secs
+    with tqdm(total=int(inside(pol, tg, offs).sum()), desc="basins", unit="rollout") as bar:
+        return measured(pol, tg, acts, offs, out / "basins.npz", runner, progress=bar.update)
 
 
 def _replayed(pol: Policy, acts: np.ndarray, queries: np.ndarray, runner: BatchRunner) -> np.ndarray:
-    checked = verify(pol, queries, 1, runner=runner, samples=replay_samples(acts, pol.f_max_n))
+    checked = verify(pol, queries, 1, runner=runner, samples=replayed(acts, pol.f_max_n))
     return np.array([r.enclosed for r in checked.results])
 
 

@@ -6,19 +6,17 @@ that. Here every demo is replayed offline at a ring pattern of offsets around it
 *basin*, judged by the simulator), and at a query the policy replays, among its k nearest demos, the
 one whose measured basin best covers the query's offset from it (a Gaussian-kernel estimate of the
 success rate over the measured offsets). One open-loop sequence per target, no simulator at run time.
+
+This module holds the pure parts (the offsets, the mirror, the ranking); ``policy.basin_measure``
+plays the demos to measure the basins.
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
+from typing import Any
 
 import numpy as np
-
-from policy.actions import MIN_DURATION_S
-from policy.policy import Policy, Samples
-from policy.verify import verify
-from sim.rollout import BatchRunner
 
 
 @dataclass(frozen=True)
@@ -46,6 +44,14 @@ class BasinConfig:
         if self.k < 1 or not self.bandwidth_m > 0 or not self.prior_weight > 0:
             raise ValueError("need k >= 1, bandwidth_m > 0 and prior_weight > 0")
 
+    def to_dict(self) -> dict[str, Any]:
+        return {**asdict(self), "rings_m": list(self.rings_m), "per_ring": list(self.per_ring)}
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> BasinConfig:
+        return cls(**{**d, "rings_m": tuple(d.get("rings_m", cls.rings_m)),
+                      "per_ring": tuple(int(c) for c in d.get("per_ring", cls.per_ring))})
+
 
 def offsets(cfg: BasinConfig = BasinConfig()) -> np.ndarray:
     """The measured offsets (P, 2) [m]: (0, 0), then each ring's, rotated by a ring-dependent phase so
@@ -57,32 +63,6 @@ def offsets(cfg: BasinConfig = BasinConfig()) -> np.ndarray:
     return np.array(out)
 
 
-def replay_samples(actions: np.ndarray, f_max_n: float) -> Samples:
-    """Physical demo actions (n, N, 3) as the Samples a policy would have drawn."""
-    return Samples(np.clip(actions[..., :2], 0.0, f_max_n), np.maximum(actions[..., 2].mean(-1), MIN_DURATION_S), 0, 0)
-
-
-def measure(policy: Policy, targets: np.ndarray, actions: np.ndarray, offs: np.ndarray,
-            runner: BatchRunner | None = None, progress: Callable[[int], None] | None = None) -> np.ndarray:
-    """Replay each demo at its target plus every offset: (m, P) of 1.0 (grasped), 0.0 (missed) or NaN
-    (the offset target lies outside the workspace, not measured).
-
-    Args:
-        policy: Supplies the simulator configuration (any kind).
-        targets: Demo targets (m, 2) [m]. actions: Their physical actions (m, N, 3).
-        offs: Offsets (P, 2) [m].
-    """
-    m, p = len(targets), len(offs)
-    q = (targets[:, None] + offs[None]).reshape(-1, 2)  # (m·P, 2)
-    inside = policy.sim_config.workspace.contains(q[:, 0], q[:, 1])
-    flat = np.full(len(q), np.nan)
-    acts = np.repeat(actions, p, axis=0)[inside]
-    checked = verify(policy, q[inside], 1, runner=runner or BatchRunner(policy.sim_config), progress=progress,
-                     samples=replay_samples(acts, policy.f_max_n))
-    flat[inside] = [float(r.enclosed) for r in checked.results]
-    return flat.reshape(m, p)
-
-
 def mirrored(targets: np.ndarray, offs: np.ndarray, outcomes: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Basins of the mirror demos too (x → −x, tendons swapped: an exact symmetry of the arm), so the
     memory matches a mirrored training set: targets (2m, 2), per-demo offsets (2m, P, 2), outcomes (2m, P)."""
@@ -91,6 +71,22 @@ def mirrored(targets: np.ndarray, offs: np.ndarray, outcomes: np.ndarray) -> tup
     t = np.concatenate([targets, targets * flip])
     o = np.concatenate([np.repeat(offs[None], m, 0), np.repeat((offs * flip)[None], m, 0)])
     return t, o, np.concatenate([outcomes, outcomes])
+
+
+def estimates(queries: np.ndarray, targets: np.ndarray, offs: np.ndarray, outcomes: np.ndarray,
+              demos: np.ndarray, cfg: BasinConfig = BasinConfig()) -> np.ndarray:
+    """The estimated success (Q, b) in [0, 1] of replaying demos ``demos`` (Q, b) at each query: a
+    Gaussian-kernel average of each demo's measured outcomes at the offsets nearest the query's own
+    offset from it, shrunk toward 0 by ``cfg.prior_weight``."""
+    delta = queries[:, None, :] - targets[demos]  # (Q, b, 2)
+    measured = ~np.isnan(outcomes[demos])  # (Q, b, P)
+    w = np.exp(-0.5 * ((delta[:, :, None, :] - offs[demos]) ** 2).sum(-1) / cfg.bandwidth_m**2) * measured
+    return (w * np.nan_to_num(outcomes[demos])).sum(-1) / (w.sum(-1) + cfg.prior_weight)
+
+
+def _best_first(est: np.ndarray) -> np.ndarray:
+    """Column order (Q, b) by falling estimate; ties go to the earlier (nearer) column."""
+    return np.argsort(-(est - 1e-9 * np.arange(est.shape[1])), axis=1, kind="stable")
 
 
 def ranked(queries: np.ndarray, targets: np.ndarray, offs: np.ndarray, outcomes: np.ndarray,
@@ -106,12 +102,74 @@ def ranked(queries: np.ndarray, targets: np.ndarray, offs: np.ndarray, outcomes:
         Demo indices (Q, n) and estimates (Q, n) in [0, 1]; ties go to the nearer demo.
     """
     k = min(cfg.k, len(targets))
-    n = min(n, k)
     d2 = ((queries[:, None] - targets[None]) ** 2).sum(-1)  # (Q, M)
     near = np.argsort(d2, axis=1, kind="stable")[:, :k]  # (Q, k), nearest first
-    delta = queries[:, None, :] - targets[near]  # (Q, k, 2)
-    measured = ~np.isnan(outcomes)
-    w = np.exp(-0.5 * ((delta[:, :, None, :] - offs[near]) ** 2).sum(-1) / cfg.bandwidth_m**2) * measured[near]
-    est = (w * np.nan_to_num(outcomes)[near]).sum(-1) / (w.sum(-1) + cfg.prior_weight)  # (Q, k)
-    order = np.argsort(-(est - 1e-9 * np.arange(k)), axis=1, kind="stable")[:, :n]  # (Q, n)
+    est = estimates(queries, targets, offs, outcomes, near, cfg)  # (Q, k)
+    order = _best_first(est)[:, : min(n, k)]
     return np.take_along_axis(near, order, 1), np.take_along_axis(est, order, 1)
+
+
+def candidates(queries: np.ndarray, targets: np.ndarray, offs: np.ndarray, outcomes: np.ndarray,
+               cfg: BasinConfig = BasinConfig(), n: int = 1) -> np.ndarray:
+    """``n`` demos to try at each query, best first: the ``cfg.k`` nearest ranked by their estimate
+    (as :func:`ranked`), then the next ``cfg.k`` nearest ranked among themselves, and so on; past
+    the last demo the list starts again. (Q, n) demo indices.
+
+    The first candidate is the open-loop choice; the rest are what a verified grasp checks next.
+    Ranking all of them at once would let a far demo with one lucky offset outrank a near one.
+    """
+    m = len(targets)
+    d2 = ((queries[:, None] - targets[None]) ** 2).sum(-1)  # (Q, M)
+    order = np.argsort(d2, axis=1, kind="stable")  # (Q, M), nearest first
+    want = min(n, m)
+    out = np.empty((len(queries), want), dtype=int)
+    for c0 in range(0, want, cfg.k):
+        block = order[:, c0 : c0 + cfg.k]  # (Q, b): the next b nearest
+        best = np.take_along_axis(block, _best_first(estimates(queries, targets, offs, outcomes, block, cfg)), 1)
+        out[:, c0 : c0 + cfg.k] = best[:, : want - c0]
+    return out[:, np.arange(n) % want]
+
+
+def with_measurements(offs: np.ndarray, outcomes: np.ndarray, demos: np.ndarray, new_offs: np.ndarray,
+                      new_outcomes: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Basins (M, P, 2) and (M, P) with more measured replays added: demo ``demos[i]`` played at
+    offset ``new_offs[i]`` (2,) [m] from its own target gave ``new_outcomes[i]`` (1 or 0). Each
+    demo's row grows by its new measurements; shorter rows are padded with NaN (not measured)."""
+    m = len(offs)
+    rows_o = [list(offs[j][~np.isnan(outcomes[j])]) for j in range(m)]
+    rows_s = [list(outcomes[j][~np.isnan(outcomes[j])]) for j in range(m)]
+    for j, o, s in zip(demos, new_offs, new_outcomes, strict=True):
+        rows_o[int(j)].append(np.asarray(o, dtype=float))
+        rows_s[int(j)].append(float(s))
+    p = max([1, *(len(r) for r in rows_s)])
+    out_o, out_s = np.zeros((m, p, 2)), np.full((m, p), np.nan)
+    for j in range(m):
+        if rows_s[j]:
+            out_o[j, : len(rows_s[j])] = np.array(rows_o[j])
+            out_s[j, : len(rows_s[j])] = rows_s[j]
+    return out_o, out_s
+
+
+def mirror_rows(n_rows: int, mirrored_memory: bool) -> np.ndarray | None:
+    """Each memory row's mirror-image row (a mirrored memory holds the demos, then their mirror
+    images in the same order), or None for a memory without mirrors."""
+    if not mirrored_memory:
+        return None
+    half = n_rows // 2
+    return (np.arange(n_rows) + half) % n_rows
+
+
+def add_tries(targets: np.ndarray, offs: np.ndarray, outcomes: np.ndarray, demos: np.ndarray, queries: np.ndarray,
+              hits: np.ndarray, mirror_of: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
+    """Basins that have learnt from tries: memory demo ``demos[i]`` (targets (M, 2) [m]) replayed at
+    ``queries[i]`` (2,) [m] grasped (``hits[i]`` 1) or not (0). Each try is a measurement of that
+    demo's basin at the offset ``queries[i] − targets[demos[i]]``; with ``mirror_of`` (from
+    :func:`mirror_rows`) the mirror demo learns the mirror try too (an exact symmetry of the arm)."""
+    d = queries - targets[demos]  # (T, 2)
+    rows, delta, y = [demos], [d], [hits]
+    if mirror_of is not None:
+        rows.append(mirror_of[demos])
+        delta.append(d * np.array([-1.0, 1.0]))
+        y.append(hits)
+    return with_measurements(offs, outcomes, np.concatenate(rows), np.concatenate(delta),
+                             np.concatenate(y).astype(float))

@@ -1,7 +1,8 @@
 """A trained policy: network + normalisation + kind, with seeded batched sampling and checkpoints.
 
-Kinds: 'flow' (the rectified-flow DiT), the regressors 'mlp' | 'cnn' | 'transformer', and 'nearest'
-(replays the demo whose target is closest). Every kind answers :meth:`Policy.sample` the same way,
+Kinds: 'flow' (the rectified-flow DiT), the regressors 'mlp' | 'cnn' | 'transformer', 'nearest'
+(replays the demo whose target is closest) and 'basin' (replays the nearby demo whose measured basin
+best covers the target, ``policy.basins``). Every kind answers :meth:`Policy.sample` the same way,
 so evaluation, the CLI and the app treat them alike.
 """
 
@@ -18,6 +19,7 @@ import torch
 from data.curves import ForceCurve, fit
 from policy.actions import MIN_DURATION_S, Normalizer
 from policy.baselines import REGRESSORS, RegressorConfig, make_regressor
+from policy.basins import BasinConfig, candidates
 from policy.device import resolve as resolve_device
 from policy.dit import DiTConfig, VelocityDiT
 from policy.flow import euler_grid, euler_sample
@@ -25,7 +27,9 @@ from sim.config import SimConfig
 from sim.errors import SpiroflowError
 from sim.limits import MAX_NOISE_SCALE
 
-KINDS = ("flow", *REGRESSORS, "nearest")
+KINDS = ("flow", *REGRESSORS, "nearest", "basin")
+REPLAYS = ("nearest", "basin")
+"""The kinds that replay demos from a memory instead of running a network."""
 CHECKPOINT_FORMAT = "spiroflow-policy"
 CHECKPOINT_VERSION = 1
 SAMPLE_CHUNK = 256
@@ -61,16 +65,33 @@ class Samples:
         return fit(None, self.forces[i], float(self.durations[i]), f_max_n)
 
 
+def replayed(actions: np.ndarray, f_max_n: float) -> Samples:
+    """Physical demo actions (n, N, 3) as the Samples a policy would have drawn."""
+    return Samples(np.clip(actions[..., :2], 0.0, f_max_n), np.maximum(actions[..., 2].mean(-1), MIN_DURATION_S), 0, 0)
+
+
+def _ranks(inverse: np.ndarray) -> np.ndarray:
+    """For rows grouped by ``inverse`` (their distinct-target index): each row's place among its
+    group's rows, in row order (0 for a target's first row, 1 for its second, ...)."""
+    order = np.argsort(inverse, kind="stable")
+    grouped = inverse[order]
+    rank = np.empty(len(inverse), dtype=int)
+    rank[order] = np.arange(len(inverse)) - np.searchsorted(grouped, grouped)
+    return rank
+
+
 class Policy:
     """A policy ready to sample.
 
     Args:
         kind: One of KINDS.
-        net: The network (None for 'nearest').
-        model_config: DiTConfig or RegressorConfig as a dict (None for 'nearest').
+        net: The network (None for the replay kinds).
+        model_config: DiTConfig, RegressorConfig or BasinConfig as a dict (None for 'nearest').
         norm: The normalisation fitted on the training data.
         sim_config: The simulator configuration the demos came from.
-        memory: For 'nearest': physical (targets (k, 2), actions (k, N, 3)).
+        memory: For the replay kinds: physical (targets (k, 2), actions (k, N, 3)).
+        basins: For 'basin': each memory demo's measured offsets (k, P, 2) [m] and outcomes (k, P)
+            (1 grasped, 0 missed, NaN not measured).
         meta: Anything else recorded with the checkpoint (training config, step, validation).
     """
 
@@ -83,15 +104,19 @@ class Policy:
         sim_config: SimConfig,
         memory: tuple[np.ndarray, np.ndarray] | None = None,
         meta: dict | None = None,
+        basins: tuple[np.ndarray, np.ndarray] | None = None,
     ) -> None:
         if kind not in KINDS:
             raise PolicyError(f"unknown policy kind {kind!r}; choose one of {', '.join(KINDS)}")
+        if kind in REPLAYS and memory is None or kind == "basin" and basins is None:
+            raise PolicyError(f"a {kind} policy needs its demo memory{' and basins' if kind == 'basin' else ''}")
         self.kind = kind
         self.net = net.eval() if net is not None else None
         self.model_config = model_config
         self.norm = norm
         self.sim_config = sim_config
         self.memory = memory
+        self.basins = basins
         self.meta = meta or {}
 
     @property
@@ -107,7 +132,7 @@ class Policy:
 
     @property
     def device(self) -> torch.device:
-        """Where the network runs (the CPU for nearest-demo replay)."""
+        """Where the network runs (the CPU for the replay kinds)."""
         if self.net is None:
             return torch.device("cpu")
         return next(self.net.parameters()).device
@@ -149,13 +174,8 @@ class Policy:
         o = np.asarray(targets, dtype=float).reshape(-1, 2)
         if not np.all(np.isfinite(o)):
             raise PolicyError("targets must be finite (x, z) pairs in m")
-        if self.kind == "nearest":
-            assert self.memory is not None
-            mt, ma = self.memory
-            idx = np.argmin(((o[:, None, :] - mt[None]) ** 2).sum(-1), axis=1)
-            acts = ma[idx]
-            forces = np.clip(acts[..., :2], 0.0, self.f_max_n)
-            return Samples(forces, np.maximum(acts[..., 2].mean(-1), MIN_DURATION_S), seed, 0)
+        if self.kind in REPLAYS:
+            return self._replay(o, seed)
         assert self.net is not None
         if self.kind == "flow":
             if not (isinstance(steps, int) and 1 <= steps <= 1000):
@@ -192,6 +212,28 @@ class Policy:
         forces, durations = self.norm.unactions(a)
         return Samples(forces, durations, int(seed), int(steps))
 
+    def replay_indices(self, targets: np.ndarray) -> np.ndarray:
+        """Replay kinds: the memory demo each target row replays (M,). 'nearest' repeats the nearest
+        demo; 'basin' gives a target's rows its candidates in rank order (its first row the open-loop
+        choice, the next rows the next best)."""
+        if self.memory is None:
+            raise PolicyError(f"a {self.kind} policy replays no demos")
+        o = np.asarray(targets, dtype=float).reshape(-1, 2)
+        mt = self.memory[0]
+        if self.kind != "basin" or self.basins is None:
+            return np.argmin(((o[:, None, :] - mt[None]) ** 2).sum(-1), axis=1)
+        uniq, inverse = np.unique(o, axis=0, return_inverse=True)
+        inverse = inverse.reshape(-1)
+        rank = _ranks(inverse)
+        cand = candidates(uniq, mt, *self.basins, BasinConfig.from_dict(self.model_config or {}),
+                          n=int(rank.max()) + 1)  # (U, n)
+        return cand[inverse, rank]
+
+    def _replay(self, o: np.ndarray, seed: int) -> Samples:
+        assert self.memory is not None
+        s = replayed(self.memory[1][self.replay_indices(o)], self.f_max_n)
+        return Samples(s.forces, s.durations, int(seed), 0)
+
     # -- checkpoints -----------------------------------------------------------------------------
     def checkpoint(self, extra: dict | None = None) -> dict[str, Any]:
         """A plain dict that ``torch.load(weights_only=True)`` reads (tensors, numbers, strings, lists)."""
@@ -203,6 +245,8 @@ class Policy:
         }
         if self.memory is not None:
             d["memory"] = {"targets": torch.as_tensor(self.memory[0]), "actions": torch.as_tensor(self.memory[1])}
+        if self.basins is not None:
+            d["basins"] = {"offsets": torch.as_tensor(self.basins[0]), "outcomes": torch.as_tensor(self.basins[1])}
         if extra:
             d.update(extra)
         return d
@@ -234,7 +278,11 @@ class Policy:
         memory = None
         if "memory" in ck:
             memory = (ck["memory"]["targets"].numpy(), ck["memory"]["actions"].numpy())
-        return cls(kind, net, canonical_config(kind, ck["model_config"]), norm, sim_cfg, memory, ck.get("meta", {}))
+        basins = None
+        if "basins" in ck:
+            basins = (ck["basins"]["offsets"].numpy(), ck["basins"]["outcomes"].numpy())
+        return cls(kind, net, canonical_config(kind, ck["model_config"]), norm, sim_cfg, memory, ck.get("meta", {}),
+                   basins)
 
 
 def canonical_config(kind: str, model_config: dict | None) -> dict | None:
@@ -242,6 +290,8 @@ def canonical_config(kind: str, model_config: dict | None) -> dict | None:
     default), so two configs of one network compare equal."""
     if kind == "flow":
         return DiTConfig(**(model_config or {})).to_dict()
+    if kind == "basin":
+        return BasinConfig.from_dict(model_config or {}).to_dict()
     return model_config
 
 
@@ -251,7 +301,7 @@ def build_net(kind: str, model_config: dict | None) -> torch.nn.Module | None:
         return VelocityDiT(DiTConfig(**(model_config or {})))
     if kind in REGRESSORS:
         return make_regressor(RegressorConfig(**(model_config or {})))
-    if kind == "nearest":
+    if kind in REPLAYS:
         return None
     raise PolicyError(f"unknown policy kind {kind!r}; choose one of {', '.join(KINDS)}")
 

@@ -20,26 +20,20 @@ from typing import Any
 import numpy as np
 import torch
 
-from data import dataset
 from data.curves import N_SAMPLES
-from data.dataset import DatasetError
 from data.demo import QUALITIES
 from policy import run_config
 from policy.actions import Normalizer, build_set, demo_actions, mirror
 from policy.baselines import REGRESSORS, RegressorConfig
+from policy.basin_measure import memory_basins
+from policy.basins import BasinConfig
 from policy.device import resolve as resolve_device
 from policy.dit import SIZES
 from policy.flow import TAU_SAMPLERS, flow_loss
-from policy.policy import KINDS, Policy, build_net, canonical_config
+from policy.policy import KINDS, REPLAYS, Policy, build_net, canonical_config
+from policy.split import TrainError, load_demos
 from policy.tensorboard import TensorBoardCurves
-from sim.errors import SpiroflowError
 from sim.limits import LR_SCHEDULES, MODELS, TRAIN_BATCH, TRAIN_ITERS, TRAIN_LR, TRAIN_VAL_EVERY
-
-MIN_DEMOS = 2
-
-
-class TrainError(SpiroflowError):
-    """Bad training input: unusable dataset, too few demos, an incompatible checkpoint."""
 
 
 @dataclass(frozen=True)
@@ -47,7 +41,9 @@ class TrainConfig:
     """Training settings; defaults suit 2 CPU cores (the paper: Adam 1e-4, 50 k iterations on a GPU).
 
     Attributes:
-        model: 'light' | 'paper' (flow DiT sizes), 'mlp' | 'cnn' | 'transformer', or 'nearest'.
+        model: 'light' | 'paper' (flow DiT sizes), 'mlp' | 'cnn' | 'transformer', 'nearest', or
+            'basin' (replay with measured basins: no optimiser, each training demo played at the
+            offsets of ``policy.basins.BasinConfig`` around its target).
         iters: Optimiser steps.
         batch: Sequences per step.
         lr: Adam learning rate (paper: 1e-4).
@@ -122,6 +118,8 @@ class TrainConfig:
             return replace(SIZES[self.model], patch=self.patch, cond_octaves=self.cond_octaves).to_dict()
         if self.kind in REGRESSORS:
             return RegressorConfig(kind=self.kind).to_dict()
+        if self.kind == "basin":
+            return BasinConfig().to_dict()
         return None
 
 
@@ -154,31 +152,6 @@ class Progress:
     elapsed_s: float
 
 
-def load_demos(path: str | Path, max_demos: int = 0,
-               exclude_quality: tuple[str, ...] = ()) -> tuple[dataset.Dataset, list, list]:
-    """(dataset, train demos, held-out demos); the 'valid' mask is held out, or 10 % when it is empty.
-    Demos labelled with a quality in ``exclude_quality`` are left out of both."""
-    try:
-        ds = dataset.read(path)
-    except DatasetError as e:
-        raise TrainError(f"cannot train on {path}: {e}") from None
-    if exclude_quality:
-        ds = replace(ds, demos=tuple(d for d in ds.demos if d.quality not in set(exclude_quality)))
-    if len(ds) < MIN_DEMOS:
-        raise TrainError(f"{path} has {len(ds)} demos; training needs at least {MIN_DEMOS}")
-    valid_names = set(ds.masks.get("valid", ()))
-    if not valid_names and len(ds) >= 5:
-        perm = np.random.default_rng(0).permutation(len(ds))
-        valid_names = {ds.demos[i].name for i in perm[: max(1, len(ds) // 10)]}
-    train = [d for d in ds.demos if d.name not in valid_names]
-    valid = [d for d in ds.demos if d.name in valid_names] or train[:1]
-    if max_demos:
-        train = train[:max_demos]
-    if len(train) < MIN_DEMOS - 1:
-        raise TrainError(f"{path} leaves {len(train)} training demos after holding out {len(valid)}")
-    return ds, train, valid
-
-
 class Trainer:
     """Owns the network, its EMA copy, the optimiser and the RNG of one training run."""
 
@@ -208,7 +181,8 @@ class Trainer:
         self.weights = None if cfg.demo_weight == 1.0 else torch.as_tensor(np.tile(w, 2 if cfg.mirror else 1))
         self.valid_set = build_set(demo_actions(valid, f_max), np.array([d.target for d in valid]), self.norm, False)
         self.n_train, self.n_valid = len(train), len(valid)
-        self.memory = (tgts, acts)  # physical, for nearest-demo replay (mirrored like the training set)
+        self.memory = (tgts, acts)  # physical, for the replay kinds (mirrored like the training set)
+        self.basins: tuple[np.ndarray, np.ndarray] | None = None  # 'basin': measured by run()
         if cfg.mirror:
             m_acts, m_tgts = mirror(acts, tgts)
             self.memory = (np.concatenate([tgts, m_tgts]), np.concatenate([acts, m_acts]))
@@ -235,9 +209,9 @@ class Trainer:
                 # the validation MSE of these very weights (a last.pt's differs from the run's best)
                 "val": self.state.history[-1]["val"] if self.state.history else self.state.best_val,
                 "n_train_demos": self.n_train, "n_valid_demos": self.n_valid}
-        memory = self.memory if self.cfg.kind == "nearest" else None
+        memory = self.memory if self.cfg.kind in REPLAYS else None
         return Policy(self.cfg.kind, copy.deepcopy(net) if net is not None else None, self.cfg.model_config(),
-                      self.norm, self.ds.cfg, memory, meta)
+                      self.norm, self.ds.cfg, memory, meta, self.basins)
 
     # -- one step ----------------------------------------------------------------------------------
     def _trained(self) -> tuple[torch.nn.Module, torch.nn.Module, torch.optim.Optimizer]:
@@ -335,7 +309,10 @@ class Trainer:
         self.out.mkdir(parents=True, exist_ok=True)
         run_config.write(self.run_config, self.out)
         t0 = time.perf_counter() - self.state.wall_s
-        if self.net is None:  # nearest-demo replay: nothing to optimise
+        if self.net is None:  # the replay kinds: nothing to optimise
+            if self.cfg.kind == "basin" and not self.measure_basins(progress, cancel):
+                return self.state
+            self.state.wall_s = time.perf_counter() - t0
             self.state.best_val = self.validate()
             self.state.best_step = 0
             self.save("best.pt", False)
@@ -365,6 +342,22 @@ class Trainer:
         if self.curves is not None:
             self.curves.close()
         return self.state
+
+    def measure_basins(self, progress: Callable[[Progress], None] | None = None,
+                       cancel: Callable[[], bool] | None = None) -> bool:
+        """'basin': play every training demo at the offsets around its target (``out/basins.npz``
+        keeps them slice by slice, so a killed run goes on). Progress counts rollouts. False if
+        cancelled before the end."""
+        t0 = time.perf_counter()
+
+        def report(done: int, total: int) -> None:
+            if progress is not None:
+                progress(Progress(done, total, math.nan, None, time.perf_counter() - t0))
+
+        self.basins = memory_basins(Policy("nearest", None, None, self.norm, self.ds.cfg, self.memory), self.n_train,
+                                    BasinConfig.from_dict(self.cfg.model_config() or {}), self.cfg.mirror,
+                                    self.out / "basins.npz", report, cancel)
+        return self.basins is not None
 
     def _log(self) -> None:
         payload = {"config": asdict(self.cfg), "dataset": self.data_path, "params": self.policy().num_params(),

@@ -8,9 +8,9 @@ bound from here, so the CLI, the API and the page refuse the same things.
 from __future__ import annotations
 
 # -- names ---------------------------------------------------------------------------------------
-MODELS = ("light", "paper", "mlp", "cnn", "transformer", "nearest")
+MODELS = ("light", "paper", "mlp", "cnn", "transformer", "nearest", "basin")
 """What ``spiroflow train --model`` and the page's Model dropdown accept: the two rectified-flow DiT
-sizes, three regression baselines, and nearest-demo replay."""
+sizes, three regression baselines, nearest-demo replay, and replay with measured basins."""
 LR_SCHEDULES = ("constant", "cosine")
 """Learning-rate schedules of a training run (policy.train.learning_rate)."""
 DEVICES = ("cpu", "auto", "cuda")
@@ -18,9 +18,9 @@ DEVICES = ("cpu", "auto", "cuda")
 STUDIES = ("size", "shape", "timescale", "friction", "obstacles", "distribution")
 """The robustness studies of the paper (``spiroflow study NAME``)."""
 BACKENDS = ("local", "ray")
+"""Where batched rollouts run: threads in this process, or a Ray cluster."""
 EXECUTORS = ("open", "contact")
 """How a sequence is played: open loop (the paper's protocol) or with its wrap timed by sensed contact."""
-"""Where batched rollouts run: threads in this process, or a Ray cluster."""
 DEFAULT_OBJECT = "cylinder:0.03"
 """The paper's object, as ``--object`` writes it: a 30 mm cylinder."""
 

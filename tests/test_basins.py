@@ -1,9 +1,11 @@
 """Replay with measured basins: the offsets, the mirror, and which demo a query replays."""
 
+import json
+
 import numpy as np
 import pytest
 
-from policy.basins import BasinConfig, mirrored, offsets, ranked
+from policy.basins import BasinConfig, candidates, mirrored, offsets, ranked
 
 
 def test_offsets_are_the_target_then_rings_of_their_radius():
@@ -41,7 +43,6 @@ def test_the_mirror_demos_carry_the_mirror_basins():
 
 
 def test_the_experiment_measures_basins_once_and_writes_a_record(tmp_path, capsys):
-    import json
 
     from data import dataset as D
     from experiments import replay_basins as R
@@ -60,3 +61,111 @@ def test_the_experiment_measures_basins_once_and_writes_a_record(tmp_path, capsy
     assert (tmp_path / "out" / "basins.npz").stat().st_mtime_ns == mtime
     assert R.main(["--data", str(small), "--k", "0", "-o", str(tmp_path / "bad")]) == 2
     assert "error:" in capsys.readouterr().err
+
+
+def test_candidates_rank_each_block_of_nearest_demos_and_cycle_past_the_last():
+    rng = np.random.default_rng(3)
+    targets = rng.uniform(-0.1, 0.1, (7, 2))
+    offs = np.repeat(offsets(BasinConfig(rings_m=(0.01,), per_ring=(4,)))[None], 7, 0)  # (7, 5, 2)
+    outcomes = rng.integers(0, 2, (7, 5)).astype(float)
+    q = rng.uniform(-0.1, 0.1, (4, 2))
+    cfg = BasinConfig(rings_m=(0.01,), per_ring=(4,), k=3)
+    c = candidates(q, targets, offs, outcomes, cfg, n=9)
+    assert c.shape == (4, 9)
+    # the first block is ranked() itself
+    assert np.array_equal(c[:, :3], ranked(q, targets, offs, outcomes, cfg, n=3)[0])
+    near = np.argsort(((q[:, None] - targets[None]) ** 2).sum(-1), axis=1, kind="stable")
+    for row, order in zip(c, near, strict=True):
+        assert set(row[:3]) == set(order[:3]) and set(row[3:6]) == set(order[3:6])  # blocks of nearness
+        assert set(row[6:7]) == set(order[6:7]) and sorted(row[:7]) == list(range(7))  # every demo once...
+        assert row[7:].tolist() == row[:2].tolist()  # ...then the list again
+
+
+def _basin_policy(tmp_path):
+    from data import dataset as D
+    from policy.train import TrainConfig, Trainer
+
+    tmp_path.mkdir(parents=True, exist_ok=True)
+    small = tmp_path / "six.h5"
+    D.create(small, demos=D.read(D.DEFAULT_DATASET).demos[:6])
+    tr = Trainer(small, TrainConfig(model="basin"), tmp_path / "run")
+    tr.run()
+    return tr
+
+
+def test_a_basin_policy_measures_its_demos_and_gives_a_target_its_candidates_in_rank_order(tmp_path):
+    from policy.basin_measure import measure
+    from policy.policy import PolicyError, load
+
+    tr = _basin_policy(tmp_path)
+    pol = load(tmp_path / "run" / "best.pt")
+    assert pol.kind == "basin" and pol.memory is not None and pol.basins is not None
+    m = tr.n_train
+    per_demo, outcomes = pol.basins
+    assert per_demo.shape == (2 * m, 25, 2) and outcomes.shape == (2 * m, 25)
+    # the stored basins are the simulator's verdicts on the demos themselves, the mirrors' copied
+    again = measure(pol, pol.memory[0][:m], pol.memory[1][:m], per_demo[0])
+    np.testing.assert_array_equal(outcomes[:m], again)
+    np.testing.assert_array_equal(outcomes[m:], again)
+    # a target repeated: its rows are its distinct candidates, best first; another target's own
+    t = np.array([[0.10, 0.22]] * 4 + [[-0.05, 0.25]])
+    s = pol.sample(t)
+    cand = candidates(t[:1], pol.memory[0], per_demo, outcomes, BasinConfig(), n=4)[0]
+    np.testing.assert_allclose(s.forces[:4], np.clip(pol.memory[1][cand, :, :2], 0, pol.f_max_n))
+    assert s.steps == 0 and len({f.tobytes() for f in s.forces[:4]}) == 4
+    np.testing.assert_array_equal(pol.sample(t[4:]).forces, s.forces[4:])  # a row's choice ignores the others
+    with pytest.raises(PolicyError, match="basins"):
+        type(pol)("basin", None, pol.model_config, pol.norm, pol.sim_config, pol.memory)
+
+
+def test_a_killed_basin_measurement_goes_on_from_its_last_slice(tmp_path, monkeypatch):
+    from policy import basin_measure as B
+    from policy.policy import load
+
+    monkeypatch.setattr(B, "SLICE_DEMOS", 2)  # several slices from a few demos
+    whole = load(_basin_policy(tmp_path / "a").out / "best.pt").basins
+    from data import dataset as D
+    from policy.train import TrainConfig, Trainer
+
+    small = tmp_path / "a" / "six.h5"
+    asked = []
+    tr = Trainer(small, TrainConfig(model="basin"), tmp_path / "b")
+    tr.run(cancel=lambda: asked.append(1) or len(asked) > 1)  # stops after the first slice
+    assert not (tmp_path / "b" / "best.pt").exists()
+    done = np.load(tmp_path / "b" / "basins.npz")["done"]
+    assert done.sum() == 2 and not done.all()
+    played = []
+    tr = Trainer(small, TrainConfig(model="basin"), tmp_path / "b")
+    tr.run(progress=lambda p: played.append(p.step))
+    assert played[0] == 2 * 25 - int(np.isnan(whole[1][:2]).sum())  # the first slice counted, not played again
+    np.testing.assert_array_equal(load(tmp_path / "b" / "best.pt").basins[1], whole[1])
+    assert len(D.read(small)) == 6
+
+
+def test_improve_teaches_a_basin_policy_every_try_and_adds_no_demo(tmp_path):
+    from data import dataset as D
+    from experiments.improve import ImproveConfig, improve, round_targets
+    from policy.policy import load
+
+    tr = _basin_policy(tmp_path)
+    small, parent = tmp_path / "six.h5", tmp_path / "run" / "best.pt"
+    cfg = ImproveConfig(rounds=1, targets=3, verify=4, region="train", eval_n=2)
+    s = improve(parent, small, tmp_path / "imp", cfg, log=lambda _m: None)
+    row = s["rounds"][0]
+    assert row["kept"] == 0 and len(D.read(tmp_path / "imp" / "round_0" / "demos.h5")) == len(D.read(small))
+    before, after = load(parent), load(tmp_path / "imp" / row["policy"])
+    assert after.kind == "basin" and after.meta["basin_tries"] == 12
+    measured = lambda p: int((~np.isnan(p.basins[1])).sum())  # noqa: E731
+    assert measured(after) == measured(before) + 2 * 12  # each try, and its mirror image
+    tries = json.loads((tmp_path / "imp" / "round_0" / "kept.json").read_text())["tries"]
+    queries = np.repeat(round_targets(cfg, 0), 4, axis=0)
+    m = tr.n_train
+    for j, q, hit in zip(tries["demos"], queries, tries["hits"], strict=True):
+        offs, outs = after.basins[0][j], after.basins[1][j]
+        at = np.isclose(offs, q - after.memory[0][j]).all(-1) & ~np.isnan(outs)
+        assert at.any() and hit in outs[at]  # the demo's basin holds the try...
+        mirror = (j + m) % (2 * m)
+        at = np.isclose(after.basins[0][mirror], (q - after.memory[0][j]) * [-1, 1]).all(-1)
+        assert hit in after.basins[1][mirror][at]  # ...and its mirror demo the mirror try
+    # the memory replayed is the parent's: learning changed which demo is chosen, not the demos
+    np.testing.assert_array_equal(after.memory[1], before.memory[1])
