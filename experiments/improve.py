@@ -370,7 +370,7 @@ def improve(policy_path: str | Path, data: str | Path, out_dir: str | Path, cfg:
                      "phase_s": _phase_seconds(kept, rd, ev), "wall_s_this_run": round(time.perf_counter() - t0, 1)})
         parent_path, data_path = last, round_data
     summary = {"what": "rounds of learning from the policy's own verified grasps", "config": asdict(cfg),
-               "start_policy": Path(policy_path).name, "start_data": Path(data).name,
+               "start_policy": Path(policy_path).name, "start_data": Path(data).name, "kind": policy.kind,
                "start_one_sample": None if start is None else {k: start[k] for k in ("n", "success_rate", "ci95")},
                "start_curve": start_curve, "start_basin": start_basin,
                "rounds": rows, "hardware": hardware()}

@@ -34,10 +34,13 @@ def markdown(s: dict[str, Any]) -> str:
         got = [r.get(("start_" if start else "") + key) for _, key, _, _ in cols]
         return " | ".join(f(g if sub is None else (g or {}).get(sub)) for g, (_, _, sub, f) in zip(got, cols, strict=True))
 
-    lines = [f"| round | targets grasped by one of {cfg['verify']} | grasps kept | demos trained on | rollouts | "
+    # A basin policy learns every try into its basins and keeps its demos (experiments.improve)
+    kept, demos = ("tries learnt", "demos replayed") if s.get("kind") == "basin" else ("grasps kept", "demos trained on")
+    lines = [f"| round | targets grasped by one of {cfg['verify']} | {kept} | {demos} | rollouts | "
              + " | ".join(c[0] for c in cols) + " |", "| --- " * (5 + len(cols)) + "|",
              f"| start ({s['start_policy']}) | | | | | {cells(s, True)} |"]
-    lines += [f"| {r['round'] + 1} | {r['grasped_targets']} of {r['targets']} | {r['kept']} | {r['demos']} "
+    learnt = (lambda r: r["rollouts"]) if s.get("kind") == "basin" else (lambda r: r["kept"])
+    lines += [f"| {r['round'] + 1} | {r['grasped_targets']} of {r['targets']} | {learnt(r)} | {r['demos']} "
               f"| {r['rollouts'] + r.get('robust_rollouts', 0)} | {cells(r, False)} |" for r in s["rounds"]]
     return "\n".join(lines)
 
