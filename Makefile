@@ -6,7 +6,7 @@ BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 APP_STAMP := $(VENV)/.installed-app
 
-.PHONY: serve test lint bench soak studies policy venv clean
+.PHONY: serve test lint bench soak studies policy basin-policy venv clean
 
 # `make serve` installs what serving needs (the package and its [app] extra); `make test` everything.
 $(APP_STAMP): pyproject.toml constraints.txt
@@ -64,6 +64,11 @@ studies: $(STAMP)
 # 200 band, best of 32 over 200 R_val), copy. About 25 min on 2 cores.
 policy: $(STAMP)
 	$(BIN)/python -m experiments.ship
+
+# The shipped basin policy (policy/assets/basin.pt + basin.json): replay with measured basins of
+# improved_demos.h5, three rounds of learning its own tries, evaluated. About 45 min on 2 cores.
+basin-policy: $(STAMP)
+	$(BIN)/python -m experiments.ship_basin
 
 clean:
 	rm -rf $(VENV) .pytest_cache .ruff_cache .mypy_cache

@@ -68,7 +68,8 @@ def _cmd_improve(a: argparse.Namespace) -> None:
     for row in s["rounds"]:
         one = row["one_sample"]
         measured = "" if one is None else f"; one sample {100 * one['success_rate']:.1f} % of {one['n']}"
-        print(f"  round {row['round']}: kept {row['kept']} grasps at {row['grasped_targets']} of {row['targets']} "
+        learnt = f"learnt {row['rollouts']} tries" if s.get("kind") == "basin" else f"kept {row['kept']} grasps"
+        print(f"  round {row['round']}: {learnt}; grasped {row['grasped_targets']} of {row['targets']} "
               f"targets ({row['rollouts']} rollouts), {row['demos']} demos{measured}")
 
 

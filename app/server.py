@@ -26,6 +26,10 @@ class ServeError(SpiroflowError):
     """A bad serve option (non-loopback host without a token, ...)."""
 
 
+SHIPPED_BASIN_FILE = "basin.pt"
+SHIPPED_BASIN_ID = "basin"
+"""The shipped basin policy (replay with measured basins), listed beside the default."""
+
 def is_loopback(host: str) -> bool:
     if host == "localhost":
         return True
@@ -91,7 +95,8 @@ def start(port: int = DEFAULT_PORT, host: str = "127.0.0.1", token: str | None =
             copy of the shipped default in ``workdir``.
         workdir: Working files (dataset copy, uploads, training runs).
         policy: A checkpoint to load at start and put in use (optional).
-        shipped_policy: The package's default policy, listed as "default" (in use unless ``policy`` is given).
+        shipped_policy: The package's default policy, listed as "default" (in use unless ``policy`` is given);
+            a ``basin.pt`` beside it (``make basin-policy``) is listed too, as "basin".
         check_set: The fixed targets each policy trained in the page is checked on, against the policy
             in use (``policy.check.CheckSet``; ``spiroflow serve`` uses the default one). None: no check.
     """
@@ -103,6 +108,9 @@ def start(port: int = DEFAULT_PORT, host: str = "127.0.0.1", token: str | None =
     state = AppState(dataset, workdir, check_set=check_set)
     if shipped_policy is not None:
         state.policies.load_shipped_policy(shipped_policy)
+        basin = shipped_policy.with_name(SHIPPED_BASIN_FILE)
+        if basin.is_file():  # listed beside the default, never put in use by itself
+            state.policies.load_policy(basin, SHIPPED_BASIN_ID, "shipped basin replay", "shipped", use=False)
     if policy is not None:
         state.policies.load_policy(policy)
     if check_set is not None:  # a check made on this machine before is shown from the start

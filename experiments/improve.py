@@ -345,7 +345,8 @@ def improve(policy_path: str | Path, data: str | Path, out_dir: str | Path, cfg:
         t0 = time.perf_counter()
         kept = _kept_file(policy, cfg, r, rd / "kept.json", runner, progress)
         log(f"round {r}: {kept['grasped_targets']} of {kept['targets']} targets grasped by one of "
-            f"{cfg.verify} candidates; keeping {len(kept['kept'])} grasps")
+            f"{cfg.verify} candidates; " + (f"keeping {len(kept['kept'])} grasps" if policy.kind == "flow"
+                                             else f"learning all {kept['rollouts']} tries"))
         round_data = rd / "demos.h5"
         if not round_data.is_file():
             tmp_data = rd / ".demos.h5.building"

@@ -35,7 +35,7 @@ def markdown(s: dict[str, Any]) -> str:
         return " | ".join(f(g if sub is None else (g or {}).get(sub)) for g, (_, _, sub, f) in zip(got, cols, strict=True))
 
     # A basin policy learns every try into its basins and keeps its demos (experiments.improve)
-    kept, demos = ("tries learnt", "demos replayed") if s.get("kind") == "basin" else ("grasps kept", "demos trained on")
+    kept, demos = ("tries learnt", "demos in its dataset") if s.get("kind") == "basin" else ("grasps kept", "demos trained on")
     lines = [f"| round | targets grasped by one of {cfg['verify']} | {kept} | {demos} | rollouts | "
              + " | ".join(c[0] for c in cols) + " |", "| --- " * (5 + len(cols)) + "|",
              f"| start ({s['start_policy']}) | | | | | {cells(s, True)} |"]

@@ -67,6 +67,17 @@ def _measure(policy: Path, n: int, where: str, verify: int) -> dict[str, Any]:
             "verify": s.get("verify", 1), "steps": s["steps"], "seed": s["seed"]}
 
 
+def measured_copy(steps: Steps, chosen: Path, evals: dict[str, tuple[int, str, int]], out: Path) -> dict[str, Any]:
+    """Measure ``chosen`` as ``evals`` name (each a resumable step), copy it to ``out``; the rates."""
+    # each measurement is named by the weights it measures, so other weights never reuse it
+    tag = _tag(chosen)
+    measured = {name: steps.run(f"eval_{name}_{tag}", _measure, chosen, n, where, k)
+                for name, (n, where, k) in evals.items()}
+    out.parent.mkdir(parents=True, exist_ok=True)
+    shutil.copyfile(chosen, out)
+    return measured
+
+
 class Exported(NamedTuple):
     path: Path
     step: int
@@ -178,13 +189,8 @@ def main(argv: list[str] | None = None, improve_cfg: ImproveConfig = IMPROVE,
     steps = Steps(work)
     base, recipe, training = _base(a, work, steps)
     chosen, improved_data, rounds = _improved(base, a.data, a.rounds, work, improve_cfg)
-    # each measurement is named by the weights it measures, so other weights never reuse it
-    tag = _tag(chosen)
-    measured = {name: steps.run(f"eval_{name}_{tag}", _measure, chosen, n, where, k)
-                for name, (n, where, k) in evals.items()}
     out = Path(a.out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    shutil.copyfile(chosen, out)
+    measured = measured_copy(steps, chosen, evals, out)
     # weights trained here have no record beside them: their data is the recipe's
     trained_on = _ship_data(improved_data, Path(a.data_out), str(_prior(base).get("trained_on") or recipe["data"]))
     record = {"recipe": recipe, "training": training, "improve": rounds, "trained_on": trained_on,

@@ -372,7 +372,7 @@ def train_to(data: str | Path, cfg: TrainConfig, out: str | Path, init: Policy |
     ``policy()``); ``out/last.pt`` exists afterwards even for ``iters`` = 0."""
     out = Path(out)
     trainer = Trainer(data, cfg, out, init=init, device=device)
-    if (out / "last.pt").is_file():
+    if (out / "last.pt").is_file() and trainer.net is not None:  # a replay kind redoes its cheap run (basins are cached)
         trainer.resume(out / "last.pt")
     trainer.run(progress)
     if not (out / "last.pt").is_file():  # iters = 0: the loop saved nothing

@@ -88,3 +88,52 @@ def test_cancel_reads_cancelling_until_the_job_stops(http):
     done = wait_job(http, j["id"], timeout=600)
     assert done["state"] == "cancelled" and done["step"] < 50
     assert http.post("/api/jobs/extend-99/cancel").status_code == 404
+
+
+def test_a_basin_run_is_a_job_whose_verified_grasp_tries_different_demos(http, app, tmp_path):
+    # last in the module: it swaps the working dataset for six demos, so the basins measure in seconds
+    small = tmp_path / "six.h5"
+    dataset.create(small, demos=dataset.read(dataset.DEFAULT_DATASET).demos[:6])
+    assert http.post("/api/dataset", content=small.read_bytes()).status_code == 200
+    job = http.post("/api/train", json={"preset": "custom", "model": "basin", "iters": 1, "check": False}).json()
+    done = wait_job(http, job["id"], timeout=900)
+    assert done["state"] == "done", done
+    assert http.post("/api/policies/select", json={"id": job["id"]}).json()["id"] == job["id"]
+    try:
+        pol = app.state.policies.policy
+        assert pol.kind == "basin" and pol.basins is not None
+        g = http.post("/api/grasp", json={"target": BAND_TARGET, "verify": 3}).json()
+        ranked = pol.sample([BAND_TARGET] * 3).forces
+        assert len({f.tobytes() for f in ranked}) == 3  # three demos, not one replayed three times
+        s = http.post("/api/sample", json={"target": BAND_TARGET, "n": 3}).json()
+        assert s["forces"] == ranked.tolist() and 0 <= g["chosen"][0] < 3
+    finally:
+        http.post("/api/policies/select", json={"id": "default"})
+
+
+def test_a_basin_policy_beside_the_shipped_one_is_listed_with_its_rate_but_not_used(tmp_path):
+    import json
+    import shutil
+
+    import httpx
+
+    from policy.train import TrainConfig, Trainer
+
+    shipped = G.nearest_policy(tmp_path).save(tmp_path / "shipped" / "default.pt")
+    small = tmp_path / "six.h5"
+    dataset.create(small, demos=dataset.read(dataset.DEFAULT_DATASET).demos[:6])
+    Trainer(small, TrainConfig(model="basin"), tmp_path / "b").run()
+    shutil.copyfile(tmp_path / "b" / "last.pt", shipped.with_name("basin.pt"))
+    shipped.with_name("basin.json").write_text(json.dumps(
+        {"measured": {"r_val": {"n": 1000, "success_rate": 0.7, "ci95": [0.67, 0.73], "verify": 1}}}))
+    running = start(port=0, workdir=tmp_path / "run", shipped_policy=shipped)
+    try:
+        with httpx.Client(base_url=running.url, timeout=120) as c:
+            listed = c.get("/api/policies").json()
+            assert listed["in_use"] == "default"
+            basin = next(p for p in listed["policies"] if p["id"] == "basin")
+            assert basin["source"] == "shipped" and basin["measured"]["r_val"]["success_rate"] == 0.7
+            assert c.post("/api/policies/select", json={"id": "basin"}).json()["id"] == "basin"
+            assert running.state.policies.policy.kind == "basin"
+    finally:
+        running.stop()

@@ -169,3 +169,51 @@ def test_improve_teaches_a_basin_policy_every_try_and_adds_no_demo(tmp_path):
         assert hit in after.basins[1][mirror][at]  # ...and its mirror demo the mirror try
     # the memory replayed is the parent's: learning changed which demo is chosen, not the demos
     np.testing.assert_array_equal(after.memory[1], before.memory[1])
+
+
+def test_the_cli_trains_a_basin_policy_and_samples_its_ranked_candidates(tmp_path):
+    import subprocess
+    import sys
+
+    from data import dataset as D
+
+    small = tmp_path / "six.h5"
+    D.create(small, demos=D.read(D.DEFAULT_DATASET).demos[:6])
+
+    def cli(*argv):
+        return subprocess.run([sys.executable, "-m", "app.cli", *argv], check=False, capture_output=True, text=True,
+                              timeout=600)
+
+    r = cli("train", "--data", str(small), "--model", "basin", "-o", str(tmp_path / "run"))
+    assert r.returncode == 0, r.stderr
+    assert "basins" in r.stderr and (tmp_path / "run" / "basins.npz").is_file()
+    r = cli("sample", "--policy", str(tmp_path / "run" / "best.pt"), "--target", "0.1", "0.22", "--n", "3", "--json")
+    assert r.returncode == 0, r.stderr
+    got = json.loads(r.stdout)
+    assert len({json.dumps(f) for f in got["forces"]}) == 3  # three different demos, best first
+    r = cli("train", "--data", str(small), "--model", "basin", "--lr-schedule", "nope", "-o", str(tmp_path / "bad"))
+    assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1
+
+
+def test_make_basin_policy_in_small_ships_the_last_round_with_its_rates(tmp_path):
+    from data import dataset as D
+    from experiments import ship_basin
+    from experiments.improve import ImproveConfig
+    from policy.policy import load
+
+    small = tmp_path / "six.h5"
+    D.create(small, demos=D.read(D.DEFAULT_DATASET).demos[:6])
+    out = tmp_path / "assets" / "basin.pt"
+    argv = ["--data", str(small), "--work", str(tmp_path / "work"), "--out", str(out)]
+    rounds = ImproveConfig(rounds=1, targets=2, verify=3, region="train", eval_n=0)
+    ship_basin.main(argv, rounds, {"band": (2, "train", 1)})
+    rec = json.loads(out.with_suffix(".json").read_text())
+    assert rec["recipe"]["model"] == "basin" and rec["trained_on"] == "six.h5"
+    assert rec["measured"]["band"]["n"] == 2 and rec["improve"][0]["rollouts"] == 6
+    pol = load(out)
+    assert pol.kind == "basin" and pol.meta["basin_tries"] == 6
+    cache = tmp_path / "work" / "base" / "basins.npz"
+    mtime = cache.stat().st_mtime_ns
+    ship_basin.main(argv, rounds, {"band": (2, "train", 1)})  # resumed: every phase read back
+    assert cache.stat().st_mtime_ns == mtime  # no basin measured again
+    assert load(out).basins[1].tobytes() == pol.basins[1].tobytes()
