@@ -20,15 +20,14 @@ from sim.errors import SpiroflowError
 
 DEFAULT_PORT = 8000
 DEFAULT_WORKDIR = Path("runs") / "app"
+SHIPPED_BASIN_FILE = "basin.pt"
+SHIPPED_BASIN_ID = "basin"
+"""The shipped basin policy (replay with measured basins), listed beside the default."""
 
 
 class ServeError(SpiroflowError):
     """A bad serve option (non-loopback host without a token, ...)."""
 
-
-SHIPPED_BASIN_FILE = "basin.pt"
-SHIPPED_BASIN_ID = "basin"
-"""The shipped basin policy (replay with measured basins), listed beside the default."""
 
 def is_loopback(host: str) -> bool:
     if host == "localhost":

@@ -31,6 +31,7 @@ from app.plots import (
 )
 from app.policies import run_config_markdown
 from app.train_presets import DEFAULT_PRESET, PRESETS, TrainPreset, duration_text, eta_text
+from policy.basins import BasinConfig, offsets
 from sim.errors import SpiroflowError
 from sim.limits import APP_ITERS, DEVICES, MAX_ITERS, MAX_NOISE_SCALE, MAX_VERIFY, MODELS, PAGE_VERIFY
 
@@ -202,11 +203,11 @@ class PolicyTabs:
             self.eta_md.content = "nearest-demo replay: no training, ready in seconds"
             return
         if key[0] == "basin":
-            n = len(self.state.data.demo_summaries())
+            n, per = len(self.state.data.demo_summaries()), len(offsets(BasinConfig()))
             rate = self.state.jobs.check_s_per_rollout
             self.eta_md.content = (f"replay with measured basins: no training; each of about {n} demos is played at "
-                                   f"25 targets around its own ({25 * n} rollouts"
-                                   + (f", about {duration_text(rate * 25 * n)}" if rate else "") + ").")
+                                   f"{per} targets around its own ({per * n} rollouts"
+                                   + (f", about {duration_text(rate * per * n)}" if rate else "") + ").")
             return
         iters = int(self.iters.value)
         known = self.state.jobs.step_times.get(key)

@@ -56,14 +56,15 @@ def measured(policy: Policy, targets: np.ndarray, actions: np.ndarray, offs: np.
              cancel: Callable[[], bool] | None = None) -> tuple[np.ndarray, float]:
     """:func:`measure`, slice by slice, kept in ``cache`` (.npz): (outcomes (m, P), seconds spent).
 
-    A cache of other offsets or another number of demos is measured afresh. ``cancel`` is asked
+    A cache of other offsets or other demo targets is measured afresh. ``cancel`` is asked
     between slices; a cancelled run returns what it has, unmeasured demos all NaN.
     """
     m = len(targets)
     outcomes, done, secs = np.full((m, len(offs)), np.nan), np.zeros(m, dtype=bool), 0.0
     if cache.is_file():
         z = np.load(cache)
-        if z["offsets"].shape == offs.shape and np.allclose(z["offsets"], offs) and len(z["outcomes"]) == m:
+        same_demos = len(z["outcomes"]) == m and ("targets" not in z.files or np.array_equal(z["targets"], targets))
+        if z["offsets"].shape == offs.shape and np.allclose(z["offsets"], offs) and same_demos:
             outcomes, secs = z["outcomes"].copy(), float(z["seconds"])
             done = z["done"].copy() if "done" in z.files else np.ones(m, dtype=bool)
     runner = runner or BatchRunner(policy.sim_config)
@@ -80,7 +81,7 @@ def measured(policy: Policy, targets: np.ndarray, actions: np.ndarray, offs: np.
         secs += time.perf_counter() - t0
         done[idx] = True
         tmp = cache.with_name(cache.stem + ".partial.npz")
-        np.savez(tmp, offsets=offs, outcomes=outcomes, done=done, seconds=secs)
+        np.savez(tmp, offsets=offs, targets=targets, outcomes=outcomes, done=done, seconds=secs)
         tmp.replace(cache)
     return outcomes, secs
 
