@@ -197,7 +197,7 @@ def _cmd_preset_check(a: argparse.Namespace) -> None:
     from policy.check import CheckSet
 
     cs = CheckSet(n_band=a.n_band, n_rval=a.n_rval, best_of=a.best_of)
-    r = preset_check(Path(a.output), a.preset, a.new_demos, a.seed, cs, log=_log(a))
+    r = preset_check(Path(a.output), a.preset, a.new_demos, a.seed, cs, log=_log(a), in_use=a.in_use)
     _write(a.output, "preset_check", r, markdown(r), a.json)
 
 
@@ -209,6 +209,8 @@ def _add_preset_check(sub: argparse._SubParsersAction) -> None:
                                     "(as the Demos tab's job), run the preset as the Train button does, and check the "
                                     "result and the policy in use on the same fixed targets. Writes preset_check.json.")
     ap.add_argument("--preset", choices=tuple(PRESETS), default="quick")
+    ap.add_argument("--in-use", choices=("default", "basin"), default="default",
+                    help="the policy in use: the shipped default, or the shipped basin replay picked from the list")
     ap.add_argument("--new-demos", type=int_in(0, 100), default=1, help="demos added before training (default 1)")
     ap.add_argument("--seed", type=seed_int, default=0, help="seeds the added demos' targets")
     ap.add_argument("--n-band", type=int_in(0, 1000), default=50)

@@ -301,7 +301,8 @@ class JobManager:
 
         def report(p: Any) -> None:
             with status.lock:
-                status.step, status.loss, status.elapsed_s = p.step, p.loss, p.elapsed_s
+                # a basin run counts rollouts, not the optimiser steps the job was started with
+                status.step, status.total, status.loss, status.elapsed_s = p.step, p.total, p.loss, p.elapsed_s
                 if p.val is not None:
                     status.val = p.val
                     status.val_history.append((p.step, float(p.val)))

@@ -14,8 +14,10 @@ from pathlib import Path
 from typing import Any
 
 from app.cli_args import default_policy_path
+from app.server import SHIPPED_BASIN_FILE, SHIPPED_BASIN_ID
 from app.state import AppState
 from app.train_presets import PRESETS
+from policy.basin_grow import missing
 from policy.check import CheckSet
 
 
@@ -31,11 +33,15 @@ def _wait(st: AppState, job_id: str, log: Any) -> Any:
 
 
 def preset_check(out_dir: Path, preset: str = "quick", new_demos: int = 1, seed: int = 0,
-                 cset: CheckSet | None = None, log: Any = print) -> dict[str, Any]:
+                 cset: CheckSet | None = None, log: Any = print, in_use: str = "default") -> dict[str, Any]:
     """Run the preset as the page does and return what it cost and how it checked (``cset``: the
-    product's check set by default)."""
+    product's check set by default; ``in_use``: ``default``, or ``basin``, the shipped basin replay
+    picked from the list as a person picks it)."""
     st = AppState(None, Path(out_dir) / "app", check_set=cset or CheckSet())
-    st.policies.load_shipped_policy(default_policy_path())
+    shipped = default_policy_path()
+    st.policies.load_shipped_policy(shipped)
+    if in_use == SHIPPED_BASIN_ID:
+        st.policies.load_policy(shipped.with_name(SHIPPED_BASIN_FILE), SHIPPED_BASIN_ID, "shipped basin replay", "shipped")
     n0 = st.data.num_demos()
     if new_demos:
         log(f"adding {new_demos} demo(s) where the policy in use fails (the Demos tab's job)")
@@ -47,14 +53,19 @@ def preset_check(out_dir: Path, preset: str = "quick", new_demos: int = 1, seed:
     tc = pol.meta.get("train_config", {})
     key = (str(tc.get("model", pol.kind)) if p.warm else str(p.model or "light"),
            int(tc.get("patch", p.patch)) if p.warm else p.patch, "cpu")
-    estimate = st.jobs.step_times.probe(st.dataset_path, key)
-    log(f"training: preset {preset}, estimated {estimate.seconds(p.iters or 0):.0f} s before the run")
+    grows = p.warm and pol.kind == "basin"  # no optimiser: its cost is the new demos' rollouts
+    estimate = None if grows else st.jobs.step_times.probe(st.dataset_path, key)
+    to_measure = missing(pol, st.dataset_path) if grows else None
+    log(f"training: preset {preset}, " + (f"{to_measure} new demos to measure" if estimate is None
+                                          else f"estimated {estimate.seconds(p.iters or 0):.0f} s before the run"))
     t0 = time.perf_counter()
     job = _wait(st, st.start_training(preset).id, log)
     if job.state != "done" or job.check is None:
         raise RuntimeError(f"the training job ended {job.state}: {job.error}")
     iters, measured = int(job.settings["iters"]), st.jobs.step_times.get(key)
-    return {"preset": asdict(p), "demos_before": n0, "demos_trained": st.data.num_demos(), "new_demos": new_demos,
-            "estimated_train_s": estimate.seconds(iters), "train_s": measured.step_s * iters if measured else None,
+    return {"preset": asdict(p), "in_use": in_use, "demos_before": n0, "demos_trained": st.data.num_demos(),
+            "new_demos": new_demos, "demos_measured": to_measure, "rollouts": job.total if grows else None,
+            "estimated_train_s": None if estimate is None else estimate.seconds(iters),
+            "train_s": measured.step_s * iters if measured and not grows else None,
             "job_s": time.perf_counter() - t0, "settings": job.settings, "check": job.check,
             "reference": job.reference, "warning": job.warning, "no_worse": job.warning is None}

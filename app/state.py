@@ -101,10 +101,13 @@ class AppState:
 
         p = self.train_preset(preset)
         init = self.policies.policy if p.warm else None
-        if p.warm and (init is None or init.net is None):
-            raise RequestError("a fine-tune needs a policy in use with weights: pick one or train from scratch", 409)
+        if p.warm and (init is None or (init.net is None and init.kind != "basin")):
+            raise RequestError("a fine-tune needs a policy in use with weights or measured basins: pick one or train "
+                               "from scratch", 409)
         entry = self.policies.current
-        replay = own_dataset(init, entry.checkpoint if entry is not None else None) if init is not None else None
+        # A basin policy's warm start adds the working dataset's new demos to its memory, which holds its own.
+        replay = (own_dataset(init, entry.checkpoint if entry is not None else None)
+                  if init is not None and init.kind != "basin" else None)
         ref_id = self.policies.in_use
         spec = None
         if check and self.check_set is not None:
@@ -138,8 +141,9 @@ class AppState:
         from experiments.plans import own_dataset
 
         entry = self.policies.current
-        if entry is None or entry.policy.net is None or entry.policy.kind != "flow" or not entry.checkpoint:
-            raise RequestError("improving needs a flow policy in use that was loaded or saved as a checkpoint", 409)
+        if entry is None or entry.policy.kind not in ("flow", "basin") or not entry.checkpoint:
+            raise RequestError("improving needs a flow or basin policy in use that was loaded or saved as a checkpoint",
+                               409)
         try:
             cfg = ImproveConfig(rounds=check_int(rounds, "rounds", 1, 5), targets=check_int(targets, "targets", 1, 500),
                                 verify=check_int(verify, "verify", 1, 32), iters=check_int(iters, "iters", 1, 20_000),
@@ -149,8 +153,8 @@ class AppState:
         spec = None
         if check and self.check_set is not None:
             spec = CheckSpec(self.check_set, entry.id, entry.policy, self.policies.check_of(entry.id, self.check_set))
-        return self.jobs.start_improve(self.dataset_path, Path(entry.checkpoint), cfg,
-                                       own_dataset(entry.policy, entry.checkpoint), spec, entry.id)
+        own = own_dataset(entry.policy, entry.checkpoint) if entry.policy.kind == "flow" else None  # basins: in memory
+        return self.jobs.start_improve(self.dataset_path, Path(entry.checkpoint), cfg, own, spec, entry.id)
 
     def start_extend(self, n: Any = 10, seed: Any = 0, candidates: Any = None) -> JobStatus:
         """Background job: add ``n`` expert demos where the policy in use fails (see ``experiments.extend``)."""

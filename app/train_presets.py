@@ -67,3 +67,13 @@ def eta_text(iters: int, seconds: float | None, source: str) -> str:
     if seconds is None:
         return f"{iters} optimiser steps; timing this machine…"
     return f"about **{duration_text(seconds)}** on this machine ({iters} steps, {source})"
+
+
+def basin_eta_text(n: int, per: int, s_per_rollout: float | None, grows: bool) -> str:
+    """A basin run's cost line: ``n`` demos each played at ``per`` targets around its own (``grows``:
+    the new demos a warm start adds to the policy in use, which keeps the rest and what it learnt)."""
+    head = (f"adds the working dataset's {n} demos that the policy in use lacks to its memory, keeping its basins "
+            "and what it learnt; each new demo is played" if grows else
+            f"replay with measured basins: no training; each of about {n} demos is played")
+    cost = f"{per * n} rollouts" + (f", about {duration_text(s_per_rollout * per * n)}" if s_per_rollout else "")
+    return f"{head} at {per} targets around its own ({cost})."

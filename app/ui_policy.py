@@ -30,7 +30,8 @@ from app.plots import (
     sample_legend,
 )
 from app.policies import run_config_markdown
-from app.train_presets import DEFAULT_PRESET, PRESETS, TrainPreset, duration_text, eta_text
+from app.train_presets import DEFAULT_PRESET, PRESETS, TrainPreset, basin_eta_text, duration_text, eta_text
+from policy.basin_grow import missing
 from policy.basins import BasinConfig, offsets
 from sim.errors import SpiroflowError
 from sim.limits import APP_ITERS, DEVICES, MAX_ITERS, MAX_NOISE_SCALE, MAX_VERIFY, MODELS, PAGE_VERIFY
@@ -203,11 +204,11 @@ class PolicyTabs:
             self.eta_md.content = "nearest-demo replay: no training, ready in seconds"
             return
         if key[0] == "basin":
-            n, per = len(self.state.data.demo_summaries()), len(offsets(BasinConfig()))
-            rate = self.state.jobs.check_s_per_rollout
-            self.eta_md.content = (f"replay with measured basins: no training; each of about {n} demos is played at "
-                                   f"{per} targets around its own ({per * n} rollouts"
-                                   + (f", about {duration_text(rate * per * n)}" if rate else "") + ").")
+            pol = self.state.policies.policy
+            grows = p.warm and pol is not None and pol.kind == "basin"
+            n = missing(pol, self.state.dataset_path) if grows else len(self.state.data.demo_summaries())
+            self.eta_md.content = basin_eta_text(n, len(offsets(BasinConfig())), self.state.jobs.check_s_per_rollout,
+                                                 grows)
             return
         iters = int(self.iters.value)
         known = self.state.jobs.step_times.get(key)

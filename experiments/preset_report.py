@@ -27,8 +27,9 @@ def markdown(r: dict[str, Any]) -> str:
     verdict = ("no worse than the policy in use" if r["no_worse"] else f"worse: {r['warning']}") + \
         f". Target by target: {difference(r['check'], ref)}"
     took = f"training took {r['train_s']:.0f} s, " if r.get("train_s") else ""
-    return "\n".join(rows) + (f"\n\nEstimated {r['estimated_train_s']:.0f} s of training before the run; {took}"
-                              f"the whole job {r['job_s']:.0f} s with its check. Verdict: {verdict}.")
+    before = (f"Estimated {r['estimated_train_s']:.0f} s of training before the run" if r.get("estimated_train_s")
+              is not None else f"No training: {r.get('demos_measured')} new demos measured ({r.get('rollouts')} rollouts)")
+    return "\n".join(rows) + f"\n\n{before}; {took}the whole job {r['job_s']:.0f} s with its check. Verdict: {verdict}."
 
 
 def _pct(rate: dict[str, Any]) -> str:

@@ -97,6 +97,15 @@ def mirror(actions: np.ndarray, targets: np.ndarray) -> tuple[np.ndarray, np.nda
     return m_actions, m_targets
 
 
+def replay_memory(targets: np.ndarray, actions: np.ndarray, with_mirror: bool) -> tuple[np.ndarray, np.ndarray]:
+    """A replay policy's memory: the demos (targets (m, 2) [m], actions (m, N, 3)), then, with
+    ``with_mirror``, their mirror images in the same order (as the training set is laid out)."""
+    if not with_mirror:
+        return targets, actions
+    m_actions, m_targets = mirror(actions, targets)
+    return np.concatenate([targets, m_targets]), np.concatenate([actions, m_actions])
+
+
 @dataclass(frozen=True)
 class TrainingSet:
     """Normalised tensors: actions (k, N, 3) and targets (k, 2), float32."""

@@ -141,13 +141,17 @@ def with_measurements(offs: np.ndarray, outcomes: np.ndarray, demos: np.ndarray,
     for j, o, s in zip(demos, new_offs, new_outcomes, strict=True):
         rows_o[int(j)].append(np.asarray(o, dtype=float))
         rows_s[int(j)].append(float(s))
-    p = max([1, *(len(r) for r in rows_s)])
-    out_o, out_s = np.zeros((m, p, 2)), np.full((m, p), np.nan)
-    for j in range(m):
-        if rows_s[j]:
-            out_o[j, : len(rows_s[j])] = np.array(rows_o[j])
-            out_s[j, : len(rows_s[j])] = rows_s[j]
-    return out_o, out_s
+    return padded([(np.array(o).reshape(-1, 2), np.array(s)) for o, s in zip(rows_o, rows_s, strict=True)])
+
+
+def padded(rows: list[tuple[np.ndarray, np.ndarray]]) -> tuple[np.ndarray, np.ndarray]:
+    """Basins (M, P, 2) and (M, P) from per-demo rows of measured offsets (p_j, 2) [m] and outcomes
+    (p_j,), each padded with NaN (not measured) to the longest."""
+    p = max([1, *(len(s) for _, s in rows)])
+    offs, outs = np.zeros((len(rows), p, 2)), np.full((len(rows), p), np.nan)
+    for j, (o, s) in enumerate(rows):
+        offs[j, : len(s)], outs[j, : len(s)] = o, s
+    return offs, outs
 
 
 def mirror_rows(n_rows: int, mirrored_memory: bool) -> np.ndarray | None:

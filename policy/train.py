@@ -22,8 +22,9 @@ import torch
 
 from data.curves import N_SAMPLES
 from data.demo import QUALITIES
+from policy import basin_grow as grow
 from policy import run_config
-from policy.actions import Normalizer, build_set, demo_actions, mirror
+from policy.actions import Normalizer, build_set, demo_actions, replay_memory
 from policy.baselines import REGRESSORS, RegressorConfig
 from policy.basin_measure import memory_basins
 from policy.basins import BasinConfig
@@ -169,10 +170,12 @@ class Trainer:
         self.ds, train, valid = load_demos(data_path, cfg.max_demos, cfg.exclude_quality)
         f_max = self.ds.cfg.f_max_n
         acts, tgts = demo_actions(train, f_max), np.array([d.target for d in train])
-        if init is not None and (init.kind != cfg.kind or init.model_config != cfg.model_config() or init.net is None
-                                 or init.sim_config != self.ds.cfg):
+        # A basin policy has no weights: its warm start keeps its memory and basins and adds the new demos.
+        grows = init is not None and cfg.kind == "basin" and init.basins is not None and grow.parent_mirrored(init) == cfg.mirror
+        if init is not None and (init.kind != cfg.kind or init.model_config != cfg.model_config()
+                                 or (init.net is None and not grows) or init.sim_config != self.ds.cfg):
             raise TrainError(f"cannot fine-tune a {init.kind} policy as a {cfg.model} run on {data_path} "
-                             "(another model, size, patch or simulator configuration)")
+                             "(another model, size, patch, mirroring or simulator configuration)")
         self.norm = init.norm if init is not None else Normalizer.fit(acts, self.ds.cfg.workspace, f_max)
         self.train_set = build_set(acts, tgts, self.norm, cfg.mirror)
         # Per-row draw weights (rows as build_set lays them out: the demos, then their mirror images);
@@ -181,11 +184,15 @@ class Trainer:
         self.weights = None if cfg.demo_weight == 1.0 else torch.as_tensor(np.tile(w, 2 if cfg.mirror else 1))
         self.valid_set = build_set(demo_actions(valid, f_max), np.array([d.target for d in valid]), self.norm, False)
         self.n_train, self.n_valid = len(train), len(valid)
-        self.memory = (tgts, acts)  # physical, for the replay kinds (mirrored like the training set)
+        self.memory = replay_memory(tgts, acts, cfg.mirror)  # physical, for the replay kinds
         self.basins: tuple[np.ndarray, np.ndarray] | None = None  # 'basin': measured by run()
-        if cfg.mirror:
-            m_acts, m_tgts = mirror(acts, tgts)
-            self.memory = (np.concatenate([tgts, m_tgts]), np.concatenate([acts, m_acts]))
+        self.parent = init if grows else None  # 'basin' warm start: every demo of the dataset it lacks is added
+        if self.parent is not None:
+            all_acts = demo_actions(list(self.ds.demos), f_max)
+            new = grow.new_demos(self.parent, np.array([d.target for d in self.ds.demos]), all_acts)
+            self.added = (np.array([d.target for d in self.ds.demos])[new], all_acts[new])
+            self.memory = grow.grown_memory(self.parent, *self.added, cfg.mirror)
+            self.n_train = grow.parent_demos(self.parent) + int(new.sum())
         torch.manual_seed(cfg.seed)
         self.gen = torch.Generator().manual_seed(cfg.seed)
         self.net = build_net(cfg.kind, cfg.model_config())
@@ -209,6 +216,8 @@ class Trainer:
                 # the validation MSE of these very weights (a last.pt's differs from the run's best)
                 "val": self.state.history[-1]["val"] if self.state.history else self.state.best_val,
                 "n_train_demos": self.n_train, "n_valid_demos": self.n_valid}
+        if self.parent is not None:  # its learnt tries are still in the basins
+            meta.update(basin_tries=int(self.parent.meta.get("basin_tries", 0)), added_demos=len(self.added[0]))
         memory = self.memory if self.cfg.kind in REPLAYS else None
         return Policy(self.cfg.kind, copy.deepcopy(net) if net is not None else None, self.cfg.model_config(),
                       self.norm, self.ds.cfg, memory, meta, self.basins)
@@ -354,10 +363,18 @@ class Trainer:
             if progress is not None:
                 progress(Progress(done, total, math.nan, None, time.perf_counter() - t0))
 
-        self.basins = memory_basins(Policy("nearest", None, None, self.norm, self.ds.cfg, self.memory), self.n_train,
-                                    BasinConfig.from_dict(self.cfg.model_config() or {}), self.cfg.mirror,
-                                    self.out / "basins.npz", report, cancel)
-        return self.basins is not None
+        bcfg = BasinConfig.from_dict(self.cfg.model_config() or {})
+        if self.parent is None:
+            self.basins = memory_basins(Policy("nearest", None, None, self.norm, self.ds.cfg, self.memory),
+                                        self.n_train, bcfg, self.cfg.mirror, self.out / "basins.npz", report, cancel)
+            return self.basins is not None
+        n_new, new_memory = len(self.added[0]), replay_memory(*self.added, self.cfg.mirror)
+        fresh = memory_basins(Policy("nearest", None, None, self.norm, self.ds.cfg, new_memory), n_new, bcfg,
+                              self.cfg.mirror, self.out / "basins.npz", report, cancel) if n_new else None
+        if n_new and fresh is None:
+            return False
+        self.basins = grow.joined(self.parent, fresh, n_new) if fresh is not None else self.parent.basins
+        return True
 
     def _log(self) -> None:
         payload = {"config": asdict(self.cfg), "dataset": self.data_path, "params": self.policy().num_params(),

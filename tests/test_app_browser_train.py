@@ -91,7 +91,7 @@ def test_the_policy_in_use_is_checked_once_and_presets_refuse_bad_input(app, tmp
         r = http.post("/api/train", json={"preset": "quick"})
         assert r.status_code == 409 and "needs a policy in use with weights" in r.json()["detail"]
         r = http.post("/api/improve", json={})
-        assert r.status_code == 409 and "needs a flow policy in use" in r.json()["detail"]
+        assert r.status_code == 409 and "needs a flow or basin policy in use" in r.json()["detail"]
         assert http.post("/api/policies/select", json={"id": "default"}).status_code == 200
 
 

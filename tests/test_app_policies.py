@@ -2,6 +2,7 @@
 
 import time
 
+import numpy as np
 import pytest
 
 from app.server import start
@@ -107,6 +108,26 @@ def test_a_basin_run_is_a_job_whose_verified_grasp_tries_different_demos(http, a
         assert len({f.tobytes() for f in ranked}) == 3  # three demos, not one replayed three times
         s = http.post("/api/sample", json={"target": BAND_TARGET, "n": 3}).json()
         assert s["forces"] == ranked.tolist() and 0 <= g["chosen"][0] < 3
+        # Its learnt tries go on from the page: Improve teaches it, nothing trained, no demo added...
+        imp = http.post("/api/improve", json={"targets": 2, "verify": 2, "check": False}).json()
+        done = wait_job(http, imp["id"], timeout=900)
+        assert done["state"] == "done", done
+        assert http.post("/api/policies/select", json={"id": imp["id"]}).status_code == 200
+        taught = app.state.policies.policy
+        assert taught.kind == "basin" and taught.meta["basin_tries"] == 4
+        # ...and the quick preset on a dataset with one more demo adds it (and the one held out before), measuring
+        # only those two and keeping every row the policy had, its learnt tries too.
+        seven = tmp_path / "seven.h5"
+        dataset.create(seven, demos=dataset.read(dataset.DEFAULT_DATASET).demos[:7])
+        assert http.post("/api/dataset", content=seven.read_bytes()).status_code == 200
+        quick = http.post("/api/train", json={"preset": "quick", "check": False}).json()
+        done = wait_job(http, quick["id"], timeout=900)
+        assert done["state"] == "done" and done["settings"]["fine_tune_of"] == imp["id"], done
+        assert 0 < done["total"] <= 2 * 25 and done["step"] == done["total"]  # rollouts, not optimiser steps
+        assert http.post("/api/policies/select", json={"id": quick["id"]}).status_code == 200
+        grown, m = app.state.policies.policy, len(taught.memory[0]) // 2
+        assert grown.meta["added_demos"] == 2 and len(grown.memory[0]) == 2 * (m + 2)
+        np.testing.assert_array_equal(grown.basins[1][:m, : taught.basins[1].shape[1]], taught.basins[1][:m])
     finally:
         http.post("/api/policies/select", json={"id": "default"})
 

@@ -142,6 +142,46 @@ def test_a_killed_basin_measurement_goes_on_from_its_last_slice(tmp_path, monkey
     assert len(D.read(small)) == 6
 
 
+def test_a_basin_warm_start_keeps_what_it_learnt_and_measures_only_the_new_demos(tmp_path):
+    from data import dataset as D
+    from policy.basin_measure import measure
+    from policy.basins import add_tries, mirror_rows
+    from policy.policy import load
+    from policy.split import TrainError
+    from policy.train import TrainConfig, Trainer
+
+    tr = _basin_policy(tmp_path)
+    first = load(tmp_path / "run" / "best.pt")
+    mt = first.memory[0]
+    m = tr.n_train
+    # one learnt try, as improve adds it: demo 0 missed 3 cm to the right of its own target
+    taught = add_tries(mt, *first.basins, np.array([0]), mt[:1] + [0.03, 0.0], np.array([0.0]),
+                       mirror_rows(len(mt), True))
+    parent = type(first)("basin", None, first.model_config, first.norm, first.sim_config, first.memory,
+                         {**first.meta, "basin_tries": 1}, taught)
+    eight = tmp_path / "eight.h5"
+    D.create(eight, demos=D.read(D.DEFAULT_DATASET).demos[:8])
+    played = []
+    grown = Trainer(eight, TrainConfig(model="basin"), tmp_path / "grown", init=parent)
+    grown.run(progress=lambda p: played.append(p.step))
+    pol = load(tmp_path / "grown" / "best.pt")
+    n_new = 8 - m  # every demo of the dataset the parent lacks, its held-out one too
+    assert grown.n_train == 8 and pol.meta["basin_tries"] == 1 and pol.meta["added_demos"] == n_new
+    again = measure(pol, pol.memory[0][m:8], pol.memory[1][m:8], offsets())  # (n_new, 25)
+    assert played[-1] == int((~np.isnan(again)).sum())  # only the new demos were played
+    offs, outs = pol.basins  # rows: the parent's demos, the new, the parent's mirrors, the new mirrors
+    assert len(outs) == 16
+    for old, row in [(j, j) for j in range(m)] + [(m + j, 8 + j) for j in range(m)]:
+        keep = ~np.isnan(taught[1][old])
+        np.testing.assert_array_equal(outs[row][: keep.sum()], taught[1][old][keep])  # the try is still there
+        np.testing.assert_array_equal(offs[row][: keep.sum()], taught[0][old][keep])
+    np.testing.assert_array_equal(outs[m:8, :25], again)
+    np.testing.assert_array_equal(outs[8 + m :, :25], again)  # their mirror images take the mirror basins
+    np.testing.assert_array_equal(pol.memory[1][:m], first.memory[1][:m])
+    with pytest.raises(TrainError, match="mirroring"):
+        Trainer(eight, TrainConfig(model="basin", mirror=False), tmp_path / "other", init=parent)
+
+
 def test_improve_teaches_a_basin_policy_every_try_and_adds_no_demo(tmp_path):
     from data import dataset as D
     from experiments.improve import ImproveConfig, improve, round_targets
@@ -205,15 +245,41 @@ def test_make_basin_policy_in_small_ships_the_last_round_with_its_rates(tmp_path
     D.create(small, demos=D.read(D.DEFAULT_DATASET).demos[:6])
     out = tmp_path / "assets" / "basin.pt"
     argv = ["--data", str(small), "--work", str(tmp_path / "work"), "--out", str(out)]
-    rounds = ImproveConfig(rounds=1, targets=2, verify=3, region="train", eval_n=0)
-    ship_basin.main(argv, rounds, {"band": (2, "train", 1)})
+    stages = (ImproveConfig(rounds=1, targets=2, verify=3, region="train", eval_n=0),
+              ImproveConfig(rounds=1, targets=2, verify=2, region="train", eval_n=0, seed=1))
+    ship_basin.main(argv, stages, {"band": (2, "train", 1)})
     rec = json.loads(out.with_suffix(".json").read_text())
     assert rec["recipe"]["model"] == "basin" and rec["trained_on"] == "six.h5"
-    assert rec["measured"]["band"]["n"] == 2 and rec["improve"][0]["rollouts"] == 6
+    assert rec["measured"]["band"]["n"] == 2
+    assert [(r["stage"], r["rollouts"]) for r in rec["improve"]] == [(1, 6), (2, 4)]
     pol = load(out)
-    assert pol.kind == "basin" and pol.meta["basin_tries"] == 6
+    assert pol.kind == "basin" and pol.meta["basin_tries"] == 10  # the second stage went on from the first
     cache = tmp_path / "work" / "base" / "basins.npz"
     mtime = cache.stat().st_mtime_ns
-    ship_basin.main(argv, rounds, {"band": (2, "train", 1)})  # resumed: every phase read back
+    ship_basin.main(argv, stages, {"band": (2, "train", 1)})  # resumed: every phase read back
     assert cache.stat().st_mtime_ns == mtime  # no basin measured again
     assert load(out).basins[1].tobytes() == pol.basins[1].tobytes()
+
+
+def test_preset_check_with_the_shipped_basin_in_use_grows_it_on_the_working_demos(tmp_path):
+    import subprocess
+    import sys
+
+    from data import dataset as D
+    from policy.basin_grow import missing
+    from policy.policy import load
+
+    shipped = load("policy/assets/basin.pt")
+    lacks = missing(shipped, D.DEFAULT_DATASET)  # the shipped 30 demos the basin policy held out, say
+    r = subprocess.run([sys.executable, "-m", "app.cli", "preset-check", "--in-use", "basin", "--new-demos", "0",
+                        "--n-band", "1", "--n-rval", "1", "--best-of", "1", "-o", str(tmp_path / "pc"), "--json"],
+                       capture_output=True, text=True, timeout=900)
+    assert r.returncode == 0, r.stderr
+    rec = json.loads((tmp_path / "pc" / "preset_check.json").read_text())
+    assert rec["in_use"] == "basin" and rec["reference"]["id"] == "basin" and rec["demos_measured"] == lacks
+    assert rec["estimated_train_s"] is None and 0 < rec["rollouts"] <= 25 * lacks
+    (last,) = (tmp_path / "pc").rglob("last.pt")  # the quick preset's run: the job's only checkpoint folder
+    grown = load(last)
+    assert grown.kind == "basin" and grown.meta["added_demos"] == lacks
+    assert len(grown.memory[0]) == len(shipped.memory[0]) + 2 * lacks
+    assert "No training" in (tmp_path / "pc" / "preset_check.md").read_text()
