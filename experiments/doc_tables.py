@@ -20,7 +20,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from experiments import improve_report, records
+from experiments import basin_agreement, improve_report, records
 from experiments.reporting import pct
 
 DOCS = records.ROOT / "docs"
@@ -77,6 +77,7 @@ def bench_markdown(rec: dict[str, Any]) -> str:
 
 
 RENDERERS: dict[str, Callable[[dict[str, Any]], str]] = {
+    "basin_agreement": basin_agreement.markdown,
     "bench": bench_markdown,
     "improve": improve_report.markdown,
     "improve_compare": compare_markdown,

@@ -58,6 +58,9 @@ TARGET_SEED_SALT = 7_919_000
 """Added to the run's seed (and the round) for each round's targets: evaluations draw with seeds 0
 and 1, so a round never learns at the targets it is measured on."""
 MAX_TARGETS_PER_ROUND = 5000
+WHAT = "Rounds of learning from the policy's own verified grasps"
+"""What an ``improve.json`` record measures (its ``record.what``; ``app.cli_records`` says the same, without
+importing torch)."""
 Log = Callable[[str], None]
 
 

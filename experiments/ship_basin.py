@@ -20,6 +20,8 @@ import json
 from dataclasses import asdict
 from pathlib import Path
 
+from experiments import records
+from experiments.improve import WHAT as IMPROVE_WHAT
 from experiments.improve import ImproveConfig, improve
 from experiments.ship import ASSETS, EVALS, IMPROVED_DATA, measured_copy
 from experiments.steps import Steps
@@ -27,7 +29,7 @@ from policy.train import TrainConfig, train_to
 
 SHIPPED_BASIN = ASSETS / "basin.pt"
 STAGES = (ImproveConfig(rounds=3, targets=400, verify=16, eval_n=0),
-          ImproveConfig(rounds=5, targets=800, verify=8, seed=1, eval_n=1000, curve=True))
+          ImproveConfig(rounds=3, targets=800, verify=8, seed=1, eval_n=1000, curve=True))
 """The rounds of learning its own tries, stage after stage (each from the last policy of the one
 before; the second stage's own round targets come from its ``seed``). The first stage tries the 16
 best at 400 targets, measured once, below. The second tries only the 8 nearest demos, which is all
@@ -50,6 +52,8 @@ def main(argv: list[str] | None = None, stages: tuple[ImproveConfig, ...] = STAG
     for i, stage in enumerate(stages):
         folder = work / ("improve" if i == 0 else f"improve{i + 1}")  # stage 1 keeps its first folder name
         summary = improve(chosen, a.data, folder, stage)
+        if stage.curve:  # its curve is a result: a record, with this command and its inputs
+            records.stamp_file(folder / "improve.json", "improve", IMPROVE_WHAT, [chosen, a.data])
         rows += [{"stage": i + 1, **{k: r[k] for k in ("round", "grasped_targets", "rollouts", "phase_s")}}
                  for r in summary["rounds"]]
         chosen = folder / summary["rounds"][-1]["policy"] if summary["rounds"] else chosen

@@ -273,7 +273,7 @@ def test_preset_check_with_the_shipped_basin_in_use_grows_it_on_the_working_demo
     lacks = missing(shipped, D.DEFAULT_DATASET)  # the shipped 30 demos the basin policy held out, say
     r = subprocess.run([sys.executable, "-m", "app.cli", "preset-check", "--in-use", "basin", "--new-demos", "0",
                         "--n-band", "1", "--n-rval", "1", "--best-of", "1", "-o", str(tmp_path / "pc"), "--json"],
-                       capture_output=True, text=True, timeout=900)
+                       check=False, capture_output=True, text=True, timeout=900)
     assert r.returncode == 0, r.stderr
     rec = json.loads((tmp_path / "pc" / "preset_check.json").read_text())
     assert rec["in_use"] == "basin" and rec["reference"]["id"] == "basin" and rec["demos_measured"] == lacks
@@ -283,3 +283,22 @@ def test_preset_check_with_the_shipped_basin_in_use_grows_it_on_the_working_demo
     assert grown.kind == "basin" and grown.meta["added_demos"] == lacks
     assert len(grown.memory[0]) == len(shipped.memory[0]) + 2 * lacks
     assert "No training" in (tmp_path / "pc" / "preset_check.md").read_text()
+
+
+def test_basin_agreement_counts_pairs_of_one_demos_replays_by_their_distance(tmp_path, capsys):
+    from experiments import basin_agreement as A
+    from policy.policy import load
+
+    offs = np.array([[0.0, 0.0], [0.0005, 0.0], [0.004, 0.0], [0.0, 0.0]])  # (P, 2) [m]; the last unmeasured
+    outs = np.array([1.0, 1.0, 0.0, np.nan])
+    both, one = A.pair_counts(offs, outs, np.array([0.0, 0.001, 0.005]))
+    assert both.tolist() == [1, 0] and one.tolist() == [0, 2]  # 0.5 mm: both grasp; 3.5 and 4 mm: one does
+    assert A.main(["--policy", "policy/assets/basin.pt", "-o", str(tmp_path)]) == 0
+    rec = json.loads((tmp_path / "basin_agreement.json").read_text())
+    assert rec["record"]["kind"] == "basin_agreement"
+    assert rec["demos"] * 2 == len(load("policy/assets/basin.pt").memory[0])  # its demos, not their mirror rows
+    near = rec["rows"][0]
+    assert near["from_mm"] == 0 and near["other_grasps"] == 2 * near["pairs_both"] / (2 * near["pairs_both"]
+                                                                                       + near["pairs_one"])
+    assert A.main(["--policy", "policy/assets/default.pt", "-o", str(tmp_path / "flow")]) == 2
+    assert "basin policy" in capsys.readouterr().err
