@@ -48,9 +48,10 @@ ROWS = (
     Row("From a light policy on the 30 band demos plus only its own verified grasps: 4 rounds of `spiroflow improve` "
         "(200 fresh targets × 32 candidates each), one sample, 1000 R_val targets", "improve_30demo_seed0.json",
         lambda r: r["rounds"][-1]["one_sample"], "97.5 % (from 30 demos)"),
-    Row("Replay with measured basins (`--model basin`) of the shipped policy's 232 training demos, after 3 rounds "
-        "of learning its own tries (400 fresh targets × 16 candidates each), one open-loop sequence, 1000 R_val "
-        "targets", "improve_basin_seed0.json", lambda r: r["rounds"][-1]["one_sample"]),
+    Row("Replay with measured basins (`--model basin`) of the shipped policy's 232 training demos, after 7 rounds "
+        "of learning its own tries (`make basin-policy`: 400 fresh targets × its 16 best, then 800 × its 8 nearest), "
+        "one open-loop sequence, 1000 R_val targets", "improve_basin_stage2_seed0.json",
+        lambda r: r["rounds"][-1]["one_sample"]),
     Row("One open-loop sample of the shipped policy (the 120-demo base plus one gentle round of its own verified "
         "grasps), 1000 R_val targets", "verify_rates_shipped_seed0.json",
         _verified("1")),

@@ -8,7 +8,7 @@ into the basins), then the README's evaluations (one open-loop sequence over 100
 200 training-band targets; the best of 32 verified over 200 R_val). Writes ``policy/assets/basin.pt``
 and ``basin.json`` beside it (the recipe, the rounds' costs and the measured rates, which the page
 shows beside the policy). Each phase keeps its files in ``--work``, so a killed run goes on. About
-100 min on 2 cores.
+85 min on 2 cores.
 
     .venv/bin/python -m experiments.ship_basin [--data FILE] [--work runs/ship_basin] [--out basin.pt]
 """
@@ -29,7 +29,7 @@ from policy.train import TrainConfig, train_to
 
 SHIPPED_BASIN = ASSETS / "basin.pt"
 STAGES = (ImproveConfig(rounds=3, targets=400, verify=16, eval_n=0),
-          ImproveConfig(rounds=3, targets=800, verify=8, seed=1, eval_n=1000, curve=True))
+          ImproveConfig(rounds=4, targets=800, verify=8, seed=1, eval_n=1000, curve=True))
 """The rounds of learning its own tries, stage after stage (each from the last policy of the one
 before; the second stage's own round targets come from its ``seed``). The first stage tries the 16
 best at 400 targets, measured once, below. The second tries only the 8 nearest demos, which is all
