@@ -279,8 +279,8 @@ class PolicyTabs:
         else:
             eta = f", ETA {status.eta_s:.0f} s" if status.eta_s else ""
             val = f", val {status.val:.4f}" if status.val is not None else ""
-            loss = f"loss {status.loss:.4f}" if status.loss is not None else ""
-            self.train_md.content = f"{status.id} **{status.state}**: step {status.step}/{status.total} {loss}{val}{eta}"
+            loss = f" loss {status.loss:.4f}" if status.loss is not None and np.isfinite(status.loss) else ""
+            self.train_md.content = f"{status.id} **{status.state}**: {_counted(status)}{loss}{val}{eta}"
         if status.history and status.phase != "checking":
             h = np.asarray(status.history, dtype=float)
             self.loss_plot.data = loss_data(h, np.asarray(status.val_history, dtype=float).reshape(-1, 2))
@@ -302,7 +302,7 @@ class PolicyTabs:
                            seconds=15.0)
         else:
             what = "Improving" if status.kind == "improve" else "Training"
-            self.ui.notify(None, f"{what} {status.state}", f"{status.id}: step {status.step}", color="green")
+            self.ui.notify(None, f"{what} {status.state}", f"{status.id}: {_counted(status)}", color="green")
 
     def _grasp(self, event: Any) -> None:
         """Sample N candidates and run them in batch; the arm starts live on the first one that
@@ -389,3 +389,10 @@ class PolicyTabs:
             self.ui.notify(event, "Sampled", f"{k} of {SAMPLE_N} sampled sequences grasp", color="green")
         finally:
             self._sampling.release()
+
+
+def _counted(status: Any) -> str:
+    """A training job's count: optimiser steps, or the rollouts that measure a basin run."""
+    if status.settings.get("model") == "basin":
+        return f"{status.step}/{status.total} rollouts"
+    return f"step {status.step}/{status.total}"
