@@ -16,7 +16,7 @@ from typing import Any
 from app.cli_args import default_policy_path
 from app.server import SHIPPED_BASIN_FILE, SHIPPED_BASIN_ID
 from app.state import AppState
-from app.train_presets import PRESETS
+from app.train_presets import PRESETS, grows_basin
 from policy.basin_grow import missing
 from policy.check import CheckSet
 
@@ -53,7 +53,7 @@ def preset_check(out_dir: Path, preset: str = "quick", new_demos: int = 1, seed:
     tc = pol.meta.get("train_config", {})
     key = (str(tc.get("model", pol.kind)) if p.warm else str(p.model or "light"),
            int(tc.get("patch", p.patch)) if p.warm else p.patch, "cpu")
-    grows = p.warm and pol.kind == "basin"  # no optimiser: its cost is the new demos' rollouts
+    grows = grows_basin(p, pol)  # no optimiser: its cost is the new demos' rollouts
     estimate = None if grows else st.jobs.step_times.probe(st.dataset_path, key)
     to_measure = missing(pol, st.dataset_path) if grows else None
     log(f"training: preset {preset}, " + (f"{to_measure} new demos to measure" if estimate is None

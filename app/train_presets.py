@@ -11,6 +11,7 @@ machine's own seconds per optimiser step (measured by a short probe, then by eve
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 from policy.recipe import SHIPPED_CHECKPOINT
 from policy.recipe import SHIPPED_RECIPE as SHIPPED_TRAIN
@@ -77,3 +78,9 @@ def basin_eta_text(n: int, per: int, s_per_rollout: float | None, grows: bool) -
             f"replay with measured basins: no training; each of about {n} demos is played")
     cost = f"{per * n} rollouts" + (f", about {duration_text(s_per_rollout * per * n)}" if s_per_rollout else "")
     return f"{head} at {per} targets around its own ({cost})."
+
+
+def grows_basin(preset: TrainPreset, policy: Any) -> bool:
+    """Whether ``preset`` started with ``policy`` in use adds demos to a basin policy (its warm start)
+    rather than training weights."""
+    return preset.warm and policy is not None and policy.kind == "basin"

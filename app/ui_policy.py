@@ -30,7 +30,7 @@ from app.plots import (
     sample_legend,
 )
 from app.policies import run_config_markdown
-from app.train_presets import DEFAULT_PRESET, PRESETS, TrainPreset, basin_eta_text, duration_text, eta_text
+from app.train_presets import DEFAULT_PRESET, PRESETS, TrainPreset, basin_eta_text, duration_text, eta_text, grows_basin
 from policy.basin_grow import missing
 from policy.basins import BasinConfig, offsets
 from sim.errors import SpiroflowError
@@ -205,7 +205,7 @@ class PolicyTabs:
             return
         if key[0] == "basin":
             pol = self.state.policies.policy
-            grows = p.warm and pol is not None and pol.kind == "basin"
+            grows = grows_basin(p, pol)
             n = missing(pol, self.state.dataset_path) if grows else len(self.state.data.demo_summaries())
             self.eta_md.content = basin_eta_text(n, len(offsets(BasinConfig())), self.state.jobs.check_s_per_rollout,
                                                  grows)

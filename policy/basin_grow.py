@@ -78,10 +78,16 @@ def joined(parent: Policy, new: tuple[np.ndarray, np.ndarray], n_new: int) -> tu
     return padded(rows)
 
 
+def added(parent: Policy, demos: list, f_max_n: float) -> tuple[np.ndarray, np.ndarray]:
+    """The demos a warm start from ``parent`` adds: targets (n, 2) [m] and physical actions (n, N, 3)
+    of those of ``demos`` that its memory lacks."""
+    if not demos:
+        return np.zeros((0, 2)), np.zeros((0, 0, 3))
+    targets, acts = np.array([d.target for d in demos]), demo_actions(demos, f_max_n)
+    new = new_demos(parent, targets, acts)
+    return targets[new], acts[new]
+
+
 def missing(parent: Policy, data: str | Path) -> int:
     """How many demos of the dataset at ``data`` a warm start from ``parent`` would add (and measure)."""
-    demos = list(dataset.read(data).demos)
-    if not demos:
-        return 0
-    acts = demo_actions(demos, parent.f_max_n)
-    return int(new_demos(parent, np.array([d.target for d in demos]), acts).sum())
+    return len(added(parent, list(dataset.read(data).demos), parent.f_max_n)[0])

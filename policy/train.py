@@ -188,11 +188,9 @@ class Trainer:
         self.basins: tuple[np.ndarray, np.ndarray] | None = None  # 'basin': measured by run()
         self.parent = init if grows else None  # 'basin' warm start: every demo of the dataset it lacks is added
         if self.parent is not None:
-            all_acts = demo_actions(list(self.ds.demos), f_max)
-            new = grow.new_demos(self.parent, np.array([d.target for d in self.ds.demos]), all_acts)
-            self.added = (np.array([d.target for d in self.ds.demos])[new], all_acts[new])
+            self.added = grow.added(self.parent, list(self.ds.demos), f_max)
             self.memory = grow.grown_memory(self.parent, *self.added, cfg.mirror)
-            self.n_train = grow.parent_demos(self.parent) + int(new.sum())
+            self.n_train = grow.parent_demos(self.parent) + len(self.added[0])
         torch.manual_seed(cfg.seed)
         self.gen = torch.Generator().manual_seed(cfg.seed)
         self.net = build_net(cfg.kind, cfg.model_config())
@@ -363,17 +361,18 @@ class Trainer:
             if progress is not None:
                 progress(Progress(done, total, math.nan, None, time.perf_counter() - t0))
 
-        bcfg = BasinConfig.from_dict(self.cfg.model_config() or {})
-        if self.parent is None:
-            self.basins = memory_basins(Policy("nearest", None, None, self.norm, self.ds.cfg, self.memory),
-                                        self.n_train, bcfg, self.cfg.mirror, self.out / "basins.npz", report, cancel)
-            return self.basins is not None
-        n_new, new_memory = len(self.added[0]), replay_memory(*self.added, self.cfg.mirror)
-        fresh = memory_basins(Policy("nearest", None, None, self.norm, self.ds.cfg, new_memory), n_new, bcfg,
-                              self.cfg.mirror, self.out / "basins.npz", report, cancel) if n_new else None
-        if n_new and fresh is None:
+        # A warm start measures only the demos it adds; the parent's rows are joined to them after.
+        played, n = ((self.memory, self.n_train) if self.parent is None
+                     else (replay_memory(*self.added, self.cfg.mirror), len(self.added[0])))
+        fresh = memory_basins(Policy("nearest", None, None, self.norm, self.ds.cfg, played), n,
+                              BasinConfig.from_dict(self.cfg.model_config() or {}), self.cfg.mirror,
+                              self.out / "basins.npz", report, cancel) if n else None
+        if n and fresh is None:
             return False
-        self.basins = grow.joined(self.parent, fresh, n_new) if fresh is not None else self.parent.basins
+        if self.parent is None:
+            self.basins = fresh
+        else:
+            self.basins = grow.joined(self.parent, fresh, n) if fresh is not None else self.parent.basins
         return True
 
     def _log(self) -> None:
