@@ -6,7 +6,7 @@ BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 APP_STAMP := $(VENV)/.installed-app
 
-.PHONY: serve test lint bench soak studies policy basin-policy venv clean
+.PHONY: serve test lint bench soak studies policy basin-policy flow-policy venv clean
 
 # `make serve` installs what serving needs (the package and its [app] extra); `make test` everything.
 $(APP_STAMP): pyproject.toml constraints.txt
@@ -58,17 +58,20 @@ studies: $(STAMP)
 	  $(BIN)/spiroflow study $$s --policy $(POLICY) -o $(STUDIES_OUT)/$$s || exit 2; done
 	$(BIN)/spiroflow report $(STUDIES_OUT) -o $(STUDIES_OUT)/report
 
-# The shipped default policy (policy/assets/default.pt + default.json) from the shipped grown dataset:
-# train 20 000 steps, export the last weights, the rounds of learning from its own verified grasps
-# that policy/recipe.py SHIPPED_IMPROVE names (none today; about 10 min each), evaluate (1000 R_val,
-# 200 band, best of 32 over 200 R_val), copy. About 25 min on 2 cores.
+# The default policy (policy/assets/basin.pt + basin.json): replay with measured basins of the shipped
+# improved_demos.h5, then seven rounds of learning its own tries (400 fresh targets x its 16 best,
+# then 800 x its 8 nearest), evaluated. About 85 min on 2 cores.
 policy: $(STAMP)
-	$(BIN)/python -m experiments.ship
-
-# The shipped basin policy (policy/assets/basin.pt + basin.json): replay with measured basins of
-# improved_demos.h5, three rounds of learning its own tries, evaluated. About 45 min on 2 cores.
-basin-policy: $(STAMP)
 	$(BIN)/python -m experiments.ship_basin
+
+basin-policy: policy
+
+# The shipped flow (policy/assets/default.pt + default.json, and data/assets/improved_demos.h5 that
+# the default replays) from the shipped grown dataset: train 20 000 steps, export the last weights,
+# the rounds of learning from its own verified grasps that policy/recipe.py SHIPPED_IMPROVE names
+# (about 10 min each), evaluate (1000 R_val, 200 band, best of 32 over 200 R_val), copy. About 25 min.
+flow-policy: $(STAMP)
+	$(BIN)/python -m experiments.ship
 
 clean:
 	rm -rf $(VENV) .pytest_cache .ruff_cache .mypy_cache

@@ -71,21 +71,39 @@ seed_int = int_in(0, SEED_MAX)
 
 
 DEFAULT_POLICY_NAME = "default"
-"""``--policy default`` names the policy shipped with the package."""
+"""``--policy default`` names the package's default policy: the basin replay (``basin.pt``)."""
+FLOW_POLICY_NAME = "flow"
+"""``--policy flow`` names the shipped flow policy (``default.pt``: the file kept its name from before the
+basin replay became the default, so the records and commands that name it still resolve)."""
+SHIPPED_FILES = {DEFAULT_POLICY_NAME: "basin.pt", FLOW_POLICY_NAME: "default.pt"}
+POLICY_HELP = "a checkpoint, default (the shipped basin replay) or flow (the shipped flow)"
+"""The help of every ``--policy`` that takes :func:`policy_arg`."""
+
+
+def shipped_policy_path(name: str = DEFAULT_POLICY_NAME) -> Path:
+    """Where a shipped policy lives (``default`` or ``flow``), found without importing torch."""
+    spec = importlib.util.find_spec("policy")
+    assert spec is not None and spec.origin is not None
+    return Path(spec.origin).parent / "assets" / SHIPPED_FILES[name]
 
 
 def default_policy_path() -> Path:
-    """Where the shipped policy lives, found without importing the policy package (and torch)."""
-    spec = importlib.util.find_spec("policy")
-    assert spec is not None and spec.origin is not None
-    return Path(spec.origin).parent / "assets" / "default.pt"
+    """Where the default policy (the shipped basin replay) lives."""
+    return shipped_policy_path(DEFAULT_POLICY_NAME)
+
+
+def flow_policy_path() -> Path:
+    """Where the shipped flow policy lives."""
+    return shipped_policy_path(FLOW_POLICY_NAME)
 
 
 def policy_arg(text: str) -> Path:
-    """An argparse ``type`` for ``--policy``: ``default`` (the shipped policy) or an existing checkpoint file."""
-    path = default_policy_path() if text == DEFAULT_POLICY_NAME else Path(text)
+    """An argparse ``type`` for ``--policy``: ``default`` (the shipped basin replay), ``flow`` (the shipped
+    flow) or an existing checkpoint file."""
+    shipped = text in SHIPPED_FILES
+    path = shipped_policy_path(text) if shipped else Path(text)
     if not path.is_file():
-        what = "the shipped default policy is missing" if text == DEFAULT_POLICY_NAME else "no such checkpoint file"
+        what = f"the shipped {text} policy is missing" if shipped else "no such checkpoint file"
         raise argparse.ArgumentTypeError(f"{what}: {path}")
     return path
 

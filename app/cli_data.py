@@ -10,7 +10,7 @@ from typing import Any
 from tqdm import tqdm
 
 from app import cli_refine
-from app.cli_args import float_in, int_in, physics_args, physics_cfg, policy_arg, seed_int
+from app.cli_args import POLICY_HELP, float_in, int_in, physics_args, physics_cfg, policy_arg, seed_int
 from data import dataset
 from data.demo import QUALITIES
 from data.expert import ExpertConfig, ExpertResult
@@ -332,7 +332,7 @@ def _add_demos(sub: argparse._SubParsersAction, parser_class: type[argparse.Argu
                                       "targets first) and write the dataset plus those demos to OUT.h5. The source "
                                       "is never written; an interrupted run resumes when started again the same way.")
     ext.add_argument("--policy", required=True, type=policy_arg, metavar="CKPT",
-                     help="a checkpoint, or default (the shipped policy)")
+                     help=POLICY_HELP)
     ext.add_argument("--data", help="source dataset .h5 (default: the shipped 30-demo dataset)")
     ext.add_argument("--n", type=int_in(1, MAX_TARGETS), required=True, help="demos to add (K)")
     ext.add_argument("--region", default="all", choices=sorted(REGIONS), help="where candidates are drawn (default all = R_val)")

@@ -8,7 +8,7 @@ from pathlib import Path
 
 from tqdm import tqdm
 
-from app.cli_args import device_flag, float_in, int_in, policy_arg, seed_int
+from app.cli_args import POLICY_HELP, device_flag, float_in, int_in, policy_arg, seed_int
 from data import dataset
 from data.region import REGIONS
 from sim.errors import UsageError
@@ -80,7 +80,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                                    "batch, keep up to M verified grasps per target as demos (source 'policy') in a "
                                    "copy of the dataset, fine-tune the policy on it and measure one open-loop sample "
                                    "over R_val. Resumes where a killed run stopped.")
-    p.add_argument("--policy", required=True, type=policy_arg, metavar="CKPT", help="a flow or basin checkpoint, or default")
+    p.add_argument("--policy", required=True, type=policy_arg, metavar="CKPT", help=POLICY_HELP)
     p.add_argument("--data", help="dataset .h5 (default: the shipped 30-demo dataset); never written")
     p.add_argument("--rounds", type=int_in(1, 100), default=3, help="rounds (default 3)")
     p.add_argument("--targets", type=int_in(1, 5000), default=200, metavar="K", help="fresh targets per round (default 200)")

@@ -10,7 +10,7 @@ from typing import Any
 import numpy as np
 from tqdm import tqdm
 
-from app.cli_args import device_flag, finite, float_in, int_in, policy_arg, seed_int
+from app.cli_args import POLICY_HELP, device_flag, finite, float_in, int_in, policy_arg, seed_int
 from data import dataset
 from data.curves import N_SAMPLES
 from data.demo import QUALITIES
@@ -261,7 +261,7 @@ def _add_train(sub: argparse._SubParsersAction) -> None:
 
 def _add_eval(sub: argparse._SubParsersAction) -> None:
     e = sub.add_parser("eval", help="success rate over uniform targets, one open-loop execution each")
-    e.add_argument("--policy", required=True, type=policy_arg, metavar="CKPT", help="a checkpoint, or default (the shipped policy)")
+    e.add_argument("--policy", required=True, type=policy_arg, metavar="CKPT", help=POLICY_HELP)
     e.add_argument("--n", type=int_in(1, MAX_TARGETS), default=1000)
     e.add_argument("--seed", type=seed_int, default=0)
     e.add_argument("--steps", type=int_in(1, 1000), default=30, help="Euler steps (default 30)")
@@ -282,7 +282,7 @@ def _add_eval(sub: argparse._SubParsersAction) -> None:
 
 def _add_sample(sub: argparse._SubParsersAction) -> None:
     s = sub.add_parser("sample", help="sample force sequences at one target, plot them and count grasps")
-    s.add_argument("--policy", required=True, type=policy_arg, metavar="CKPT", help="a checkpoint, or default (the shipped policy)")
+    s.add_argument("--policy", required=True, type=policy_arg, metavar="CKPT", help=POLICY_HELP)
     s.add_argument("--target", nargs=2, type=finite, required=True, metavar=("X", "Z"))
     s.add_argument("--n", type=int_in(1, 10_000), default=100)
     s.add_argument("--steps", type=int_in(1, 1000), default=30)

@@ -49,13 +49,13 @@ INPUT_FLAGS = ("policy", "data", "plans", "expert", "coverage", "config", "file"
 
 
 def _inputs(a: argparse.Namespace) -> list[Path]:
-    from app.cli_args import default_policy_path
+    from app.cli_args import SHIPPED_FILES, shipped_policy_path
 
     out = []
     for flag in INPUT_FLAGS:
         v = getattr(a, flag, None)
-        if v == "default" and flag == "policy":
-            v = default_policy_path()
+        if flag == "policy" and isinstance(v, str) and v in SHIPPED_FILES:
+            v = shipped_policy_path(v)
         for one in v if isinstance(v, list) else [v]:
             if isinstance(one, str | Path) and Path(one).is_file():
                 out.append(Path(one))

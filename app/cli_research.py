@@ -14,7 +14,7 @@ from typing import Any
 
 from tqdm import tqdm
 
-from app.cli_args import float_in, int_in, policy_arg, seed_int
+from app.cli_args import POLICY_HELP, float_in, int_in, policy_arg, seed_int
 from data.dataset import DEFAULT_DATASET
 from sim.limits import LIVE_SPEED_RANGE, MAX_VERIFY
 
@@ -129,7 +129,7 @@ def _add_verify_rates(sub: argparse._SubParsersAction) -> None:
     v = sub.add_parser("verify-rates", help="success against the number of verified candidates N, from one draw",
                        description="Sample up to 100 candidates per seeded target, run them all, and give the rate of "
                                    "the best of the first N for every N. Resumable; writes verify_rates.json/.md/.png.")
-    v.add_argument("--policy", type=policy_arg, default="default", metavar="CKPT", help="checkpoint or default")
+    v.add_argument("--policy", type=policy_arg, default="default", metavar="CKPT", help=POLICY_HELP)
     v.add_argument("--n-rval", type=int_in(0, 100_000), default=1000)
     v.add_argument("--n-band", type=int_in(0, 100_000), default=200)
     v.add_argument("--seed", type=seed_int, default=0)
@@ -209,8 +209,8 @@ def _add_preset_check(sub: argparse._SubParsersAction) -> None:
                                     "(as the Demos tab's job), run the preset as the Train button does, and check the "
                                     "result and the policy in use on the same fixed targets. Writes preset_check.json.")
     ap.add_argument("--preset", choices=tuple(PRESETS), default="quick")
-    ap.add_argument("--in-use", choices=("default", "basin"), default="default",
-                    help="the policy in use: the shipped default, or the shipped basin replay picked from the list")
+    ap.add_argument("--in-use", choices=("default", "flow"), default="default",
+                    help="the policy in use: the shipped default (basin replay), or the shipped flow picked from the list")
     ap.add_argument("--new-demos", type=int_in(0, 100), default=1, help="demos added before training (default 1)")
     ap.add_argument("--seed", type=seed_int, default=0, help="seeds the added demos' targets")
     ap.add_argument("--n-band", type=int_in(0, 1000), default=50)

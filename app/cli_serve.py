@@ -10,7 +10,7 @@ import threading
 from pathlib import Path
 from typing import Any
 
-from app.cli_args import DEFAULT_POLICY_NAME, default_policy_path, int_in, policy_arg
+from app.cli_args import DEFAULT_POLICY_NAME, FLOW_POLICY_NAME, default_policy_path, int_in, policy_arg
 from sim.errors import UsageError
 
 NO_POLICY = "none"
@@ -31,9 +31,12 @@ def require_app_extra() -> None:
                          "pip install -c constraints.txt 'spiroflow[app]', or `make serve`")
 
 
+SHIPPED_NAMES = (DEFAULT_POLICY_NAME, FLOW_POLICY_NAME)
+
+
 def _serve_policy(text: str) -> str:
-    """``default``, ``none`` or an existing checkpoint file (checked while parsing)."""
-    return text if text in (DEFAULT_POLICY_NAME, NO_POLICY) else str(policy_arg(text))
+    """``default``, ``flow``, ``none`` or an existing checkpoint file (checked while parsing)."""
+    return text if text in (*SHIPPED_NAMES, NO_POLICY) else str(policy_arg(text))
 
 
 def _cmd_serve(a: argparse.Namespace) -> None:
@@ -44,9 +47,9 @@ def _cmd_serve(a: argparse.Namespace) -> None:
     shipped = default_policy_path()
     running = start(port=a.port, host=a.host, token=a.token, dataset=a.dataset,
                     workdir=a.workdir or DEFAULT_WORKDIR,
-                    policy=None if a.policy in (DEFAULT_POLICY_NAME, NO_POLICY) else Path(a.policy),
+                    policy=None if a.policy in (*SHIPPED_NAMES, NO_POLICY) else Path(a.policy),
                     shipped_policy=shipped if a.policy != NO_POLICY and shipped.is_file() else None,
-                    check_set=CheckSet())
+                    check_set=CheckSet(), in_use=FLOW_POLICY_NAME if a.policy == FLOW_POLICY_NAME else None)
     url = running.url + (f"?token={a.token}" if a.token else "")
     st = running.state
     print(f"spiroflow is running: {url}", flush=True)
@@ -55,7 +58,7 @@ def _cmd_serve(a: argparse.Namespace) -> None:
     info = st.policies.policy_info
     print(f"  dataset  {st.dataset_path} ({st.data.num_demos()} demos); policy: "
           + (f"{info['label']} — {info['summary']}" if info else "none until one is trained"), flush=True)
-    if a.policy == DEFAULT_POLICY_NAME and not shipped.is_file():
+    if a.policy in SHIPPED_NAMES and not shipped.is_file():
         print(f"note: the shipped default policy is missing ({shipped}; `make policy` makes it)", file=sys.stderr,
               flush=True)
     print(f"PORT={running.port}", flush=True)  # for scripts and tests that start it on port 0
@@ -79,9 +82,9 @@ def register(sub: Any) -> None:
                    help="dataset to work on (created on the first save); default: a working copy of the shipped "
                         "30-demo dataset in the work folder")
     s.add_argument("--workdir", type=Path, default=None, help="working files (default runs/app)")
-    s.add_argument("--policy", default=DEFAULT_POLICY_NAME, type=_serve_policy, metavar="CKPT|default|none",
-                   help="policy in use at start: a checkpoint (best.pt), default (the shipped policy; the default) "
-                        "or none; the shipped one stays in the page's list either way unless none")
+    s.add_argument("--policy", default=DEFAULT_POLICY_NAME, type=_serve_policy, metavar="CKPT|default|flow|none",
+                   help="policy in use at start: a checkpoint (best.pt), default (the shipped basin replay; the "
+                        "default), flow (the shipped flow) or none; the shipped ones stay in the page's list unless none")
     s.set_defaults(func=_cmd_serve)
 
 

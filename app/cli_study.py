@@ -11,7 +11,7 @@ from typing import Any
 import numpy as np
 from tqdm import tqdm
 
-from app.cli_args import finite, float_in, int_in, policy_arg, seed_int
+from app.cli_args import POLICY_HELP, finite, float_in, int_in, policy_arg, seed_int
 from data.region import REGIONS
 from sim import ObjectSpec
 from sim.errors import UsageError
@@ -125,7 +125,7 @@ def _add_study(sub: argparse._SubParsersAction) -> None:
                                    "uniform targets under each condition of the study; writes study.json, study.png "
                                    "and study.md.")
     s.add_argument("name", choices=STUDIES)
-    s.add_argument("--policy", required=True, type=policy_arg, metavar="CKPT", help="a checkpoint, or default (the shipped policy)")
+    s.add_argument("--policy", required=True, type=policy_arg, metavar="CKPT", help=POLICY_HELP)
     s.add_argument("--n", type=int_in(1, MAX_TARGETS), default=200, help="uniform targets per condition (default 200)")
     s.add_argument("--seed", type=seed_int, default=0, help="seeds the targets and the sampling (default 0)")
     s.add_argument("--steps", type=int_in(1, 1000), default=30, help="Euler steps of the flow policy (default 30)")
@@ -152,7 +152,7 @@ def _add_export(sub: argparse._SubParsersAction) -> None:
                        description="Sample one force sequence at the target, execute it in MuJoCo and write the "
                                    "force function and the tendon displacement profiles Δl(t) (CSV + JSON + PNG) "
                                    "for position-controlled motors; --onnx also exports the velocity network.")
-    e.add_argument("--policy", required=True, type=policy_arg, metavar="CKPT", help="a checkpoint, or default (the shipped policy)")
+    e.add_argument("--policy", required=True, type=policy_arg, metavar="CKPT", help=POLICY_HELP)
     e.add_argument("--target", nargs=2, type=finite, required=True, metavar=("X", "Z"), help="object position in m")
     e.add_argument("--steps", type=int_in(1, 1000), default=30, help="Euler steps (default 30)")
     e.add_argument("--seed", type=seed_int, default=0)

@@ -14,7 +14,8 @@ from pathlib import Path
 from typing import Any
 
 from app.cli_args import default_policy_path
-from app.server import SHIPPED_BASIN_FILE, SHIPPED_BASIN_ID
+from app.policies import SHIPPED_ID
+from app.server import list_shipped
 from app.state import AppState
 from app.train_presets import PRESETS, grows_basin
 from policy.basin_grow import missing
@@ -35,13 +36,12 @@ def _wait(st: AppState, job_id: str, log: Any) -> Any:
 def preset_check(out_dir: Path, preset: str = "quick", new_demos: int = 1, seed: int = 0,
                  cset: CheckSet | None = None, log: Any = print, in_use: str = "default") -> dict[str, Any]:
     """Run the preset as the page does and return what it cost and how it checked (``cset``: the
-    product's check set by default; ``in_use``: ``default``, or ``basin``, the shipped basin replay
-    picked from the list as a person picks it)."""
+    product's check set by default; ``in_use``: ``default``, the shipped basin replay the page starts
+    with, or ``flow``, the shipped flow picked from the list as a person picks it)."""
     st = AppState(None, Path(out_dir) / "app", check_set=cset or CheckSet())
-    shipped = default_policy_path()
-    st.policies.load_shipped_policy(shipped)
-    if in_use == SHIPPED_BASIN_ID:
-        st.policies.load_policy(shipped.with_name(SHIPPED_BASIN_FILE), SHIPPED_BASIN_ID, "shipped basin replay", "shipped")
+    list_shipped(st.policies, default_policy_path())
+    if in_use != SHIPPED_ID:
+        st.policies.select_policy(in_use)
     n0 = st.data.num_demos()
     if new_demos:
         log(f"adding {new_demos} demo(s) where the policy in use fails (the Demos tab's job)")

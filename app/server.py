@@ -20,9 +20,19 @@ from sim.errors import SpiroflowError
 
 DEFAULT_PORT = 8000
 DEFAULT_WORKDIR = Path("runs") / "app"
-SHIPPED_BASIN_FILE = "basin.pt"
-SHIPPED_BASIN_ID = "basin"
-"""The shipped basin policy (replay with measured basins), listed beside the default."""
+SHIPPED_BESIDE = {"basin.pt": ("default.pt", "flow", "shipped flow"),
+                  "default.pt": ("basin.pt", "basin", "shipped basin replay")}
+"""The other shipped policy listed beside the default one, by the default's file name: (file, id, label).
+The package's default is the basin replay (``basin.pt``), with the flow (``default.pt``) beside it; a
+flow passed as the default lists the basin replay beside it."""
+
+
+def list_shipped(policies: Any, shipped: Path) -> None:
+    """List ``shipped`` as "default" (in use) and the other shipped policy beside it (not in use)."""
+    policies.load_shipped_policy(shipped)
+    beside = SHIPPED_BESIDE.get(shipped.name)
+    if beside is not None and shipped.with_name(beside[0]).is_file():
+        policies.load_policy(shipped.with_name(beside[0]), beside[1], beside[2], "shipped", use=False)
 
 
 class ServeError(SpiroflowError):
@@ -83,7 +93,7 @@ def _one_torch_thread() -> None:
 
 def start(port: int = DEFAULT_PORT, host: str = "127.0.0.1", token: str | None = None,
           dataset: Path | None = None, workdir: Path = DEFAULT_WORKDIR, policy: Path | None = None,
-          shipped_policy: Path | None = None, check_set: Any = None) -> Running:
+          shipped_policy: Path | None = None, check_set: Any = None, in_use: str | None = None) -> Running:
     """Start the app in background threads and return once it accepts connections.
 
     Args:
@@ -94,10 +104,11 @@ def start(port: int = DEFAULT_PORT, host: str = "127.0.0.1", token: str | None =
             copy of the shipped default in ``workdir``.
         workdir: Working files (dataset copy, uploads, training runs).
         policy: A checkpoint to load at start and put in use (optional).
-        shipped_policy: The package's default policy, listed as "default" (in use unless ``policy`` is given);
-            a ``basin.pt`` beside it (``make basin-policy``) is listed too, as "basin".
+        shipped_policy: The package's default policy, listed as "default" (in use unless ``policy`` or
+            ``in_use`` is given); the other shipped policy beside it is listed too (``SHIPPED_BESIDE``).
         check_set: The fixed targets each policy trained in the page is checked on, against the policy
             in use (``policy.check.CheckSet``; ``spiroflow serve`` uses the default one). None: no check.
+        in_use: The id of a listed shipped policy to put in use at start (e.g. "flow").
     """
     if not is_loopback(host) and not token:
         raise ServeError(f"--host {host} exposes the app beyond this machine; it needs --token as well")
@@ -106,10 +117,9 @@ def start(port: int = DEFAULT_PORT, host: str = "127.0.0.1", token: str | None =
     _one_torch_thread()
     state = AppState(dataset, workdir, check_set=check_set)
     if shipped_policy is not None:
-        state.policies.load_shipped_policy(shipped_policy)
-        basin = shipped_policy.with_name(SHIPPED_BASIN_FILE)
-        if basin.is_file():  # listed beside the default, never put in use by itself
-            state.policies.load_policy(basin, SHIPPED_BASIN_ID, "shipped basin replay", "shipped", use=False)
+        list_shipped(state.policies, shipped_policy)
+    if in_use is not None:
+        state.policies.select_policy(in_use)
     if policy is not None:
         state.policies.load_policy(policy)
     if check_set is not None:  # a check made on this machine before is shown from the start

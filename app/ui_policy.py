@@ -102,8 +102,8 @@ class PolicyTabs:
 
     def build_grasp(self, gui: Any) -> None:
         """The Grasp tab's widgets."""
-        self.policy_pick = gui.add_dropdown("Policy in use", ("-",), hint="the shipped default and every policy "
-                                            "trained here; a new run is listed, never put in use by itself")
+        self.policy_pick = gui.add_dropdown("Policy in use", ("-",), hint="the default (basin replay), the shipped flow "
+                                            "and every policy trained here; a new run is never put in use by itself")
         self.policy_md = gui.add_markdown("")
         self.config_btn = gui.add_button("Show its training config", icon=viser.Icon.FILE_DESCRIPTION,
                                          hint="every setting of the run that trained the policy in use, and its data")
@@ -113,8 +113,8 @@ class PolicyTabs:
         self.verify_n = gui.add_number("Candidates N", initial_value=PAGE_VERIFY, min=1, max=MAX_VERIFY, step=1)
         self.steps = gui.add_number("Euler steps", initial_value=30, min=1, max=1000, step=1)
         self.noise = gui.add_number("Noise scale", initial_value=1.0, min=0.0, max=MAX_NOISE_SCALE, step=0.05,
-                                    hint="std of the starting noise: 1 = the trained prior, "
-                                         "0 = one deterministic sequence (grasps more often, docs/policy.md)")
+                                    hint="std of a flow's starting noise (the default's draws past its 16 best "
+                                         "demos): 1 = the trained prior, 0 = one deterministic sequence")
         self.grasp_btn = gui.add_button("Grasp", icon=viser.Icon.HAND_GRAB,
                                         hint="sample one force sequence for the target and run it live")
         self.sample_btn = gui.add_button(f"Sample {SAMPLE_N}", icon=viser.Icon.CHART_LINE,

@@ -1,6 +1,6 @@
 """The click as a person sees it: Grasp in the page → the arm starts moving, and → the verdict shows.
 
-    python -m benchmarks.click_grasp [--targets 5] [--repeats 2] [-o results/bench_click_seed0.json]
+    python -m benchmarks.click_grasp [--targets 5] [--repeats 2] [--in-use default|flow] [-o results/bench_click_basin_seed0.json]
 
 Headless Chromium (software WebGL, on the same 2 cores as the server) holds the controls; for each
 band target and N in (32, 1) it clicks *Grasp* in the Grasp tab and times two things from the
@@ -66,9 +66,12 @@ def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--targets", type=int, default=5, help="band targets (scrambled Halton, seed 1)")
     ap.add_argument("--repeats", type=int, default=2, help="clicks per target and N")
+    ap.add_argument("--in-use", choices=("default", "flow"), default="default",
+                    help="the policy in use: the default (basin replay) or the shipped flow, as serve --policy puts it")
     ap.add_argument("-o", "--output", type=Path, default=None, help="the result record (.json)")
     a = ap.parse_args(argv)
-    running = start(port=0, workdir=Path(tempfile.mkdtemp(prefix="bench_click_")), shipped_policy=default_policy_path())
+    running = start(port=0, workdir=Path(tempfile.mkdtemp(prefix="bench_click_")), shipped_policy=default_policy_path(),
+                    in_use=None if a.in_use == "default" else a.in_use)
     sim, ui = running.state.sim, running.ui
     rows: list[dict[str, Any]] = []
     with sync_playwright() as pw:
@@ -95,14 +98,14 @@ def main(argv: list[str] | None = None) -> None:
                         "motion_s_max": max(r["motion_s"] for r in rows if r["n"] == n),
                         "verdict_s_median": statistics.median(r["verdict_s"] for r in rows if r["n"] == n)}
                for n in (32, 1)}
-    print("\nclick in the page (headless Chromium, software WebGL, same 2 cores)\n")
+    print(f"\nclick in the page, policy in use: {a.in_use} (headless Chromium, software WebGL, same 2 cores)\n")
     print("| N | clicks | click → motion, median (max) | click → verdict, median |")
     print("|---|---|---|---|")
     for n, s in summary.items():
         print(f"| {n} | {s['clicks']} | {s['motion_s_median']:.2f} s ({s['motion_s_max']:.2f}) | {s['verdict_s_median']:.2f} s |")
     print("\ngoal: click → motion <= 3 s at N = 32")
     if a.output:
-        records.write(a.output, {"summary": summary, "clicks": rows}, "bench_click",
+        records.write(a.output, {"in_use": a.in_use, "summary": summary, "clicks": rows}, "bench_click",
                       "Grasp in the page: click → the arm moves, click → the verdict shows")
         print(f"wrote {a.output}")
 

@@ -15,7 +15,7 @@ import time
 
 import numpy as np
 
-from app.cli_args import policy_arg
+from app.cli_args import POLICY_HELP, policy_arg
 from data.region import TRAINING_BAND, WHOLE
 from policy.policy import load
 from policy.verify import verify
@@ -27,7 +27,7 @@ GOAL_S = 5.0
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--policy", type=policy_arg, default="default", help="checkpoint or default (the shipped policy)")
+    ap.add_argument("--policy", type=policy_arg, default="default", help=POLICY_HELP)
     ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--steps", type=int, default=30, help="Euler steps (default 30, the paper's)")

@@ -149,7 +149,8 @@ def export_onnx(policy: Policy, out_dir: str | Path, seed: int = 0) -> dict[str,
     raises PolicyError beyond ``PARITY_TOL``.
     """
     if policy.kind != "flow" or policy.net is None:
-        raise PolicyError(f"ONNX export is for flow policies (the velocity network); this one is {policy.kind!r}")
+        raise PolicyError(f"ONNX export is for flow policies (the velocity network); this one is {policy.kind!r} "
+                          "(--policy flow is the shipped flow)")
     _, ort = _onnx_modules()
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)

@@ -299,11 +299,14 @@ def _learned(parent: Policy, kept: dict[str, Any], cfg: ImproveConfig, out: Path
         t = kept["tries"]
         queries = np.repeat(round_targets(cfg, int(kept["round"])), cfg.verify, axis=0)
         mirror = bool(parent.meta.get("train_config", {}).get("mirror", True))
-        basins = add_tries(parent.memory[0], *parent.basins, np.array(t["demos"], dtype=int), queries,
-                           np.array(t["hits"]), mirror_rows(len(parent.memory[0]), mirror))
-        meta = {**parent.meta, "basin_tries": int(parent.meta.get("basin_tries", 0)) + len(t["hits"])}
-        Policy("basin", None, parent.model_config, parent.norm, parent.sim_config, parent.memory, meta, basins).save(last)
-    log(f"  learnt {len(kept['tries']['hits'])} tries into the basins (no training)")
+        demos = np.array(t["demos"], dtype=int)
+        own = demos >= 0  # a draw of the flow beside the basins replays no demo: nothing to learn
+        basins = add_tries(parent.memory[0], *parent.basins, demos[own], queries[own],
+                           np.array(t["hits"])[own], mirror_rows(len(parent.memory[0]), mirror))
+        meta = {**parent.meta, "basin_tries": int(parent.meta.get("basin_tries", 0)) + int(own.sum())}
+        Policy("basin", None, parent.model_config, parent.norm, parent.sim_config, parent.memory, meta, basins,
+               parent.fallback).save(last)
+    log(f"  learnt {sum(d >= 0 for d in kept['tries']['demos'])} tries into the basins (no training)")
     return last
 
 

@@ -48,15 +48,12 @@ ROWS = (
     Row("From a light policy on the 30 band demos plus only its own verified grasps: 4 rounds of `spiroflow improve` "
         "(200 fresh targets × 32 candidates each), one sample, 1000 R_val targets", "improve_30demo_seed0.json",
         lambda r: r["rounds"][-1]["one_sample"], "97.5 % (from 30 demos)"),
-    Row("Replay with measured basins (`--model basin`) of the shipped policy's 232 training demos, after 7 rounds "
-        "of learning its own tries (`make basin-policy`: 400 fresh targets × its 16 best, then 800 × its 8 nearest), "
-        "one open-loop sequence, 1000 R_val targets", "improve_basin_stage2_seed0.json",
-        lambda r: r["rounds"][-1]["one_sample"]),
-    Row("One open-loop sample of the shipped policy (the 120-demo base plus one gentle round of its own verified "
-        "grasps), 1000 R_val targets", "verify_rates_shipped_seed0.json",
-        _verified("1")),
-    Row("Best of 32 samples checked in simulation (a click in the page)", "verify_rates_shipped_seed0.json",
-        _verified("32")),
+    Row("One open-loop sequence of the default policy: replay with measured basins of the shipped flow's 232 "
+        "training demos, after 7 rounds of learning its own tries (`make policy`), 1000 R_val targets",
+        "improve_basin_stage2_seed0.json", lambda r: r["rounds"][-1]["one_sample"]),
+    Row("One open-loop sample of the shipped flow (`--policy flow`: the 120-demo base plus one gentle round of its "
+        "own verified grasps), 1000 R_val targets", "verify_rates_shipped_seed0.json", _verified("1")),
+    Row("Best of 32 samples of the flow checked in simulation", "verify_rates_shipped_seed0.json", _verified("32")),
     Row("A hand model teleoperating the page's arm at 0.25× through `/api/forces` (the nearest demo's ghost, "
         "0.5 N smooth noise, 0.2 s lag), 50 new band targets (`spiroflow hand-model`)",
         "hand_model_seed0.json", lambda r: r["enclosed"]),

@@ -1,7 +1,7 @@
 """Make the shipped default policy: train on the app's dataset, let it learn from its own grasps,
 measure it, write it into ``policy/assets``.
 
-``make policy`` runs this. It trains the light DiT with the budget below, exports the chosen
+``make flow-policy`` runs this. It trains the light DiT with the budget below, exports the chosen
 checkpoint (the last one by default; see ``CHECKPOINT``), runs the rounds of ``SHIPPED_IMPROVE``
 from it (``experiments.improve``: the best verified of 32 candidates at fresh targets, fine-tuned
 on), evaluates the result the way the README reports it (one open-loop sample over 1000 uniform
@@ -70,7 +70,7 @@ def _measure(policy: Path, n: int, where: str, verify: int) -> dict[str, Any]:
 def measured_copy(steps: Steps, chosen: Path, evals: dict[str, tuple[int, str, int]], out: Path) -> dict[str, Any]:
     """Measure ``chosen`` as ``evals`` name (each a resumable step), copy it to ``out``; the rates."""
     # each measurement is named by the weights it measures, so other weights never reuse it
-    tag = _tag(chosen)
+    tag = weights_tag(chosen)
     measured = {name: steps.run(f"eval_{name}_{tag}", _measure, chosen, n, where, k)
                 for name, (n, where, k) in evals.items()}
     out.parent.mkdir(parents=True, exist_ok=True)
@@ -101,7 +101,7 @@ def export(run: Path, checkpoint: str, work: Path) -> Exported:
     return Exported(out, step, val)
 
 
-def _tag(weights: Path) -> str:
+def weights_tag(weights: Path) -> str:
     """``weights``' name with the start of its SHA-256: what the folders and steps made from it are named by."""
     return f"{weights.stem}_{hashlib.sha256(weights.read_bytes()).hexdigest()[:8]}"
 
@@ -120,7 +120,7 @@ def _improved(base: Path, data: str, rounds: int, work: Path, cfg: ImproveConfig
     The rounds' folder is named by the base weights' content, so other weights never resume them."""
     if rounds == 0:
         return Improved(base, None, None)
-    tag = _tag(base)
+    tag = weights_tag(base)
     s = improve(base, data, work / f"improve_{tag}", replace(cfg, rounds=rounds), log=print)
     out = work / f"{tag}_improved_{rounds}.pt"
     if not out.exists():  # policy-only: the optimiser state of last.pt is dropped
@@ -167,7 +167,7 @@ def _base(a: argparse.Namespace, work: Path, steps: Steps) -> tuple[Path, dict[s
 
 def main(argv: list[str] | None = None, improve_cfg: ImproveConfig = IMPROVE,
          evals: dict[str, tuple[int, str, int]] = EVALS) -> None:
-    """``make policy`` (``improve_cfg`` and ``evals``: smaller budgets, for tests)."""
+    """``make flow-policy`` (``improve_cfg`` and ``evals``: smaller budgets, for tests)."""
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--data", default=str(ASSETS.parent.parent / "data" / "assets" / "grown_demos.h5"),
                     help="training dataset (default: the shipped grown dataset, data/assets/grown_demos.h5)")

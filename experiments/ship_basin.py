@@ -1,7 +1,7 @@
 """Make the shipped basin policy: replay with measured basins of the shipped policy's own training
 data, taught its own tries, measured, written into ``policy/assets``.
 
-``make basin-policy`` runs this: ``spiroflow train --model basin`` on ``data/assets/improved_demos.h5``
+``make policy`` runs this (the default policy): ``spiroflow train --model basin`` on ``data/assets/improved_demos.h5``
 (every training demo played at the 25 offsets around its target), then the rounds of ``STAGES``
 (``experiments.improve``: at fresh targets its best candidates are tried and every try is learnt
 into the basins), then the README's evaluations (one open-loop sequence over 1000 uniform R_val and
@@ -23,8 +23,9 @@ from pathlib import Path
 from experiments import records
 from experiments.improve import WHAT as IMPROVE_WHAT
 from experiments.improve import ImproveConfig, improve
-from experiments.ship import ASSETS, EVALS, IMPROVED_DATA, measured_copy
+from experiments.ship import ASSETS, EVALS, IMPROVED_DATA, SHIPPED, measured_copy, weights_tag
 from experiments.steps import Steps
+from policy.policy import load
 from policy.train import TrainConfig, train_to
 
 SHIPPED_BASIN = ASSETS / "basin.pt"
@@ -39,11 +40,13 @@ rollouts, and draws the curve (one sequence over R_val seeds 0 and 1 and the ban
 
 def main(argv: list[str] | None = None, stages: tuple[ImproveConfig, ...] = STAGES,
          evals: dict[str, tuple[int, str, int]] = EVALS) -> None:
-    """``make basin-policy`` (``stages`` and ``evals``: smaller budgets, for tests)."""
+    """``make policy`` (``stages`` and ``evals``: smaller budgets, for tests)."""
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--data", default=str(IMPROVED_DATA), help="its demos (default data/assets/improved_demos.h5)")
     ap.add_argument("--work", default="runs/ship_basin", help="the basins, the rounds and the evaluations")
     ap.add_argument("--out", default=str(SHIPPED_BASIN), help="where the policy goes (default policy/assets/basin.pt)")
+    ap.add_argument("--flow", default=str(SHIPPED), help="the flow beside it, whose draws are a target's candidates "
+                    "past its 16 best demos (default policy/assets/default.pt; none: no flow)")
     a = ap.parse_args(argv)
     work = Path(a.work)
     steps = Steps(work)
@@ -57,9 +60,15 @@ def main(argv: list[str] | None = None, stages: tuple[ImproveConfig, ...] = STAG
         rows += [{"stage": i + 1, **{k: r[k] for k in ("round", "grasped_targets", "rollouts", "phase_s")}}
                  for r in summary["rounds"]]
         chosen = folder / summary["rounds"][-1]["policy"] if summary["rounds"] else chosen
+    if a.flow != "none":  # named by both files, so other rounds or another flow never reuse it
+        beside = work / f"{weights_tag(chosen)}-with-{weights_tag(Path(a.flow))}.pt"
+        if not beside.is_file():
+            load(chosen).with_flow(load(a.flow)).save(beside)
+        chosen = beside
     out = Path(a.out)
     measured = measured_copy(steps, chosen, evals, out)
-    record = {"recipe": {"model": "basin", "data": Path(a.data).name, "stages": [asdict(s) for s in stages]},
+    record = {"recipe": {"model": "basin", "data": Path(a.data).name, "stages": [asdict(s) for s in stages],
+                         "flow": None if a.flow == "none" else Path(a.flow).name},
               "improve": rows, "trained_on": Path(a.data).name, "measured": measured}
     out.with_suffix(".json").write_text(json.dumps(record, indent=1) + "\n")
     print(json.dumps(measured))

@@ -30,6 +30,9 @@ class BasinConfig:
         bandwidth_m: Std of the Gaussian kernel over measured offsets [m].
         prior_weight: Kernel weight of a prior success of 0 in each estimate, so a query far from
             every measured offset of a demo estimates near 0 rather than from one distant outcome.
+        flow_from: With a flow beside the policy (``Policy.fallback``), a target's candidates from
+            this rank on are the flow's draws instead of further demos: past its best demos the
+            memory offers only ever farther ones, while the flow draws new sequences.
     """
 
     rings_m: tuple[float, ...] = (0.008, 0.016, 0.024)
@@ -37,12 +40,13 @@ class BasinConfig:
     k: int = 8
     bandwidth_m: float = 0.006
     prior_weight: float = 1e-3
+    flow_from: int = 16
 
     def __post_init__(self) -> None:
         if len(self.rings_m) != len(self.per_ring) or min(self.per_ring, default=1) < 1:
             raise ValueError("rings_m and per_ring must pair up, each ring with at least one offset")
-        if self.k < 1 or not self.bandwidth_m > 0 or not self.prior_weight > 0:
-            raise ValueError("need k >= 1, bandwidth_m > 0 and prior_weight > 0")
+        if self.k < 1 or self.flow_from < 1 or not self.bandwidth_m > 0 or not self.prior_weight > 0:
+            raise ValueError("need k >= 1, flow_from >= 1, bandwidth_m > 0 and prior_weight > 0")
 
     def to_dict(self) -> dict[str, Any]:
         return {**asdict(self), "rings_m": list(self.rings_m), "per_ring": list(self.per_ring)}

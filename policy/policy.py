@@ -93,6 +93,8 @@ class Policy:
         basins: For 'basin': each memory demo's measured offsets (k, P, 2) [m] and outcomes (k, P)
             (1 grasped, 0 missed, NaN not measured).
         meta: Anything else recorded with the checkpoint (training config, step, validation).
+        fallback: For 'basin': a flow whose draws are each target's candidates from rank
+            ``BasinConfig.flow_from`` on (None: every candidate replays a demo).
     """
 
     def __init__(
@@ -105,12 +107,17 @@ class Policy:
         memory: tuple[np.ndarray, np.ndarray] | None = None,
         meta: dict | None = None,
         basins: tuple[np.ndarray, np.ndarray] | None = None,
+        fallback: Policy | None = None,
     ) -> None:
         if kind not in KINDS:
             raise PolicyError(f"unknown policy kind {kind!r}; choose one of {', '.join(KINDS)}")
         if kind in REPLAYS and memory is None or kind == "basin" and basins is None:
             raise PolicyError(f"a {kind} policy needs its demo memory{' and basins' if kind == 'basin' else ''}")
-        self.kind = kind
+        if fallback is not None and (kind != "basin" or fallback.kind != "flow"):
+            raise PolicyError(f"only a basin policy takes a flow beside it, not a {kind} one a {fallback.kind}")
+        if fallback is not None and memory is not None and memory[1].shape[1] != fallback.dit.cfg.n_steps:
+            raise PolicyError("the flow beside a basin policy must draw as many steps as its demos hold")
+        self.kind: str = kind
         self.net = net.eval() if net is not None else None
         self.model_config = model_config
         self.norm = norm
@@ -118,6 +125,7 @@ class Policy:
         self.memory = memory
         self.basins = basins
         self.meta = meta or {}
+        self.fallback: Policy | None = fallback
 
     @property
     def f_max_n(self) -> float:
@@ -142,10 +150,18 @@ class Policy:
         dev = resolve_device(device)
         if self.net is not None:
             self.net = self.net.to(dev)
+        if self.fallback is not None:
+            self.fallback.to(dev)
         return self
 
+    def with_flow(self, flow: Policy | None) -> Policy:
+        """This basin policy with ``flow`` beside it (``fallback``; None: without one)."""
+        return Policy(self.kind, self.net, self.model_config, self.norm, self.sim_config, self.memory, self.meta,
+                      self.basins, flow)
+
     def num_params(self) -> int:
-        return 0 if self.net is None else sum(p.numel() for p in self.net.parameters())
+        own = 0 if self.net is None else sum(p.numel() for p in self.net.parameters())
+        return own + (0 if self.fallback is None else self.fallback.num_params())
 
     def training(self) -> dict[str, Any]:
         """How these weights were last trained, as a record states it: the settings that tell runs
@@ -175,7 +191,7 @@ class Policy:
         if not np.all(np.isfinite(o)):
             raise PolicyError("targets must be finite (x, z) pairs in m")
         if self.kind in REPLAYS:
-            return self._replay(o, seed)
+            return self._replay(o, seed) if self.fallback is None else self._with_flow(o, steps, seed, noise_scale)
         assert self.net is not None
         if self.kind == "flow":
             if not (isinstance(steps, int) and 1 <= steps <= 1000):
@@ -215,7 +231,7 @@ class Policy:
     def replay_indices(self, targets: np.ndarray) -> np.ndarray:
         """Replay kinds: the memory demo each target row replays (M,). 'nearest' repeats the nearest
         demo; 'basin' gives a target's rows its candidates in rank order (its first row the open-loop
-        choice, the next rows the next best)."""
+        choice, the next rows the next best), and -1 for a row the flow beside it draws (``flow_rows``)."""
         if self.memory is None:
             raise PolicyError(f"a {self.kind} policy replays no demos")
         o = np.asarray(targets, dtype=float).reshape(-1, 2)
@@ -227,12 +243,33 @@ class Policy:
         rank = _ranks(inverse)
         cand = candidates(uniq, mt, *self.basins, BasinConfig.from_dict(self.model_config or {}),
                           n=int(rank.max()) + 1)  # (U, n)
-        return cand[inverse, rank]
+        return np.where(self.flow_rows(o), -1, cand[inverse, rank])
 
     def _replay(self, o: np.ndarray, seed: int) -> Samples:
         assert self.memory is not None
         s = replayed(self.memory[1][self.replay_indices(o)], self.f_max_n)
         return Samples(s.forces, s.durations, int(seed), 0)
+
+    def flow_rows(self, targets: np.ndarray) -> np.ndarray:
+        """(M,) bool: the rows a basin policy with a flow beside it draws from the flow (a target's
+        rows from rank ``flow_from`` on); all False without one."""
+        o = np.asarray(targets, dtype=float).reshape(-1, 2)
+        if self.fallback is None:
+            return np.zeros(len(o), dtype=bool)
+        inverse = np.unique(o, axis=0, return_inverse=True)[1].reshape(-1)
+        return _ranks(inverse) >= BasinConfig.from_dict(self.model_config or {}).flow_from
+
+    def _with_flow(self, o: np.ndarray, steps: int, seed: int, noise_scale: float) -> Samples:
+        """A target's best demos first, then the flow's draws (``flow_rows``)."""
+        assert self.fallback is not None
+        drawn = self.flow_rows(o)  # (M,)
+        forces = np.empty((len(o), self.fallback.dit.cfg.n_steps, 2))  # (M, N, 2) [N]
+        durations = np.empty(len(o))  # (M,) [s]
+        for rows, s in ((~drawn, self._replay(o[~drawn], seed) if (~drawn).any() else None),
+                        (drawn, self.fallback.sample(o[drawn], steps, seed, noise_scale) if drawn.any() else None)):
+            if s is not None:
+                forces[rows], durations[rows] = s.forces, s.durations
+        return Samples(forces, durations, int(seed), int(steps) if drawn.any() else 0)
 
     # -- checkpoints -----------------------------------------------------------------------------
     def checkpoint(self, extra: dict | None = None) -> dict[str, Any]:
@@ -247,6 +284,8 @@ class Policy:
             d["memory"] = {"targets": torch.as_tensor(self.memory[0]), "actions": torch.as_tensor(self.memory[1])}
         if self.basins is not None:
             d["basins"] = {"offsets": torch.as_tensor(self.basins[0]), "outcomes": torch.as_tensor(self.basins[1])}
+        if self.fallback is not None:
+            d["fallback"] = self.fallback.checkpoint()
         if extra:
             d.update(extra)
         return d
@@ -281,8 +320,9 @@ class Policy:
         basins = None
         if "basins" in ck:
             basins = (ck["basins"]["offsets"].numpy(), ck["basins"]["outcomes"].numpy())
+        fallback = cls.from_checkpoint(ck["fallback"]) if "fallback" in ck else None
         return cls(kind, net, canonical_config(kind, ck["model_config"]), norm, sim_cfg, memory, ck.get("meta", {}),
-                   basins)
+                   basins, fallback)
 
 
 def canonical_config(kind: str, model_config: dict | None) -> dict | None:

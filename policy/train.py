@@ -218,7 +218,8 @@ class Trainer:
             meta.update(basin_tries=int(self.parent.meta.get("basin_tries", 0)), added_demos=len(self.added[0]))
         memory = self.memory if self.cfg.kind in REPLAYS else None
         return Policy(self.cfg.kind, copy.deepcopy(net) if net is not None else None, self.cfg.model_config(),
-                      self.norm, self.ds.cfg, memory, meta, self.basins)
+                      self.norm, self.ds.cfg, memory, meta, self.basins,
+                      None if self.parent is None else self.parent.fallback)  # a grown basin keeps its flow
 
     # -- one step ----------------------------------------------------------------------------------
     def _trained(self) -> tuple[torch.nn.Module, torch.nn.Module, torch.optim.Optimizer]:

@@ -1,6 +1,6 @@
 """The Train tab's presets in real headless Chromium, and their check against the policy in use.
 
-One server with the shipped policy in use and a small check set (2 band + 2 R_val targets, best of
+One server with the shipped flow in use (``serve --policy flow``: the fine-tune presets train a flow) and a small check set (2 band + 2 R_val targets, best of
 2: the product's is 50 + 50, best of 8, which costs minutes); the tests run in file order.
 """
 
@@ -11,7 +11,7 @@ from dataclasses import asdict
 import httpx
 import pytest
 
-from app.cli_args import default_policy_path
+from app.cli_args import flow_policy_path
 from app.server import start
 from policy.check import CheckSet, paired_p, worse_than
 from tests.test_app_api import wait_job
@@ -25,7 +25,7 @@ SMALL = CheckSet(n_band=2, n_rval=2, best_of=2)
 
 @pytest.fixture(scope="module")
 def app(tmp_path_factory):
-    running = start(port=0, workdir=tmp_path_factory.mktemp("train"), shipped_policy=default_policy_path(),
+    running = start(port=0, workdir=tmp_path_factory.mktemp("train"), shipped_policy=flow_policy_path(),
                     check_set=SMALL)
     yield running
     running.stop()

@@ -132,7 +132,7 @@ def test_a_basin_run_is_a_job_whose_verified_grasp_tries_different_demos(http, a
         http.post("/api/policies/select", json={"id": "default"})
 
 
-def test_a_basin_policy_beside_the_shipped_one_is_listed_with_its_rate_but_not_used(tmp_path):
+def test_the_shipped_basin_is_the_default_in_use_with_the_flow_listed_beside_it(tmp_path):
     import json
     import shutil
 
@@ -140,21 +140,39 @@ def test_a_basin_policy_beside_the_shipped_one_is_listed_with_its_rate_but_not_u
 
     from policy.train import TrainConfig, Trainer
 
-    shipped = G.nearest_policy(tmp_path).save(tmp_path / "shipped" / "default.pt")
+    flow = G.nearest_policy(tmp_path).save(tmp_path / "shipped" / "default.pt")  # stands in for the shipped flow
     small = tmp_path / "six.h5"
     dataset.create(small, demos=dataset.read(dataset.DEFAULT_DATASET).demos[:6])
     Trainer(small, TrainConfig(model="basin"), tmp_path / "b").run()
-    shutil.copyfile(tmp_path / "b" / "last.pt", shipped.with_name("basin.pt"))
-    shipped.with_name("basin.json").write_text(json.dumps(
+    shutil.copyfile(tmp_path / "b" / "last.pt", flow.with_name("basin.pt"))
+    flow.with_name("basin.json").write_text(json.dumps(
         {"measured": {"r_val": {"n": 1000, "success_rate": 0.7, "ci95": [0.67, 0.73], "verify": 1}}}))
-    running = start(port=0, workdir=tmp_path / "run", shipped_policy=shipped)
+    # As `spiroflow serve` starts: the basin replay is the default, in use, with the flow beside it.
+    running = start(port=0, workdir=tmp_path / "run", shipped_policy=flow.with_name("basin.pt"))
     try:
         with httpx.Client(base_url=running.url, timeout=120) as c:
             listed = c.get("/api/policies").json()
-            assert listed["in_use"] == "default"
-            basin = next(p for p in listed["policies"] if p["id"] == "basin")
-            assert basin["source"] == "shipped" and basin["measured"]["r_val"]["success_rate"] == 0.7
-            assert c.post("/api/policies/select", json={"id": "basin"}).json()["id"] == "basin"
-            assert running.state.policies.policy.kind == "basin"
+            assert listed["in_use"] == "default" and running.state.policies.policy.kind == "basin"
+            default = next(p for p in listed["policies"] if p["id"] == "default")
+            assert default["source"] == "shipped" and default["measured"]["r_val"]["success_rate"] == 0.7
+            beside = next(p for p in listed["policies"] if p["id"] == "flow")
+            assert beside["source"] == "shipped" and beside["label"] == "shipped flow"
+            assert c.post("/api/policies/select", json={"id": "flow"}).json()["id"] == "flow"
+            assert running.state.policies.policy.kind == "nearest"
+    finally:
+        running.stop()
+    # `serve --policy flow` puts the flow in use at start; the basin replay stays listed as the default.
+    running = start(port=0, workdir=tmp_path / "run2", shipped_policy=flow.with_name("basin.pt"), in_use="flow")
+    try:
+        listed = running.state.policies.policy_list()
+        assert listed["in_use"] == "flow" and running.state.policies.policy.kind == "nearest"
+        assert next(p for p in listed["policies"] if p["id"] == "default")["kind"] == "basin"
+    finally:
+        running.stop()
+    # A flow passed as the default (as the tests' servers do) lists the basin replay beside it, not in use.
+    running = start(port=0, workdir=tmp_path / "run3", shipped_policy=flow)
+    try:
+        listed = running.state.policies.policy_list()
+        assert listed["in_use"] == "default" and {p["id"] for p in listed["policies"]} == {"default", "basin"}
     finally:
         running.stop()

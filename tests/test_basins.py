@@ -211,6 +211,33 @@ def test_improve_teaches_a_basin_policy_every_try_and_adds_no_demo(tmp_path):
     np.testing.assert_array_equal(after.memory[1], before.memory[1])
 
 
+def test_a_flow_beside_a_basin_policy_draws_the_candidates_past_its_best_demos(tmp_path):
+    from experiments.improve import ImproveConfig, improve
+    from policy.policy import PolicyError, load
+
+    _basin_policy(tmp_path)
+    basin, flow = load(tmp_path / "run" / "best.pt"), load("policy/assets/default.pt")
+    two = type(basin)("basin", None, {**basin.model_config, "flow_from": 2}, basin.norm, basin.sim_config,
+                      basin.memory, basin.meta, basin.basins).with_flow(flow)
+    t = np.array([[0.10, 0.22]] * 5 + [[-0.05, 0.25]] * 3)  # (8, 2): ranks 0..4, then 0..2
+    s = two.sample(t, steps=4, seed=7)
+    drawn = two.flow_rows(t)
+    assert drawn.tolist() == [False, False, True, True, True, False, False, True]
+    np.testing.assert_array_equal(s.forces[~drawn], basin.sample(t[~drawn]).forces)  # its best demos first
+    np.testing.assert_array_equal(s.forces[drawn], flow.sample(t[drawn], steps=4, seed=7).forces)  # then draws
+    assert (two.replay_indices(t)[drawn] == -1).all() and (two.replay_indices(t)[~drawn] >= 0).all()
+    assert two.num_params() == flow.num_params()
+    again = load(two.save(tmp_path / "two.pt"))  # one file holds both
+    np.testing.assert_array_equal(again.sample(t, steps=4, seed=7).forces, s.forces)
+    with pytest.raises(PolicyError, match="only a basin policy"):
+        flow.with_flow(flow)
+    # a round of its own tries learns the demos' tries only, and the next policy keeps the flow
+    cfg = ImproveConfig(rounds=1, targets=2, verify=3, region="train", eval_n=0)
+    row = improve(tmp_path / "two.pt", tmp_path / "six.h5", tmp_path / "imp", cfg, log=lambda _m: None)["rounds"][0]
+    after = load(tmp_path / "imp" / row["policy"])
+    assert after.meta["basin_tries"] == 2 * 2 and after.fallback is not None  # 2 of each target's 3 were demos
+
+
 def test_the_cli_trains_a_basin_policy_and_samples_its_ranked_candidates(tmp_path):
     import subprocess
     import sys
@@ -254,6 +281,7 @@ def test_make_basin_policy_in_small_ships_the_last_round_with_its_rates(tmp_path
     assert [(r["stage"], r["rollouts"]) for r in rec["improve"]] == [(1, 6), (2, 4)]
     pol = load(out)
     assert pol.kind == "basin" and pol.meta["basin_tries"] == 10  # the second stage went on from the first
+    assert pol.fallback is not None and pol.fallback.kind == "flow" and rec["recipe"]["flow"] == "default.pt"
     cache = tmp_path / "work" / "base" / "basins.npz"
     mtime = cache.stat().st_mtime_ns
     ship_basin.main(argv, stages, {"band": (2, "train", 1)})  # resumed: every phase read back
@@ -261,7 +289,7 @@ def test_make_basin_policy_in_small_ships_the_last_round_with_its_rates(tmp_path
     assert load(out).basins[1].tobytes() == pol.basins[1].tobytes()
 
 
-def test_preset_check_with_the_shipped_basin_in_use_grows_it_on_the_working_demos(tmp_path):
+def test_preset_check_with_the_default_basin_in_use_grows_it_on_the_working_demos(tmp_path):
     import subprocess
     import sys
 
@@ -271,16 +299,16 @@ def test_preset_check_with_the_shipped_basin_in_use_grows_it_on_the_working_demo
 
     shipped = load("policy/assets/basin.pt")
     lacks = missing(shipped, D.DEFAULT_DATASET)  # the shipped 30 demos the basin policy held out, say
-    r = subprocess.run([sys.executable, "-m", "app.cli", "preset-check", "--in-use", "basin", "--new-demos", "0",
+    r = subprocess.run([sys.executable, "-m", "app.cli", "preset-check", "--new-demos", "0",
                         "--n-band", "1", "--n-rval", "1", "--best-of", "1", "-o", str(tmp_path / "pc"), "--json"],
                        check=False, capture_output=True, text=True, timeout=900)
     assert r.returncode == 0, r.stderr
     rec = json.loads((tmp_path / "pc" / "preset_check.json").read_text())
-    assert rec["in_use"] == "basin" and rec["reference"]["id"] == "basin" and rec["demos_measured"] == lacks
+    assert rec["in_use"] == "default" and rec["reference"]["id"] == "default" and rec["demos_measured"] == lacks
     assert rec["estimated_train_s"] is None and 0 < rec["rollouts"] <= 25 * lacks
     (last,) = (tmp_path / "pc").rglob("last.pt")  # the quick preset's run: the job's only checkpoint folder
     grown = load(last)
-    assert grown.kind == "basin" and grown.meta["added_demos"] == lacks
+    assert grown.kind == "basin" and grown.meta["added_demos"] == lacks and grown.fallback is not None  # its flow kept
     assert len(grown.memory[0]) == len(shipped.memory[0]) + 2 * lacks
     assert "No training" in (tmp_path / "pc" / "preset_check.md").read_text()
 

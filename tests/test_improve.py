@@ -38,7 +38,7 @@ def one_round(tmp_path_factory):
     out = tmp_path_factory.mktemp("improve")
     before = _sha(SHIPPED)
     cfg = ImproveConfig(rounds=1, targets=3, verify=4, region="train", iters=2, eval_n=2, curve=True)
-    s = improve(policy_arg("default"), SHIPPED, out, cfg, log=lambda _m: None)
+    s = improve(policy_arg("flow"), SHIPPED, out, cfg, log=lambda _m: None)
     assert _sha(SHIPPED) == before  # the input dataset is never written
     return out, s
 
@@ -73,7 +73,7 @@ def test_a_round_keeps_verified_grasps_as_policy_demos_that_replay_to_their_verd
 
 def test_the_cli_resumes_a_killed_round_without_adding_its_grasps_twice(tmp_path):
     out = tmp_path / "run"
-    args = ["--policy", "default", "--rounds", "1", "--targets", "3", "--verify", "4", "--region", "train",
+    args = ["--policy", "flow", "--rounds", "1", "--targets", "3", "--verify", "4", "--region", "train",
             "--iters", "400", "--eval-n", "0", "-o", str(out)]
     p = _cli(*args, start_new_session=True)
     deadline = time.monotonic() + 240
@@ -96,10 +96,10 @@ def test_the_cli_resumes_a_killed_round_without_adding_its_grasps_twice(tmp_path
 
 @pytest.mark.parametrize("argv, says", [
     (["--policy", "nope.pt"], "no such checkpoint"),
-    (["--policy", "default", "--targets", "0"], "--targets"),
-    (["--policy", "default", "--verify", "4", "--keep", "5"], "keep (5) cannot exceed verify (4)"),
-    (["--policy", "default", "--robust", "--basin", "-1"], "--basin"),
-    (["--policy", "default", "--confirm-seed", "1"], "--confirm-seed"),
+    (["--policy", "flow", "--targets", "0"], "--targets"),
+    (["--policy", "flow", "--verify", "4", "--keep", "5"], "keep (5) cannot exceed verify (4)"),
+    (["--policy", "flow", "--robust", "--basin", "-1"], "--basin"),
+    (["--policy", "flow", "--confirm-seed", "1"], "--confirm-seed"),
 ])
 def test_bad_input_is_one_line_and_exit_2(tmp_path, argv, says):
     p = _cli(*argv, "-o", str(tmp_path / "o"))
@@ -111,7 +111,7 @@ def test_bad_input_is_one_line_and_exit_2(tmp_path, argv, says):
 def test_an_output_that_cannot_be_written_is_refused(tmp_path):
     blocker = tmp_path / "a_file"
     blocker.write_text("not a folder")
-    p = _cli("--policy", "default", "-o", str(blocker / "out"))
+    p = _cli("--policy", "flow", "-o", str(blocker / "out"))
     _, err = p.communicate(timeout=120)
     assert p.returncode == 2 and "cannot write there" in err and len(err.strip().splitlines()) == 1
 
@@ -135,7 +135,7 @@ def test_a_finished_run_resumed_with_a_confirmation_seed_measures_only_that(one_
     out, s = one_round
     before = {p: (p.stat().st_mtime_ns, p.read_bytes()) for p in out.rglob("*") if p.is_file()}
     cfg = ImproveConfig(rounds=1, targets=3, verify=4, region="train", iters=2, eval_n=2, curve=True, confirm_seed=2)
-    again = improve(policy_arg("default"), SHIPPED, out, cfg, log=lambda _m: None)
+    again = improve(policy_arg("flow"), SHIPPED, out, cfg, log=lambda _m: None)
     new = sorted(p.relative_to(out).as_posix() for p in out.rglob("*") if p.is_file() and p not in before)
     assert new == ["round_0/eval_seed2.json", "start_eval_seed2.json"]
     # nothing ran again: every file as it was (the trainer, finding its run finished, writes the

@@ -38,8 +38,8 @@ def test_training_on_the_cpu_device_gives_the_same_weights(tmp_path, capsys):
 @pytest.mark.skipif(torch.cuda.is_available(), reason="this machine has a GPU: asking for one is not an error here")
 @pytest.mark.parametrize("argv", [
     ["train", "--iters", "1", "--device", "cuda", "-o", "{tmp}/t"],
-    ["eval", "--policy", "default", "--n", "2", "--device", "cuda"],
-    ["sample", "--policy", "default", "--target", "-0.1", "0.25", "--n", "2", "--device", "cuda"],
+    ["eval", "--policy", "flow", "--n", "2", "--device", "cuda"],
+    ["sample", "--policy", "flow", "--target", "-0.1", "0.25", "--n", "2", "--device", "cuda"],
 ])
 def test_asking_for_a_gpu_that_is_not_there_is_one_line_and_exit_2(tmp_path, capsys, argv):
     assert cli.main([a.replace("{tmp}", str(tmp_path)) for a in argv]) == 2

@@ -174,28 +174,31 @@ def test_cli_sample_and_eval_report_verification(ckpt):
 
 
 SHIPPED_TARGETS = [(0.1941, 0.0016), (-0.1733, 0.0015), (0.0646, 0.3172)]
-"""Where the shipped policy's samples grasp often (16, 15 and 16 of the 16 below with the 20 000-step
-checkpoint; 12–14 with the one before it), so the check has a wide margin on any CPU."""
+"""Where the shipped policies grasp often: the flow's samples 16, 15 and 16 of the 16 below with the
+20 000-step checkpoint (12–14 with the one before it); the basin replay's 16 best candidates 16, 14
+and 11. So the check has a wide margin on any CPU."""
 
 
-def test_the_shipped_policy_loads_safely_and_grasps_at_fixed_targets():
+@pytest.mark.parametrize("name,kind,data", [("default", "basin", "improved_demos.h5"), ("flow", "flow", "grown_demos.h5")])
+def test_the_shipped_policies_load_safely_and_grasp_at_fixed_targets(name, kind, data):
     import torch
 
-    from app.cli_args import default_policy_path
+    from app.cli_args import shipped_policy_path
     from policy.policy import load
 
-    path = default_policy_path()
+    path = shipped_policy_path(name)
     ck = torch.load(path, map_location="cpu", weights_only=True)  # plain tensors and numbers only
     assert ck["format"] == "spiroflow-policy"
     pol = load(path)
     record = json.loads(path.with_suffix(".json").read_text())
-    assert record["measured"]["r_val_verify"]["verify"] == 32 and record["recipe"]["data"] == "grown_demos.h5"
+    assert pol.kind == kind and record["measured"]["r_val_verify"]["verify"] == 32 and record["recipe"]["data"] == data
     v = verify(pol, np.array(SHIPPED_TARGETS), 16, seed=0)
     assert all(r.enclosed for r in v.results), v.grasped
     assert v.grasped.min() >= 4  # many of 16, not a lucky one
 
 
-def test_policy_default_names_the_shipped_policy_on_the_command_line():
-    proc = _run("sample", "--policy", "default", "--target", "0.1941", "0.0016", "--n", "2", "--steps", "4", "--json")
+@pytest.mark.parametrize("name", ["default", "flow"])
+def test_policy_default_and_flow_name_the_shipped_policies_on_the_command_line(name):
+    proc = _run("sample", "--policy", name, "--target", "0.1941", "0.0016", "--n", "2", "--steps", "4", "--json")
     res = json.loads(proc.stdout.strip().splitlines()[-1])
     assert proc.returncode == 0 and res["n"] == 2 and np.asarray(res["forces"]).shape == (2, 80, 2)

@@ -19,7 +19,7 @@ from sim.rollout import make_trial
 def shipped():
     from app.cli_args import policy_arg
 
-    return load(policy_arg("default"))
+    return load(policy_arg("flow"))
 
 
 def test_the_perturbations_move_the_object_10mm_and_wobble_the_forces(shipped):
@@ -58,7 +58,7 @@ def test_improve_robust_keeps_the_candidate_that_survives_the_most(tmp_path):
     from app.cli_args import policy_arg
 
     cfg = ImproveConfig(rounds=1, targets=3, verify=4, region="train", iters=2, eval_n=0, robust=True, basin_n=3)
-    s = improve(policy_arg("default"), dataset.DEFAULT_DATASET, tmp_path, cfg, log=lambda _m: None)
+    s = improve(policy_arg("flow"), dataset.DEFAULT_DATASET, tmp_path, cfg, log=lambda _m: None)
     kept = json.loads((tmp_path / "round_0" / "kept.json").read_text())
     assert kept["kept"] and kept["robust_rollouts"] > 0
     shares = [row for row in kept["robust_shares"] if row]

@@ -285,7 +285,7 @@ def test_ray_backend_gives_the_local_results(nearest_ckpt, expert_file, work, tm
             assert len(lines) == 1 and words in lines[0] and "RAY_AUTH_TOKEN" in lines[0], p.stderr[-2000:]
         assert not (tmp / "home" / ".ray" / "auth_token").exists()
         # improve's candidates run through Ray too, and keep the same grasps as the local threads.
-        imp = [sys.executable, "-m", "app.cli", "improve", "--policy", "default", "--rounds", "1", "--targets", "2",
+        imp = [sys.executable, "-m", "app.cli", "improve", "--policy", "flow", "--rounds", "1", "--targets", "2",
                "--verify", "2", "--region", "train", "--iters", "1", "--eval-n", "0"]
         for name, extra in (("ray", ["--backend", "ray", "--address", f"127.0.0.1:{port}"]), ("local", [])):
             p = subprocess.run([*imp, *extra, "-o", str(tmp_path / f"improve_{name}")], check=False,
