@@ -23,7 +23,7 @@ from data.region import TRAINING_BAND, WHOLE, Region
 from experiments.reporting import Log, pct, plt
 from experiments.steps import Steps
 from policy.evaluate import rate
-from policy.policy import Policy
+from policy.policy import REPLAYS, Policy
 from policy.verify import verify
 from sim.errors import SpiroflowError
 from sim.limits import MAX_VERIFY
@@ -105,6 +105,8 @@ def enclosed_matrix(pol: Policy, region: Region, n: int, cfg: VerifyRatesConfig,
 def verify_rates(pol: Policy, out_dir: str | Path, cfg: VerifyRatesConfig = VerifyRatesConfig(),
                  log: Log = print) -> dict[str, Any]:
     """The rate of the best of N for every N ≤ ``max_n``, per region, with the single-candidate rate."""
+    if cfg.top_up_from and pol.kind in REPLAYS:  # a second draw would rank the same demos again
+        raise VerifyRatesError(f"a {pol.kind} policy's candidates are ranked, not drawn: --top-up-from needs a flow")
     steps = Steps(out_dir, log)
     ns = tuple(k for k in NS if k <= cfg.max_n)
     runner = BatchRunner(pol.sim_config, n_threads=cfg.threads)

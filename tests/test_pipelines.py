@@ -58,15 +58,16 @@ def test_grow_runs_through_the_cli_resumes_and_writes_a_record(tmp_path, capsys)
 
 def test_verify_rates_gives_every_n_from_one_draw_and_tops_it_up(tmp_path):
     out = tmp_path / "vr"
-    assert cli.main(["verify-rates", "--n-rval", "2", "--n-band", "1", "--max-n", "8", "-o", str(out), "--json"]) == 0
+    assert cli.main(["verify-rates", "--policy", "flow", "--n-rval", "2", "--n-band", "1", "--max-n", "8",
+                     "-o", str(out), "--json"]) == 0
     rec = records.load(out / "verify_rates.json")
     rates = rec["rates"]["all"]
     assert [rates[k]["n"] for k in ("1", "2", "4", "8")] == [2, 2, 2, 2]
     ups = [rates[k]["success_rate"] for k in ("1", "2", "4", "8")]
     assert ups == sorted(ups)  # the best of more candidates never grasps less often
     assert (out / "verify_rates.png").is_file() and rec["record"]["inputs"][0]["file"] == "default.pt"
-    assert cli.main(["verify-rates", "--n-rval", "2", "--n-band", "1", "--max-n", "16", "--top-up-from", "8",
-                     "-o", str(out), "--json"]) == 0
+    assert cli.main(["verify-rates", "--policy", "flow", "--n-rval", "2", "--n-band", "1", "--max-n", "16",
+                     "--top-up-from", "8", "-o", str(out), "--json"]) == 0
     topped = records.load(out / "verify_rates.json")["rates"]["all"]
     assert topped["8"] == rates["8"]  # the first 8 candidates are the same draw
     assert any("of8plus8" in p.name for p in (out / "steps").iterdir())
@@ -87,6 +88,7 @@ def test_post_behind_replays_demos_with_the_post(tmp_path):
 @pytest.mark.parametrize("argv, words", [
     (["verify-rates", "--max-n", "7"], "--max-n"),
     (["verify-rates", "--max-n", "8", "--top-up-from", "8"], "top_up_from 8 must be"),
+    (["verify-rates", "--max-n", "16", "--top-up-from", "8"], "ranked, not drawn"),  # the default is a basin replay
     (["grow", "--rounds", "9"], "--rounds"),
     (["behind-base", "--coverage", "nowhere.json"], "nowhere.json"),
     (["hand-model", "--data", "nowhere.h5"], "nowhere.h5"),
