@@ -38,7 +38,8 @@ def _cmd_improve(a: argparse.Namespace) -> None:
     cfg = ImproveConfig(rounds=a.rounds, targets=a.targets, verify=a.verify, keep=a.keep, region=a.region,
                         iters=a.iters, lr=a.lr, warm=not a.scratch, steps=a.steps, eval_n=a.eval_n, seed=a.seed,
                         n_threads=a.threads, device=a.device, robust=a.robust, basin_n=a.basin,
-                        demo_weight=a.demo_weight, curve=a.curve, confirm_seed=a.confirm_seed)
+                        demo_weight=a.demo_weight, curve=a.curve, confirm_seed=a.confirm_seed,
+                        adopt=a.adopt)
     bars: dict[str, tqdm] = {}
 
     def progress(phase: str, done: int, total: int) -> None:
@@ -68,7 +69,9 @@ def _cmd_improve(a: argparse.Namespace) -> None:
     for row in s["rounds"]:
         one = row["one_sample"]
         measured = "" if one is None else f"; one sample {100 * one['success_rate']:.1f} % of {one['n']}"
-        learnt = f"learnt {row['rollouts']} tries" if s.get("kind") == "basin" else f"kept {row['kept']} grasps"
+        learnt = f"kept {row['kept']} grasps"
+        if s.get("kind") == "basin":
+            learnt = f"learnt {row['rollouts']} tries" + (f", adopted {row['kept']} grasps" if row["kept"] else "")
         print(f"  round {row['round']}: {learnt}; grasped {row['grasped_targets']} of {row['targets']} "
               f"targets ({row['rollouts']} rollouts), {row['demos']} demos{measured}")
 
@@ -89,6 +92,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--robust", action="store_true",
                    help="robust grasps first: play each target's best 4 verified candidates again with the object "
                         "moved 10 mm and with 0.3 N of smooth force noise, and keep those that survive the most")
+    p.add_argument("--adopt", action="store_true",
+                   help="a basin policy: play its open-loop choice at every target and the other candidates only "
+                        "where it missed; keep the best grasp found there as a new demo and measure its basin")
     p.add_argument("--basin", type=int_in(0, 100_000), default=0, metavar="N",
                    help="also measure how many of each policy's own one-sample grasps at N R_val targets survive "
                         "those perturbations (default 0: skip)")

@@ -14,9 +14,11 @@ round turns that search into data:
    measure it: one open-loop sample over uniform R_val targets.
 
 A 'basin' policy (replay with measured basins) learns differently: its candidates are replays of
-its own demos, so a kept grasp would only copy one of them. Instead every verified try, a miss as
+its own demos, so a kept grasp would mostly copy one of them. Instead every verified try, a miss as
 much as a grasp, is one more measurement of the tried demo's basin at that target; the next policy
-is the parent with them added (``policy.basins.add_tries``), and no demo is appended.
+is the parent with them added (``policy.basins.add_tries``), and no demo is appended. With
+``adopt`` it also keeps, where its open-loop choice missed, the best grasp its search found there as a
+new demo at that target, and grows its memory by it (``experiments.basin_round``).
 
 Every phase leaves its output in the round's folder, so a killed run goes on where it stopped:
 ``kept.json`` (after the batch), ``demos.h5`` (after the append), ``train/last.pt`` (training
@@ -39,9 +41,9 @@ from data import dataset
 from data.demo import record_demo
 from data.region import REGIONS
 from data.schema import stored_forces
+from experiments.basin_round import adopted_grasps, grown, learned
 from experiments.extend import check_compatible
 from experiments.reporting import hardware, jsonable, phase_counter
-from policy.basins import add_tries, mirror_rows
 from policy.evaluate import evaluate
 from policy.policy import Policy, Samples, load
 from policy.robust import ROBUST_TOP, own_basin, survived
@@ -97,6 +99,8 @@ class ImproveConfig:
         confirm_seed: Also measure, at the start and after each round, one sample over ``eval_n``
             R_val targets of this seed: targets that neither the start nor a choice between rounds
             was made on, to confirm a decision taken on the evaluation seeds (None: skip).
+        adopt: A basin policy plays its open-loop choice at every round target and its other
+            candidates only where that missed, and keeps the best grasp found there as a new demo.
     """
 
     rounds: int = 3
@@ -119,6 +123,7 @@ class ImproveConfig:
     demo_weight: float = 1.0
     curve: bool = False
     confirm_seed: int | None = None
+    adopt: bool = False
 
     def __post_init__(self) -> None:
         checks = {"rounds": (self.rounds, 1, 100), "targets": (self.targets, 1, MAX_TARGETS_PER_ROUND),
@@ -132,6 +137,9 @@ class ImproveConfig:
                                               or not 2 <= self.confirm_seed < TARGET_SEED_SALT):
             raise ImproveError(f"confirm_seed must be an integer in 2..{TARGET_SEED_SALT - 1} (0 and 1 are the "
                                f"evaluation seeds), got {self.confirm_seed!r}")
+        if self.adopt and (self.verify < 2 or self.keep != 1 or self.robust):
+            raise ImproveError("adopt keeps one grasp per missed target among its other candidates: it needs "
+                               f"verify >= 2, keep 1 and no robust (got verify {self.verify}, keep {self.keep})")
         if self.keep > self.verify:
             raise ImproveError(f"keep ({self.keep}) cannot exceed verify ({self.verify}): it keeps verified candidates")
         if self.region not in REGIONS:
@@ -289,25 +297,11 @@ def _train(data: Path, parent: Policy, cfg: ImproveConfig, out: Path, log: Log) 
     return out / "last.pt"
 
 
-def _learned(parent: Policy, kept: dict[str, Any], cfg: ImproveConfig, out: Path, log: Log) -> Path:
-    """A basin policy's round: each verified try (a memory demo replayed at a round target) is one
-    more measurement of that demo's basin, a miss as much as a grasp. The next policy is the parent
-    with them added; nothing is trained and no demo is added. Returns its ``out/last.pt``."""
-    last = out / "last.pt"
-    if not last.is_file():
-        assert parent.memory is not None and parent.basins is not None
-        t = kept["tries"]
-        queries = np.repeat(round_targets(cfg, int(kept["round"])), cfg.verify, axis=0)
-        mirror = bool(parent.meta.get("train_config", {}).get("mirror", True))
-        demos = np.array(t["demos"], dtype=int)
-        own = demos >= 0  # a draw of the flow beside the basins replays no demo: nothing to learn
-        basins = add_tries(parent.memory[0], *parent.basins, demos[own], queries[own],
-                           np.array(t["hits"])[own], mirror_rows(len(parent.memory[0]), mirror))
-        meta = {**parent.meta, "basin_tries": int(parent.meta.get("basin_tries", 0)) + int(own.sum())}
-        Policy("basin", None, parent.model_config, parent.norm, parent.sim_config, parent.memory, meta, basins,
-               parent.fallback).save(last)
-    log(f"  learnt {sum(d >= 0 for d in kept['tries']['demos'])} tries into the basins (no training)")
-    return last
+def _try_targets(cfg: ImproveConfig, kept: dict[str, Any]) -> np.ndarray:
+    """The target (T, 2) [m] of each try of a basin round: named by an adopting round, which plays only
+    some candidates; else every round target's ``cfg.verify`` candidates in turn."""
+    t = kept["tries"]
+    return np.array(t["targets"]) if "targets" in t else np.repeat(round_targets(cfg, int(kept["round"])), cfg.verify, 0)
 
 
 def _kept_file(policy: Policy, cfg: ImproveConfig, r: int, path: Path, runner: Any,
@@ -315,9 +309,12 @@ def _kept_file(policy: Policy, cfg: ImproveConfig, r: int, path: Path, runner: A
     """Round ``r``'s kept grasps, found once and kept in ``path`` (written whole: a kill mid-batch
     leaves no file, and the batch runs again)."""
     if not path.is_file():
-        tick = phase_counter(f"round {r}: verify", cfg.targets * cfg.verify, progress)
         t0 = time.perf_counter()
-        kept = kept_grasps(policy, round_targets(cfg, r), cfg, r, progress=tick, runner=runner)
+        if cfg.adopt:
+            kept = adopted_grasps(policy, round_targets(cfg, r), cfg.verify, r, cfg.steps, cfg.seed, runner, progress)
+        else:
+            tick = phase_counter(f"round {r}: verify", cfg.targets * cfg.verify, progress)
+            kept = kept_grasps(policy, round_targets(cfg, r), cfg, r, progress=tick, runner=runner)
         kept["wall_s"] = round(time.perf_counter() - t0, 1)
         tmp = path.with_suffix(".partial")
         tmp.write_text(json.dumps(kept))
@@ -339,6 +336,8 @@ def improve(policy_path: str | Path, data: str | Path, out_dir: str | Path, cfg:
     check_compatible(policy, src)
     if policy.kind not in ("flow", "basin"):
         raise ImproveError(f"improve learns a flow or basin policy; {policy_path} is a {policy.kind} policy")
+    if cfg.adopt and policy.kind != "basin":
+        raise ImproveError(f"adopt grows a basin policy's memory; {policy_path} is a {policy.kind} policy")
     rows: list[dict[str, Any]] = []
     parent_path, data_path = Path(policy_path), Path(data)
     runner = make_runner(backend, policy.sim_config, (), cfg.n_threads, address)
@@ -352,18 +351,21 @@ def improve(policy_path: str | Path, data: str | Path, out_dir: str | Path, cfg:
         kept = _kept_file(policy, cfg, r, rd / "kept.json", runner, progress)
         log(f"round {r}: {kept['grasped_targets']} of {kept['targets']} targets grasped by one of "
             f"{cfg.verify} candidates; " + (f"keeping {len(kept['kept'])} grasps" if policy.kind == "flow"
-                                             else f"learning all {kept['rollouts']} tries"))
+                                             else f"learning all {kept['rollouts']} tries"
+                                             + (f", adopting {len(kept['kept'])} grasps" if cfg.adopt else "")))
         round_data = rd / "demos.h5"
         if not round_data.is_file():
             tmp_data = rd / ".demos.h5.building"
             shutil.copyfile(data_path, tmp_data)
-            if policy.kind == "flow":  # a basin policy's grasps replay its own demos: it learns their basins instead
+            if policy.kind == "flow" or cfg.adopt:  # else a basin policy learns its demos' basins instead
                 dataset.append(tmp_data, record_kept(policy, kept, parent_path.name), cfg=src.cfg)
             tmp_data.replace(round_data)
         n_demos = len(dataset.read(round_data))
         added = n_demos - len(dataset.read(data_path))
         last = (_train(round_data, policy, cfg, rd / "train", log) if policy.kind == "flow"
-                else _learned(policy, kept, cfg, rd / "train", log))
+                else learned(policy, kept["tries"], _try_targets(cfg, kept), rd / "train", log))
+        if cfg.adopt and added:
+            last = grown(round_data, load(last), rd / "grow", log)
         policy = load(last, cfg.device)
         ev = _measure(policy, cfg, rd / "eval.json", log) if cfg.eval_n else None
         curve = _curve(policy, cfg, rd, "eval", log)

@@ -14,10 +14,10 @@ from pathlib import Path
 
 import numpy as np
 
-from data import dataset
 from policy.actions import demo_actions, replay_memory
 from policy.basins import padded
 from policy.policy import Policy
+from policy.split import load_demos
 
 
 def _key(target: np.ndarray, actions: np.ndarray) -> tuple[bytes, bytes]:
@@ -89,5 +89,6 @@ def added(parent: Policy, demos: list, f_max_n: float) -> tuple[np.ndarray, np.n
 
 
 def missing(parent: Policy, data: str | Path) -> int:
-    """How many demos of the dataset at ``data`` a warm start from ``parent`` would add (and measure)."""
-    return len(added(parent, list(dataset.read(data).demos), parent.f_max_n)[0])
+    """How many training demos of the dataset at ``data`` (``policy.split``: its held-out demos stay
+    out) a warm start from ``parent`` would add (and measure)."""
+    return len(added(parent, load_demos(data)[1], parent.f_max_n)[0])

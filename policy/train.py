@@ -186,9 +186,9 @@ class Trainer:
         self.n_train, self.n_valid = len(train), len(valid)
         self.memory = replay_memory(tgts, acts, cfg.mirror)  # physical, for the replay kinds
         self.basins: tuple[np.ndarray, np.ndarray] | None = None  # 'basin': measured by run()
-        self.parent = init if grows else None  # 'basin' warm start: every demo of the dataset it lacks is added
-        if self.parent is not None:
-            self.added = grow.added(self.parent, list(self.ds.demos), f_max)
+        self.parent = init if grows else None  # 'basin' warm start: every training demo it lacks is added
+        if self.parent is not None:  # (the held-out demos stay out of its memory, as out of a fresh run's)
+            self.added = grow.added(self.parent, train, f_max)
             self.memory = grow.grown_memory(self.parent, *self.added, cfg.mirror)
             self.n_train = grow.parent_demos(self.parent) + len(self.added[0])
         torch.manual_seed(cfg.seed)
@@ -370,6 +370,8 @@ class Trainer:
                               self.out / "basins.npz", report, cancel) if n else None
         if n and fresh is None:
             return False
+        if not n:  # nothing to measure: the job shows 0 of 0 rollouts, not the steps it was started with
+            report(0, 0)
         if self.parent is None:
             self.basins = fresh
         else:

@@ -289,7 +289,7 @@ def test_make_basin_policy_in_small_ships_the_last_round_with_its_rates(tmp_path
     assert load(out).basins[1].tobytes() == pol.basins[1].tobytes()
 
 
-def test_preset_check_with_the_default_basin_in_use_grows_it_on_the_working_demos(tmp_path):
+def test_preset_check_with_the_default_basin_in_use_grows_it_by_the_training_demos_it_lacks(tmp_path):
     import subprocess
     import sys
 
@@ -298,18 +298,20 @@ def test_preset_check_with_the_default_basin_in_use_grows_it_on_the_working_demo
     from policy.policy import load
 
     shipped = load("policy/assets/basin.pt")
-    lacks = missing(shipped, D.DEFAULT_DATASET)  # the shipped 30 demos the basin policy held out, say
+    # It holds every training demo of the shipped 30 (its 3 held-out demos stay out, as in a fresh run).
+    assert missing(shipped, D.DEFAULT_DATASET) == 0
     r = subprocess.run([sys.executable, "-m", "app.cli", "preset-check", "--new-demos", "0",
                         "--n-band", "1", "--n-rval", "1", "--best-of", "1", "-o", str(tmp_path / "pc"), "--json"],
                        check=False, capture_output=True, text=True, timeout=900)
     assert r.returncode == 0, r.stderr
     rec = json.loads((tmp_path / "pc" / "preset_check.json").read_text())
-    assert rec["in_use"] == "default" and rec["reference"]["id"] == "default" and rec["demos_measured"] == lacks
-    assert rec["estimated_train_s"] is None and 0 < rec["rollouts"] <= 25 * lacks
+    assert rec["in_use"] == "default" and rec["reference"]["id"] == "default" and rec["demos_measured"] == 0
+    assert rec["estimated_train_s"] is None and not rec["rollouts"]  # nothing to measure: no rollout, no training
     (last,) = (tmp_path / "pc").rglob("last.pt")  # the quick preset's run: the job's only checkpoint folder
     grown = load(last)
-    assert grown.kind == "basin" and grown.meta["added_demos"] == lacks and grown.fallback is not None  # its flow kept
-    assert len(grown.memory[0]) == len(shipped.memory[0]) + 2 * lacks
+    assert grown.kind == "basin" and grown.meta["added_demos"] == 0 and grown.fallback is not None  # its flow kept
+    np.testing.assert_array_equal(grown.memory[1], shipped.memory[1])
+    np.testing.assert_array_equal(grown.basins[1], shipped.basins[1])  # what it learnt is kept
     assert "No training" in (tmp_path / "pc" / "preset_check.md").read_text()
 
 
@@ -330,3 +332,39 @@ def test_basin_agreement_counts_pairs_of_one_demos_replays_by_their_distance(tmp
                                                                                        + near["pairs_one"])
     assert A.main(["--policy", "policy/assets/default.pt", "-o", str(tmp_path / "flow")]) == 2
     assert "basin policy" in capsys.readouterr().err
+
+
+def test_an_adopting_round_keeps_the_grasps_found_where_the_open_loop_choice_missed_as_new_demos(tmp_path):
+    from data import dataset as D
+    from data.demo import record_demo
+    from experiments.improve import ImproveConfig, ImproveError, improve, round_targets
+    from policy.policy import load
+    from sim import SimConfig
+
+    tr = _basin_policy(tmp_path)
+    basin, flow = load(tmp_path / "run" / "best.pt"), load("policy/assets/default.pt")
+    basin.with_flow(flow).save(tmp_path / "two.pt")  # candidates 16 and 17 are the flow's draws
+    cfg = ImproveConfig(rounds=1, targets=4, verify=18, region="train", eval_n=0, adopt=True, seed=3)
+    s = improve(tmp_path / "two.pt", tmp_path / "six.h5", tmp_path / "imp", cfg, log=lambda _m: None)
+    row, kept = s["rounds"][0], json.loads((tmp_path / "imp" / "round_0" / "kept.json").read_text())
+    missed = 4 - kept["open_loop_grasped"]
+    assert row["rollouts"] == 4 + 17 * missed == len(kept["tries"]["hits"])  # the rest only where it missed
+    assert 1 <= row["kept"] == len(kept["kept"]) <= missed and kept["grasped_targets"] == 4 - missed + row["kept"]
+    firsts = {tuple(t) for t, h in zip(kept["tries"]["targets"][:4], kept["tries"]["hits"][:4], strict=True) if not h}
+    assert {tuple(t) for t in kept["tries"]["targets"][:4]} == {tuple(t) for t in round_targets(cfg, 0)}
+    ds = D.validate(tmp_path / "imp" / "round_0" / "demos.h5")
+    new = [d for d in ds.demos if d.source == "policy"]
+    assert len(new) == row["kept"] and {d.target for d in new} <= firsts  # only at the open-loop misses
+    for d in new:
+        assert record_demo(d.curve(SimConfig().f_max_n), d.duration_s, d.target)[1].enclosed
+    grown = load(tmp_path / "imp" / row["policy"])
+    m = tr.n_train
+    n_add = grown.meta["added_demos"]  # the new demos (and a demo the random held-out tenth no longer holds out)
+    assert len(grown.memory[0]) == 2 * (m + n_add) and n_add >= len(new) and grown.fallback is not None
+    assert grown.meta["basin_tries"] > 0  # the tries are kept too
+    rows = {tuple(t): j for j, t in enumerate(grown.memory[0][m : m + n_add], start=m)}
+    assert all(grown.basins[1][rows[d.target]][0] == 1.0 for d in new)  # each new demo grasps at its own target
+    with pytest.raises(ImproveError, match="adopt grows a basin policy"):
+        improve("policy/assets/default.pt", tmp_path / "six.h5", tmp_path / "no", cfg, log=lambda _m: None)
+    with pytest.raises(ImproveError, match="verify >= 2"):
+        ImproveConfig(verify=1, keep=1, adopt=True)

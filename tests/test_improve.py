@@ -100,6 +100,8 @@ def test_the_cli_resumes_a_killed_round_without_adding_its_grasps_twice(tmp_path
     (["--policy", "flow", "--verify", "4", "--keep", "5"], "keep (5) cannot exceed verify (4)"),
     (["--policy", "flow", "--robust", "--basin", "-1"], "--basin"),
     (["--policy", "flow", "--confirm-seed", "1"], "--confirm-seed"),
+    (["--policy", "flow", "--adopt"], "adopt grows a basin policy's memory"),
+    (["--policy", "default", "--adopt", "--verify", "1"], "verify >= 2"),
 ])
 def test_bad_input_is_one_line_and_exit_2(tmp_path, argv, says):
     p = _cli(*argv, "-o", str(tmp_path / "o"))
