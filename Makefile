@@ -60,7 +60,8 @@ studies: $(STAMP)
 
 # The default policy (policy/assets/basin.pt + basin.json): replay with measured basins of the shipped
 # improved_demos.h5, then seven rounds of learning its own tries (400 fresh targets x its 16 best,
-# then 800 x its 8 nearest), evaluated. About 85 min on 2 cores.
+# then 800 x its 8 nearest), then five rounds that also adopt the grasps its search finds where its
+# open-loop choice misses (600 R_val targets, then 400 band targets), evaluated. About 2 h 20 min on 2 cores.
 policy: $(STAMP)
 	$(BIN)/python -m experiments.ship_basin
 

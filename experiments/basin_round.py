@@ -82,8 +82,18 @@ def grown(data: Path, learned: Policy, out: Path, log: Callable[[str], None]) ->
     their basins measured at the ring offsets, everything it has learnt kept (``policy.basin_grow``).
     Resumes from ``out`` (the measured slices are cached). Returns ``out/last.pt``."""
     t = train_to(data, TrainConfig(model="basin"), out, init=learned)
-    log(f"  adopted {len(t.added[0])} grasps as demos; measured their basins")
+    log(f"  adopted {len(t.added[0])} grasps as demos; measured their basins ({grow_cost(out)[0]} rollouts)")
     return out / "last.pt"
+
+
+def grow_cost(out: Path) -> tuple[int, float | None]:
+    """What :func:`grown` spent in ``out`` measuring the adopted demos' basins: (rollouts, seconds);
+    (0, None) where it measured none."""
+    cache = out / "basins.npz"
+    if not cache.is_file():
+        return 0, None
+    z = np.load(cache)
+    return int(np.isfinite(z["outcomes"]).sum()), round(float(z["seconds"]), 1)
 
 
 def learned(parent: Policy, tries: dict[str, Any], queries: np.ndarray, out: Path, log: Callable[[str], None]) -> Path:

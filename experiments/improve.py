@@ -41,7 +41,7 @@ from data import dataset
 from data.demo import record_demo
 from data.region import REGIONS
 from data.schema import stored_forces
-from experiments.basin_round import adopted_grasps, grown, learned
+from experiments.basin_round import adopted_grasps, grow_cost, grown, learned
 from experiments.extend import check_compatible
 from experiments.reporting import hardware, jsonable, phase_counter
 from policy.evaluate import evaluate
@@ -228,7 +228,7 @@ def _phase_seconds(kept: dict[str, Any], rd: Path, ev: dict[str, Any] | None) ->
     log_file = rd / "train" / "log.json"
     train = json.loads(log_file.read_text()).get("wall_s") if log_file.is_file() else None
     measure = None if ev is None else ev.get("sample_s", 0.0) + ev.get("simulate_s", 0.0)
-    return {"verify": kept.get("wall_s"), "train": train, "measure": measure}
+    return {"verify": kept.get("wall_s"), "train": train, "measure": measure, "grow": grow_cost(rd / "grow")[1]}
 
 
 def _measure(policy: Policy, cfg: ImproveConfig, path: Path, log: Log, n: int | None = None, seed: int | None = None,
@@ -375,7 +375,7 @@ def improve(policy_path: str | Path, data: str | Path, out_dir: str | Path, cfg:
                      "rollouts": kept["rollouts"],
                      "policy": str(last.relative_to(out)), "one_sample": None if ev is None else
                      {k: ev[k] for k in ("n", "success_rate", "ci95")}, "curve": curve, "basin": basin,
-                     "robust_rollouts": kept.get("robust_rollouts", 0),
+                     "robust_rollouts": kept.get("robust_rollouts", 0), "basin_rollouts": grow_cost(rd / "grow")[0],
                      "phase_s": _phase_seconds(kept, rd, ev), "wall_s_this_run": round(time.perf_counter() - t0, 1)})
         parent_path, data_path = last, round_data
     summary = {"what": "rounds of learning from the policy's own verified grasps", "config": asdict(cfg),

@@ -49,10 +49,12 @@ ROWS = (
         "(200 fresh targets × 32 candidates each), one sample, 1000 R_val targets", "improve_30demo_seed0.json",
         lambda r: r["rounds"][-1]["one_sample"], "97.5 % (from 30 demos)"),
     Row("One open-loop sequence of the default policy: replay with measured basins of the shipped flow's 232 "
-        "training demos, after 7 rounds of learning its own tries (`make policy`), 1000 R_val targets",
-        "improve_basin_stage2_seed0.json", lambda r: r["rounds"][-1]["one_sample"]),
+        "training demos and of the grasps it adopted where its open-loop choice missed, after 12 rounds of its "
+        "own tries (`make policy`), 1000 R_val targets",
+        "improve_basin_adopt_band_seed0.json", lambda r: r["rounds"][-1]["one_sample"]),
     Row("A click in the page: its 16 best demos and 16 draws of the flow beside it checked in simulation, the best "
-        "executed, 1000 R_val targets", "verify_rates_default_seed0.json", _verified("32")),
+        "executed, 1000 R_val targets (the default before its adopting stages)", "verify_rates_default_seed0.json",
+        _verified("32")),
     Row("One open-loop sample of the shipped flow (`--policy flow`: the 120-demo base plus one gentle round of its "
         "own verified grasps), 1000 R_val targets", "verify_rates_shipped_seed0.json", _verified("1")),
     Row("Best of 32 samples of the flow checked in simulation", "verify_rates_shipped_seed0.json", _verified("32")),

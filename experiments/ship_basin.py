@@ -4,11 +4,12 @@ data, taught its own tries, measured, written into ``policy/assets``.
 ``make policy`` runs this (the default policy): ``spiroflow train --model basin`` on ``data/assets/improved_demos.h5``
 (every training demo played at the 25 offsets around its target), then the rounds of ``STAGES``
 (``experiments.improve``: at fresh targets its best candidates are tried and every try is learnt
-into the basins), then the README's evaluations (one open-loop sequence over 1000 uniform R_val and
+into the basins; in the adopting stages the grasps its search finds where its open-loop choice
+missed become new demos), then the README's evaluations (one open-loop sequence over 1000 uniform R_val and
 200 training-band targets; the best of 32 verified over 200 R_val). Writes ``policy/assets/basin.pt``
 and ``basin.json`` beside it (the recipe, the rounds' costs and the measured rates, which the page
 shows beside the policy). Each phase keeps its files in ``--work``, so a killed run goes on. About
-85 min on 2 cores.
+2 h 20 min on 2 cores.
 
     .venv/bin/python -m experiments.ship_basin [--data FILE] [--work runs/ship_basin] [--out basin.pt]
 """
@@ -30,12 +31,28 @@ from policy.train import TrainConfig, train_to
 
 SHIPPED_BASIN = ASSETS / "basin.pt"
 STAGES = (ImproveConfig(rounds=3, targets=400, verify=16, eval_n=0),
-          ImproveConfig(rounds=4, targets=800, verify=8, seed=1, eval_n=1000, curve=True))
+          ImproveConfig(rounds=4, targets=800, verify=8, seed=1, eval_n=1000, curve=True),
+          ImproveConfig(rounds=4, targets=600, verify=32, seed=2, eval_n=1000, curve=True, adopt=True),
+          ImproveConfig(rounds=1, targets=400, verify=32, region="train", seed=3, eval_n=1000, curve=True, adopt=True))
 """The rounds of learning its own tries, stage after stage (each from the last policy of the one
-before; the second stage's own round targets come from its ``seed``). The first stage tries the 16
+before; each stage's own round targets come from its ``seed``). The first stage tries the 16
 best at 400 targets, measured once, below. The second tries only the 8 nearest demos, which is all
 that one open-loop choice picks from (``BasinConfig.k``), at twice as many targets for the same
-rollouts, and draws the curve (one sequence over R_val seeds 0 and 1 and the band, after each round)."""
+rollouts, and draws the curve (one sequence over R_val seeds 0 and 1 and the band, after each round).
+The last two adopt (``experiments.basin_round``), with the flow beside the basins: where the
+open-loop choice misses, the best grasp of its other 31 candidates (15 demos, 16 draws of the flow)
+becomes a new demo there; the third stage over R_val, the fourth in the training band."""
+
+
+def _with_flow(chosen: Path, flow: str, work: Path) -> Path:
+    """``chosen`` with the flow at ``flow`` beside it (``none``, or a policy that has one: as it is),
+    kept in ``work`` under a name made of both files, so other rounds or another flow never reuse it."""
+    if flow == "none" or load(chosen).fallback is not None:
+        return chosen
+    beside = work / f"{weights_tag(chosen)}-with-{weights_tag(Path(flow))}.pt"
+    if not beside.is_file():
+        load(chosen).with_flow(load(flow)).save(beside)
+    return beside
 
 
 def main(argv: list[str] | None = None, stages: tuple[ImproveConfig, ...] = STAGES,
@@ -53,18 +70,17 @@ def main(argv: list[str] | None = None, stages: tuple[ImproveConfig, ...] = STAG
     chosen = train_to(a.data, TrainConfig(model="basin"), work / "base").out / "last.pt"
     rows = []
     for i, stage in enumerate(stages):
+        if stage.adopt:  # its search needs the flow's draws: attach it first
+            chosen = _with_flow(chosen, a.flow, work)
         folder = work / ("improve" if i == 0 else f"improve{i + 1}")  # stage 1 keeps its first folder name
         summary = improve(chosen, a.data, folder, stage)
         if stage.curve:  # its curve is a result: a record, with this command and its inputs
             records.stamp_file(folder / "improve.json", "improve", IMPROVE_WHAT, [chosen, a.data])
-        rows += [{"stage": i + 1, **{k: r[k] for k in ("round", "grasped_targets", "rollouts", "phase_s")}}
+        rows += [{"stage": i + 1, **{k: r[k] for k in ("round", "grasped_targets", "rollouts", "phase_s")},
+                  "adopted": r["kept"] if stage.adopt else 0, "basin_rollouts": r.get("basin_rollouts", 0)}
                  for r in summary["rounds"]]
         chosen = folder / summary["rounds"][-1]["policy"] if summary["rounds"] else chosen
-    if a.flow != "none":  # named by both files, so other rounds or another flow never reuse it
-        beside = work / f"{weights_tag(chosen)}-with-{weights_tag(Path(a.flow))}.pt"
-        if not beside.is_file():
-            load(chosen).with_flow(load(a.flow)).save(beside)
-        chosen = beside
+    chosen = _with_flow(chosen, a.flow, work)
     out = Path(a.out)
     measured = measured_copy(steps, chosen, evals, out)
     record = {"recipe": {"model": "basin", "data": Path(a.data).name, "stages": [asdict(s) for s in stages],

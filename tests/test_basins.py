@@ -273,14 +273,18 @@ def test_make_basin_policy_in_small_ships_the_last_round_with_its_rates(tmp_path
     out = tmp_path / "assets" / "basin.pt"
     argv = ["--data", str(small), "--work", str(tmp_path / "work"), "--out", str(out)]
     stages = (ImproveConfig(rounds=1, targets=2, verify=3, region="train", eval_n=0),
-              ImproveConfig(rounds=1, targets=2, verify=2, region="train", eval_n=0, seed=1))
+              ImproveConfig(rounds=1, targets=2, verify=2, region="train", eval_n=0, seed=1),
+              ImproveConfig(rounds=1, targets=2, verify=2, region="train", eval_n=0, seed=2, adopt=True))
     ship_basin.main(argv, stages, {"band": (2, "train", 1)})
     rec = json.loads(out.with_suffix(".json").read_text())
     assert rec["recipe"]["model"] == "basin" and rec["trained_on"] == "six.h5"
     assert rec["measured"]["band"]["n"] == 2
-    assert [(r["stage"], r["rollouts"]) for r in rec["improve"]] == [(1, 6), (2, 4)]
+    third = json.loads((tmp_path / "work" / "improve3" / "round_0" / "kept.json").read_text())
+    missed = 2 - third["open_loop_grasped"]  # the adopting stage plays the second candidate only there
+    assert [(r["stage"], r["rollouts"]) for r in rec["improve"]] == [(1, 6), (2, 4), (3, 2 + missed)]
+    assert load(tmp_path / "work" / "improve3" / "round_0" / "train" / "last.pt").fallback is not None  # flow first
     pol = load(out)
-    assert pol.kind == "basin" and pol.meta["basin_tries"] == 10  # the second stage went on from the first
+    assert pol.kind == "basin" and pol.meta["basin_tries"] == 10 + 2 + missed  # each stage went on from the last
     assert pol.fallback is not None and pol.fallback.kind == "flow" and rec["recipe"]["flow"] == "default.pt"
     cache = tmp_path / "work" / "base" / "basins.npz"
     mtime = cache.stat().st_mtime_ns
