@@ -323,6 +323,21 @@ def _kept_file(policy: Policy, cfg: ImproveConfig, r: int, path: Path, runner: A
     return got
 
 
+def _round_data(policy: Policy, kept: dict[str, Any], cfg: ImproveConfig, rd: Path, data: Path, parent: str,
+                src: dataset.Dataset) -> Path:
+    """The round's dataset ``rd/demos.h5``: a copy of ``data`` with the kept grasps recorded as demos
+    (a flow's, or an adopting basin round's; in the simulator of the input dataset ``src``), written
+    whole, so a kill never leaves half of it."""
+    round_data = rd / "demos.h5"
+    if not round_data.is_file():
+        tmp_data = rd / ".demos.h5.building"
+        shutil.copyfile(data, tmp_data)
+        if policy.kind == "flow" or cfg.adopt:  # else a basin policy learns its demos' basins instead
+            dataset.append(tmp_data, record_kept(policy, kept, parent), cfg=src.cfg)
+        tmp_data.replace(round_data)
+    return round_data
+
+
 def improve(policy_path: str | Path, data: str | Path, out_dir: str | Path, cfg: ImproveConfig = ImproveConfig(),
             log: Log = print, progress: Callable[[str, int, int], None] | None = None,
             backend: str = "local", address: str | None = None) -> dict[str, Any]:
@@ -353,13 +368,7 @@ def improve(policy_path: str | Path, data: str | Path, out_dir: str | Path, cfg:
             f"{cfg.verify} candidates; " + (f"keeping {len(kept['kept'])} grasps" if policy.kind == "flow"
                                              else f"learning all {kept['rollouts']} tries"
                                              + (f", adopting {len(kept['kept'])} grasps" if cfg.adopt else "")))
-        round_data = rd / "demos.h5"
-        if not round_data.is_file():
-            tmp_data = rd / ".demos.h5.building"
-            shutil.copyfile(data_path, tmp_data)
-            if policy.kind == "flow" or cfg.adopt:  # else a basin policy learns its demos' basins instead
-                dataset.append(tmp_data, record_kept(policy, kept, parent_path.name), cfg=src.cfg)
-            tmp_data.replace(round_data)
+        round_data = _round_data(policy, kept, cfg, rd, data_path, parent_path.name, src)
         n_demos = len(dataset.read(round_data))
         added = n_demos - len(dataset.read(data_path))
         last = (_train(round_data, policy, cfg, rd / "train", log) if policy.kind == "flow"
