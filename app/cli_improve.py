@@ -71,7 +71,7 @@ def _cmd_improve(a: argparse.Namespace) -> None:
         measured = "" if one is None else f"; one sample {100 * one['success_rate']:.1f} % of {one['n']}"
         learnt = f"kept {row['kept']} grasps"
         if s.get("kind") == "basin":
-            learnt = f"learnt {row['rollouts']} tries" + (f", adopted {row['kept']} grasps" if row["kept"] else "")
+            learnt = f"played {row['rollouts']} tries" + (f", adopted {row['kept']} grasps" if row["kept"] else "")
         print(f"  round {row['round']}: {learnt}; grasped {row['grasped_targets']} of {row['targets']} "
               f"targets ({row['rollouts']} rollouts), {row['demos']} demos{measured}")
 

@@ -35,13 +35,14 @@ def markdown(s: dict[str, Any]) -> str:
         return " | ".join(f(g if sub is None else (g or {}).get(sub)) for g, (_, _, sub, f) in zip(got, cols, strict=True))
 
     # A basin policy learns every try into its basins and keeps its demos (experiments.improve)
-    kept, demos = ("tries learnt", "demos in its dataset") if s.get("kind") == "basin" else ("grasps kept", "demos trained on")
-    adopting = s.get("kind") == "basin" and cfg.get("adopt", False)  # its grasps become demos: count those
-    kept = "grasps adopted as demos" if adopting else kept
+    # (an adopting one also keeps grasps as demos: those are counted instead)
+    is_basin, adopting = s.get("kind") == "basin", bool(cfg.get("adopt", False))
+    kept = "grasps adopted as demos" if adopting else "tries learnt" if is_basin else "grasps kept"
+    demos = "demos in its dataset" if is_basin else "demos trained on"
     lines = [f"| round | targets grasped by one of {cfg['verify']} | {kept} | {demos} | rollouts | "
              + " | ".join(c[0] for c in cols) + " |", "| --- " * (5 + len(cols)) + "|",
              f"| start ({s['start_policy']}) | | | | | {cells(s, True)} |"]
-    learnt = (lambda r: r["rollouts"]) if s.get("kind") == "basin" and not adopting else (lambda r: r["kept"])
+    learnt = (lambda r: r["rollouts"]) if is_basin and not adopting else (lambda r: r["kept"])
     lines += [f"| {r['round'] + 1} | {r['grasped_targets']} of {r['targets']} | {learnt(r)} | {r['demos']} "
               f"| {r['rollouts'] + r.get('robust_rollouts', 0) + r.get('basin_rollouts', 0)} | {cells(r, False)} |"
               for r in s["rounds"]]
