@@ -240,7 +240,8 @@ def _job_routes(state: AppState) -> APIRouter:
     @r.post("/api/improve", status_code=202)
     def improve(req: ImproveRequest) -> dict[str, Any]:
         """Background job: the policy in use learns from its own verified grasps (poll /api/jobs/{id})."""
-        return state.start_improve(req.targets, req.verify, req.rounds, req.iters, req.seed, req.check).to_dict()
+        return state.start_improve(req.targets, req.verify, req.rounds, req.iters, req.seed, req.check,
+                                   req.adopt).to_dict()
 
     @r.post("/api/demos/extend", status_code=202)
     def extend_demos(req: ExtendRequest) -> dict[str, Any]:

@@ -82,6 +82,8 @@ class ImproveRequest(BaseModel):
     iters: int = Field(400, ge=1, le=20_000, description="fine-tuning steps per round")
     seed: int = Field(0, ge=0, le=2**31 - 1)
     check: bool = Field(True, description="check the result on the app's fixed targets against the policy in use")
+    adopt: bool | None = Field(None, description="a basin policy keeps the grasps found where its open-loop choice "
+                                                 "missed as new demos (default: yes for a basin policy in use)")
 
 
 class TrainRequest(BaseModel):

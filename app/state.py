@@ -130,11 +130,13 @@ class AppState:
             raise RequestError(str(e), 422) from None
 
     def start_improve(self, targets: Any = 50, verify: Any = 8, rounds: Any = 1, iters: Any = 400, seed: Any = 0,
-                      check: bool = True) -> JobStatus:
+                      check: bool = True, adopt: bool | None = None) -> JobStatus:
         """Background job: *Improve from its own grasps* from the policy in use (``experiments.improve``):
         ``rounds`` of ``verify`` candidates at ``targets`` fresh R_val targets, the verified grasps kept
         as demos beside the working dataset and the policy's own, a fine-tune of ``iters`` steps at the
-        quick preset's rate; then the check against the policy in use."""
+        quick preset's rate; then the check against the policy in use. A basin policy ``adopt``s (by
+        default): its other candidates play only where its open-loop choice missed, and the best grasp
+        found there joins its memory as a demo, as ``make policy`` grew the shipped one."""
         from app.train_job import CheckSpec
         from app.train_presets import PRESETS
         from experiments.improve import ImproveConfig, ImproveError
@@ -144,10 +146,16 @@ class AppState:
         if entry is None or entry.policy.kind not in ("flow", "basin") or not entry.checkpoint:
             raise RequestError("improving needs a flow or basin policy in use that was loaded or saved as a checkpoint",
                                409)
+        if adopt is None:  # a basin policy adopts by default, where it has other candidates to search
+            adopt = entry.policy.kind == "basin" and verify != 1
+        elif adopt and entry.policy.kind != "basin":
+            raise RequestError(f"adopting grows a basin policy's memory; the policy in use is a {entry.policy.kind} "
+                               "policy", 409)
         try:
             cfg = ImproveConfig(rounds=check_int(rounds, "rounds", 1, 5), targets=check_int(targets, "targets", 1, 500),
                                 verify=check_int(verify, "verify", 1, 32), iters=check_int(iters, "iters", 1, 20_000),
-                                lr=PRESETS["quick"].lr, seed=check_int(seed, "seed", 0, 2**31 - 1), eval_n=0)
+                                lr=PRESETS["quick"].lr, seed=check_int(seed, "seed", 0, 2**31 - 1), eval_n=0,
+                                adopt=bool(adopt))
         except ImproveError as e:
             raise RequestError(str(e), 422) from None
         spec = None

@@ -84,9 +84,9 @@ class PolicyTabs:
                                                  "relabel it in the Demos tab to train on it")
         self.train_btn = gui.add_button("Train", icon=viser.Icon.PLAYER_PLAY)
         self.improve_btn = gui.add_button("Improve from its own grasps", icon=viser.Icon.REFRESH,
-                                          hint="the policy in use samples 8 candidates at 50 new targets, the grasps "
-                                               "that verify in simulation become demos, and a fine-tune learns them; "
-                                               "then the check against the policy in use")
+                                          hint="at 50 new targets the policy in use plays 8 candidates (a basin policy: "
+                                               "its 7 others only where its open-loop choice missed); grasps that verify "
+                                               "become demos (a flow: learnt in a fine-tune); then the check")
         self.cancel_btn = gui.add_button("Cancel training", disabled=True)
         self.progress = gui.add_progress_bar(0.0, animated=False)
         self.train_md = gui.add_markdown("")
@@ -261,8 +261,10 @@ class PolicyTabs:
             raise
         self.cancel_btn.disabled = False
         cfg = job.settings["improve"]
-        self.train_md.content = (f"{job.id}: {cfg['verify']} candidates at each of {cfg['targets']} new targets, "
-                                 f"then {cfg['iters']} fine-tuning steps on its verified grasps…")
+        self.train_md.content = f"{job.id}: " + (
+            f"its open-loop choice at {cfg['targets']} new targets, its {cfg['verify'] - 1} other candidates where "
+            "that missed; the grasps found there become demos…" if cfg["adopt"] else
+            f"{cfg['verify']} candidates at each of {cfg['targets']} new targets, then {cfg['iters']} fine-tuning steps…")
 
     def on_train_job(self, status: Any) -> None:
         now = time.perf_counter()

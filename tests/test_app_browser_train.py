@@ -103,6 +103,8 @@ def test_improve_from_its_own_grasps_is_a_job_whose_policy_joins_the_list_checke
         for bad in ({"targets": 0}, {"verify": 33}, {"rounds": 6}, {"iters": 0}):
             r = http.post("/api/improve", json=bad)
             assert r.status_code == 422, bad
+        r = http.post("/api/improve", json={"adopt": True})  # adopting grows a basin policy's memory, not a flow
+        assert r.status_code == 409 and "basin" in r.json()["detail"]
         j = http.post("/api/improve", json={"targets": 3, "verify": 2, "iters": 5, "seed": 1})
         assert j.status_code == 202, j.text
         done = wait_job(http, j.json()["id"], timeout=600)

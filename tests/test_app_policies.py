@@ -109,7 +109,7 @@ def test_a_basin_run_is_a_job_whose_verified_grasp_tries_different_demos(http, a
         s = http.post("/api/sample", json={"target": BAND_TARGET, "n": 3}).json()
         assert s["forces"] == ranked.tolist() and 0 <= g["chosen"][0] < 3
         # Its learnt tries go on from the page: Improve teaches it, nothing trained, no demo added...
-        imp = http.post("/api/improve", json={"targets": 2, "verify": 2, "check": False}).json()
+        imp = http.post("/api/improve", json={"targets": 2, "verify": 2, "check": False, "adopt": False}).json()
         done = wait_job(http, imp["id"], timeout=900)
         assert done["state"] == "done", done
         assert http.post("/api/policies/select", json={"id": imp["id"]}).status_code == 200
@@ -128,6 +128,16 @@ def test_a_basin_run_is_a_job_whose_verified_grasp_tries_different_demos(http, a
         grown, m = app.state.policies.policy, len(taught.memory[0]) // 2
         assert grown.meta["added_demos"] == 2 and len(grown.memory[0]) == 2 * (m + 2)
         np.testing.assert_array_equal(grown.basins[1][:m, : taught.basins[1].shape[1]], taught.basins[1][:m])
+        # By default a basin policy's Improve adopts: its second candidate plays only where its open-loop choice
+        # missed, and a grasp found there joins the memory (with its mirror image) as a demo.
+        adopt = http.post("/api/improve", json={"targets": 2, "verify": 2, "check": False}).json()
+        assert adopt["settings"]["improve"]["adopt"] is True
+        done = wait_job(http, adopt["id"], timeout=900)
+        assert done["state"] == "done", done
+        (rnd,) = done["settings"]["rounds"]
+        assert 2 <= rnd["rollouts"] <= 4 and rnd["kept"] <= rnd["rollouts"] - 2
+        assert http.post("/api/policies/select", json={"id": adopt["id"]}).status_code == 200
+        assert len(app.state.policies.policy.memory[0]) == len(grown.memory[0]) + 2 * rnd["kept"]
     finally:
         http.post("/api/policies/select", json={"id": "default"})
 
