@@ -113,7 +113,7 @@ class PolicyTabs:
         self.verify_n = gui.add_number("Candidates N", initial_value=PAGE_VERIFY, min=1, max=MAX_VERIFY, step=1)
         self.steps = gui.add_number("Euler steps", initial_value=30, min=1, max=1000, step=1)
         self.noise = gui.add_number("Noise scale", initial_value=1.0, min=0.0, max=MAX_NOISE_SCALE, step=0.05,
-                                    hint="std of a flow's starting noise (the default's draws past its 16 best "
+                                    hint="std of a flow's starting noise (the default's draws past its 12 best "
                                          "demos): 1 = the trained prior, 0 = one deterministic sequence")
         self.grasp_btn = gui.add_button("Grasp", icon=viser.Icon.HAND_GRAB,
                                         hint="sample one force sequence for the target and run it live")

@@ -77,11 +77,15 @@ def adopted_grasps(policy: Policy, targets: np.ndarray, n: int, r: int, steps: i
             "tries": {"targets": reps[played].tolist(), "demos": demos[played].tolist(), "hits": hits}}
 
 
-def grown(data: Path, learned: Policy, out: Path, log: Callable[[str], None]) -> Path:
-    """The basin policy ``learned`` grown by the demos of ``data`` it lacks (the adopted grasps):
-    their basins measured at the ring offsets, everything it has learnt kept (``policy.basin_grow``).
-    Resumes from ``out`` (the measured slices are cached). Returns ``out/last.pt``."""
-    t = train_to(data, TrainConfig(model="basin"), out, init=learned)
+def grown(data: Path, learned: Policy, out: Path, log: Callable[[str], None], r: int = 0,
+          progress: PhaseProgress | None = None) -> Path:
+    """The basin policy ``learned`` grown by the demos of ``data`` it lacks (the adopted grasps of
+    round ``r``): their basins measured at the ring offsets (``progress`` counts the rollouts),
+    everything it has learnt kept (``policy.basin_grow``). Resumes from ``out`` (the measured slices
+    are cached). Returns ``out/last.pt``."""
+    phase = f"round {r}: the adopted demos' basins"
+    t = train_to(data, TrainConfig(model="basin"), out, init=learned,
+                 progress=None if progress is None else lambda p: progress(phase, p.step, p.total))
     log(f"  adopted {len(t.added[0])} grasps as demos; measured their basins ({grow_cost(out)[0]} rollouts)")
     return out / "last.pt"
 

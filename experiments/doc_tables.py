@@ -138,9 +138,22 @@ def candidates_markdown(recs: list[dict[str, Any]]) -> str:
     return "\n".join(lines)
 
 
+def verify_rows_markdown(recs: list[dict[str, Any]]) -> str:
+    """``verify-rates`` records over the same uniform R_val targets, one row each (the weights by
+    file and hash): the best of the first N candidates for every N that all of them drew."""
+    ns = sorted(set.intersection(*({int(k) for k in r["rates"]["all"] if k.isdigit()} for r in recs)))
+    lines = ["| weights | targets | " + " | ".join(f"N = {n}" for n in ns) + " |", "| --- " * (2 + len(ns)) + "|"]
+    for r in recs:
+        rates = r["rates"]["all"]
+        cells = " | ".join(f"{100 * rates[str(n)]['success_rate']:.1f} %" for n in ns)
+        lines.append(f"| {_weights(r)} | {rates['1']['n']} uniform R_val, seed {r['seed']} | {cells} |")
+    return "\n".join(lines)
+
+
 ROWS: dict[str, Callable[[list[dict[str, Any]]], str]] = {
     "evals": evals_markdown,
     "candidates": candidates_markdown,
+    "verify_rows": verify_rows_markdown,
 }
 """Kinds whose table has a row per record (the marker names several)."""
 

@@ -201,12 +201,15 @@ def kept_grasps(policy: Policy, targets: np.ndarray, cfg: ImproveConfig, r: int,
             **({"robust_shares": [[shares[i * cfg.verify + k] for k in o] for i, o in enumerate(orders)]} if cfg.robust else {})}
 
 
-def record_kept(policy: Policy, kept: dict[str, Any], parent: str) -> list:
+def record_kept(policy: Policy, kept: dict[str, Any], parent: str,
+                progress: Callable[[str, int, int], None] | None = None) -> list:
     """Each kept grasp recorded as a saved demo is (the same physics; its verdict checked again), and
-    kept only if the recorded demo, played back from its stored forces, grasps as well."""
+    kept only if the recorded demo, played back from its stored forces, grasps as well (``progress``: per grasp)."""
     env = Env(policy.sim_config)
     f_max = policy.sim_config.f_max_n
     demos = []
+    tick = phase_counter(f"round {kept['round']}: recording the kept grasps", len(kept["kept"]), progress)
+    tick(0)  # two single-Env rollouts per grasp: long enough that the phase must show from its start
     for g in kept["kept"]:
         s = Samples(np.array([g["forces"]]), np.array([g["duration_s"]]), 0, 0)
         demo, res = record_demo(s.curve(0, f_max), g["duration_s"], tuple(g["target"]), env=env, source="policy")
@@ -219,6 +222,7 @@ def record_kept(policy: Policy, kept: dict[str, Any], parent: str) -> list:
         _, again = record_demo(stored.curve(f_max), demo.duration_s, demo.target, env=env, source="policy")
         if again.enclosed:
             demos.append(replace(demo, provenance={"improve_round": kept["round"], "parent": parent}))
+        tick(1)
     return demos
 
 
@@ -324,7 +328,7 @@ def _kept_file(policy: Policy, cfg: ImproveConfig, r: int, path: Path, runner: A
 
 
 def _round_data(policy: Policy, kept: dict[str, Any], cfg: ImproveConfig, rd: Path, data: Path, parent: str,
-                src: dataset.Dataset) -> Path:
+                src: dataset.Dataset, progress: Callable[[str, int, int], None] | None) -> Path:
     """The round's dataset ``rd/demos.h5``: a copy of ``data`` with the kept grasps recorded as demos
     (a flow's, or an adopting basin round's; in the simulator of the input dataset ``src``), written
     whole, so a kill never leaves half of it."""
@@ -333,7 +337,7 @@ def _round_data(policy: Policy, kept: dict[str, Any], cfg: ImproveConfig, rd: Pa
         tmp_data = rd / ".demos.h5.building"
         shutil.copyfile(data, tmp_data)
         if policy.kind == "flow" or cfg.adopt:  # else a basin policy learns its demos' basins instead
-            dataset.append(tmp_data, record_kept(policy, kept, parent), cfg=src.cfg)
+            dataset.append(tmp_data, record_kept(policy, kept, parent, progress), cfg=src.cfg)
         tmp_data.replace(round_data)
     return round_data
 
@@ -368,13 +372,13 @@ def improve(policy_path: str | Path, data: str | Path, out_dir: str | Path, cfg:
             f"{cfg.verify} candidates; " + (f"keeping {len(kept['kept'])} grasps" if policy.kind == "flow"
                                              else f"learning all {kept['rollouts']} tries"
                                              + (f", adopting {len(kept['kept'])} grasps" if cfg.adopt else "")))
-        round_data = _round_data(policy, kept, cfg, rd, data_path, parent_path.name, src)
+        round_data = _round_data(policy, kept, cfg, rd, data_path, parent_path.name, src, progress)
         n_demos = len(dataset.read(round_data))
         added = n_demos - len(dataset.read(data_path))
         last = (_train(round_data, policy, cfg, rd / "train", log) if policy.kind == "flow"
                 else learned(policy, kept["tries"], _try_targets(cfg, kept), rd / "train", log))
         if cfg.adopt and added:
-            last = grown(round_data, load(last), rd / "grow", log)
+            last = grown(round_data, load(last), rd / "grow", log, r, progress)
         policy = load(last, cfg.device)
         ev = _measure(policy, cfg, rd / "eval.json", log) if cfg.eval_n else None
         curve = _curve(policy, cfg, rd, "eval", log)

@@ -52,7 +52,7 @@ ROWS = (
         "training demos and of the grasps it adopted where its open-loop choice missed, after 12 rounds of its "
         "own tries (`make policy`), 1000 R_val targets",
         "improve_basin_adopt_band_seed0.json", lambda r: r["rounds"][-1]["one_sample"]),
-    Row("A click in the page: its 16 best demos and 16 draws of the flow beside it checked in simulation, the best "
+    Row("A click in the page: its 12 best demos and 20 draws of the flow beside it checked in simulation, the best "
         "executed, 1000 R_val targets", "verify_rates_default_seed0.json",
         _verified("32")),
     Row("One open-loop sample of the shipped flow (`--policy flow`: the 120-demo base plus one gentle round of its "

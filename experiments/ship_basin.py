@@ -41,17 +41,28 @@ that one open-loop choice picks from (``BasinConfig.k``), at twice as many targe
 rollouts, and draws the curve (one sequence over R_val seeds 0 and 1 and the band, after each round).
 The last two adopt (``experiments.basin_round``), with the flow beside the basins: where the
 open-loop choice misses, the best grasp of its other 31 candidates (15 demos, 16 draws of the flow)
-becomes a new demo there; the third stage over R_val, the fourth in the training band."""
+becomes a new demo there; the third stage over R_val, the fourth in the training band. The shipped
+policy then draws from the flow from rank ``CLICK_FLOW_FROM`` on."""
 
 
-def _with_flow(chosen: Path, flow: str, work: Path) -> Path:
-    """``chosen`` with the flow at ``flow`` beside it (``none``, or a policy that has one: as it is),
-    kept in ``work`` under a name made of both files, so other rounds or another flow never reuse it."""
-    if flow == "none" or load(chosen).fallback is not None:
+CLICK_FLOW_FROM = 12
+"""The shipped policy's ``BasinConfig.flow_from``: a click tries its 12 best demos, then 20 draws of
+the flow. Its searching stages keep 16 (``BasinConfig``'s default). Chosen on the click's success
+against N over 1000 R_val targets (docs/grasping.md, "The click"): up to N = 32 the 13th to 16th best
+demos grasp fewer new targets than as many more draws."""
+
+
+def _with_flow(chosen: Path, flow: str, work: Path, flow_from: int | None = None) -> Path:
+    """``chosen`` with the flow at ``flow`` beside it (``none``: as it is; a policy that has one keeps
+    its own), its draws from rank ``flow_from`` on (None: as it is); kept in ``work`` under a name
+    made of both files, so other rounds or another flow never reuse it."""
+    pol = load(chosen)
+    if flow == "none" or pol.fallback is not None and flow_from in (None, (pol.model_config or {}).get("flow_from")):
         return chosen
-    beside = work / f"{weights_tag(chosen)}-with-{weights_tag(Path(flow))}.pt"
+    from_tag = "" if flow_from is None else f"-from{flow_from}"
+    beside = work / f"{weights_tag(chosen)}-with-{weights_tag(Path(flow))}{from_tag}.pt"
     if not beside.is_file():
-        load(chosen).with_flow(load(flow)).save(beside)
+        pol.with_flow(pol.fallback or load(flow), flow_from).save(beside)
     return beside
 
 
@@ -63,7 +74,8 @@ def main(argv: list[str] | None = None, stages: tuple[ImproveConfig, ...] = STAG
     ap.add_argument("--work", default="runs/ship_basin", help="the basins, the rounds and the evaluations")
     ap.add_argument("--out", default=str(SHIPPED_BASIN), help="where the policy goes (default policy/assets/basin.pt)")
     ap.add_argument("--flow", default=str(SHIPPED), help="the flow beside it, whose draws are a target's candidates "
-                    "past its 16 best demos (default policy/assets/default.pt; none: no flow)")
+                    f"past its best demos (16 while it searches, {CLICK_FLOW_FROM} when shipped; default "
+                    "policy/assets/default.pt; none: no flow)")
     a = ap.parse_args(argv)
     work = Path(a.work)
     steps = Steps(work)
@@ -80,11 +92,12 @@ def main(argv: list[str] | None = None, stages: tuple[ImproveConfig, ...] = STAG
                   "adopted": r["kept"] if stage.adopt else 0, "basin_rollouts": r.get("basin_rollouts", 0)}
                  for r in summary["rounds"]]
         chosen = folder / summary["rounds"][-1]["policy"] if summary["rounds"] else chosen
-    chosen = _with_flow(chosen, a.flow, work)
+    chosen = _with_flow(chosen, a.flow, work, CLICK_FLOW_FROM)
     out = Path(a.out)
     measured = measured_copy(steps, chosen, evals, out)
     record = {"recipe": {"model": "basin", "data": Path(a.data).name, "stages": [asdict(s) for s in stages],
-                         "flow": None if a.flow == "none" else Path(a.flow).name},
+                         "flow": None if a.flow == "none" else Path(a.flow).name,
+                         "flow_from": None if a.flow == "none" else CLICK_FLOW_FROM},
               "improve": rows, "trained_on": Path(a.data).name, "measured": measured}
     out.with_suffix(".json").write_text(json.dumps(record, indent=1) + "\n")
     print(json.dumps(measured))

@@ -24,6 +24,24 @@ def _key(target: np.ndarray, actions: np.ndarray) -> tuple[bytes, bytes]:
     return np.asarray(target, dtype=float).tobytes(), np.asarray(actions, dtype=float).tobytes()
 
 
+SAMPLING_KEYS = ("flow_from",)
+"""Model-config keys that say how a policy samples, not what was trained or measured: a warm start
+keeps its parent's and never compares them (``flow_from``: where the flow beside a basin policy
+takes over from its demos)."""
+
+
+def trained_config(model_config: dict | None) -> dict | None:
+    """``model_config`` without its :data:`SAMPLING_KEYS`."""
+    return None if model_config is None else {k: v for k, v in model_config.items() if k not in SAMPLING_KEYS}
+
+
+def kept_config(parent: Policy | None, model_config: dict | None) -> dict | None:
+    """The config of a warm start from ``parent``: ``model_config`` with the parent's sampling settings."""
+    if parent is None or model_config is None or parent.model_config is None:
+        return model_config
+    return {**model_config, **{k: parent.model_config[k] for k in SAMPLING_KEYS if k in parent.model_config}}
+
+
 def parent_demos(parent: Policy) -> int:
     """How many of the parent's memory rows are its demos (the rest, in a mirrored memory, are their
     mirror images in the same order)."""

@@ -154,10 +154,12 @@ class Policy:
             self.fallback.to(dev)
         return self
 
-    def with_flow(self, flow: Policy | None) -> Policy:
-        """This basin policy with ``flow`` beside it (``fallback``; None: without one)."""
-        return Policy(self.kind, self.net, self.model_config, self.norm, self.sim_config, self.memory, self.meta,
-                      self.basins, flow)
+    def with_flow(self, flow: Policy | None, flow_from: int | None = None) -> Policy:
+        """This basin policy with ``flow`` beside it (``fallback``; None: without one), its draws from
+        rank ``flow_from`` on (None: as its ``BasinConfig`` says)."""
+        cfg = self.model_config if flow_from is None else \
+            BasinConfig.from_dict({**(self.model_config or {}), "flow_from": flow_from}).to_dict()
+        return Policy(self.kind, self.net, cfg, self.norm, self.sim_config, self.memory, self.meta, self.basins, flow)
 
     def num_params(self) -> int:
         own = 0 if self.net is None else sum(p.numel() for p in self.net.parameters())

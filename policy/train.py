@@ -172,7 +172,7 @@ class Trainer:
         acts, tgts = demo_actions(train, f_max), np.array([d.target for d in train])
         # A basin policy has no weights: its warm start keeps its memory and basins and adds the new demos.
         grows = init is not None and cfg.kind == "basin" and init.basins is not None and grow.parent_mirrored(init) == cfg.mirror
-        if init is not None and (init.kind != cfg.kind or init.model_config != cfg.model_config()
+        if init is not None and (init.kind != cfg.kind or grow.trained_config(init.model_config) != grow.trained_config(cfg.model_config())
                                  or (init.net is None and not grows) or init.sim_config != self.ds.cfg):
             raise TrainError(f"cannot fine-tune a {init.kind} policy as a {cfg.model} run on {data_path} "
                              "(another model, size, patch, mirroring or simulator configuration)")
@@ -217,7 +217,7 @@ class Trainer:
         if self.parent is not None:  # its learnt tries are still in the basins
             meta.update(basin_tries=int(self.parent.meta.get("basin_tries", 0)), added_demos=len(self.added[0]))
         memory = self.memory if self.cfg.kind in REPLAYS else None
-        return Policy(self.cfg.kind, copy.deepcopy(net) if net is not None else None, self.cfg.model_config(),
+        return Policy(self.cfg.kind, copy.deepcopy(net) if net is not None else None, grow.kept_config(self.parent, self.cfg.model_config()),
                       self.norm, self.ds.cfg, memory, meta, self.basins,
                       None if self.parent is None else self.parent.fallback)  # a grown basin keeps its flow
 

@@ -286,6 +286,11 @@ def test_make_basin_policy_in_small_ships_the_last_round_with_its_rates(tmp_path
     pol = load(out)
     assert pol.kind == "basin" and pol.meta["basin_tries"] == 10 + 2 + missed  # each stage went on from the last
     assert pol.fallback is not None and pol.fallback.kind == "flow" and rec["recipe"]["flow"] == "default.pt"
+    # it searched with the flow past its 16 best demos; shipped, a click's draws start earlier
+    searched = load(tmp_path / "work" / "improve3" / "round_0" / "train" / "last.pt")
+    assert BasinConfig.from_dict(searched.model_config).flow_from == 16
+    assert pol.model_config["flow_from"] == rec["recipe"]["flow_from"] == ship_basin.CLICK_FLOW_FROM < 16
+    np.testing.assert_array_equal(pol.memory[1], searched.memory[1])  # the same demos
     cache = tmp_path / "work" / "base" / "basins.npz"
     mtime = cache.stat().st_mtime_ns
     ship_basin.main(argv, stages, {"band": (2, "train", 1)})  # resumed: every phase read back
@@ -314,6 +319,7 @@ def test_preset_check_with_the_default_basin_in_use_grows_it_by_the_training_dem
     (last,) = (tmp_path / "pc").rglob("last.pt")  # the quick preset's run: the job's only checkpoint folder
     grown = load(last)
     assert grown.kind == "basin" and grown.meta["added_demos"] == 0 and grown.fallback is not None  # its flow kept
+    assert grown.model_config == shipped.model_config  # and where its draws start (a sampling setting)
     np.testing.assert_array_equal(grown.memory[1], shipped.memory[1])
     np.testing.assert_array_equal(grown.basins[1], shipped.basins[1])  # what it learnt is kept
     assert "No training" in (tmp_path / "pc" / "preset_check.md").read_text()
@@ -349,8 +355,13 @@ def test_an_adopting_round_keeps_the_grasps_found_where_the_open_loop_choice_mis
     basin, flow = load(tmp_path / "run" / "best.pt"), load("policy/assets/default.pt")
     basin.with_flow(flow).save(tmp_path / "two.pt")  # candidates 16 and 17 are the flow's draws
     cfg = ImproveConfig(rounds=1, targets=4, verify=18, region="train", eval_n=0, adopt=True, seed=3)
-    s = improve(tmp_path / "two.pt", tmp_path / "six.h5", tmp_path / "imp", cfg, log=lambda _m: None)
+    phases: dict[str, tuple[int, int]] = {}
+    s = improve(tmp_path / "two.pt", tmp_path / "six.h5", tmp_path / "imp", cfg, log=lambda _m: None,
+                progress=lambda ph, done, total: phases.__setitem__(ph, (done, total)))
     row, kept = s["rounds"][0], json.loads((tmp_path / "imp" / "round_0" / "kept.json").read_text())
+    done, total = phases["round 0: the adopted demos' basins"]  # its slowest phase reports progress too
+    assert done == total == row["basin_rollouts"] > 0
+    assert phases["round 0: recording the kept grasps"] == (row["kept"] + row["not_replayable"],) * 2
     missed = 4 - kept["open_loop_grasped"]
     assert row["rollouts"] == 4 + 17 * missed == len(kept["tries"]["hits"])  # the rest only where it missed
     assert 1 <= row["kept"] == len(kept["kept"]) <= missed and kept["grasped_targets"] == 4 - missed + row["kept"]

@@ -89,3 +89,14 @@ def test_a_candidates_table_names_each_policy_by_its_training():
     assert rows[1].startswith("| nearest-demo replay of 232 demos (mirrored) | `improved_demos.h5` | 200 training-band")
     assert rows[2].startswith("| `default.pt` (2bc09e06, 0.69 M) | – |")  # before evals named the training
     assert rows[1].endswith("| 93.5 % (89.2–96.2) |")
+
+
+def test_a_verify_rows_table_puts_each_policys_success_against_n_on_one_row():
+    from experiments import doc_tables as T
+
+    names = "verify_rates_default_preadopt_seed0.json verify_rates_basin_seed0.json"
+    lines = T.refresh(f"<!-- table: verify_rows {names} -->\n<!-- /table -->").splitlines()
+    assert lines[1] == "| weights | targets | N = 1 | N = 2 | N = 4 | N = 8 | N = 16 | N = 32 |"
+    pre, basin = lines[3], lines[4]
+    assert pre.startswith("| `basin.pt` (38c40818) | 1000 uniform R_val, seed 0 | 72.0 % | 77.9 % |")
+    assert pre.endswith("| 87.8 % |") and basin.endswith("| 87.2 % |")

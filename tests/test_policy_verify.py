@@ -175,8 +175,8 @@ def test_cli_sample_and_eval_report_verification(ckpt):
 
 SHIPPED_TARGETS = [(0.1941, 0.0016), (-0.1733, 0.0015), (0.0646, 0.3172)]
 """Where the shipped policies grasp often: the flow's samples 16, 15 and 16 of the 16 below with the
-20 000-step checkpoint (12–14 with the one before it); the basin replay's 16 best candidates 16, 14
-and 11. So the check has a wide margin on any CPU."""
+20 000-step checkpoint (12–14 with the one before it); the default's 16 candidates (its 12 best
+demos and 4 draws of the flow) 16, 15 and 15. So the check has a wide margin on any CPU."""
 
 
 @pytest.mark.parametrize("name,kind,data", [("default", "basin", "improved_demos.h5"), ("flow", "flow", "grown_demos.h5")])
