@@ -57,7 +57,8 @@ def _with_flow(chosen: Path, flow: str, work: Path, flow_from: int | None = None
     its own), its draws from rank ``flow_from`` on (None: as it is); kept in ``work`` under a name
     made of both files, so other rounds or another flow never reuse it."""
     pol = load(chosen)
-    if flow == "none" or pol.fallback is not None and flow_from in (None, (pol.model_config or {}).get("flow_from")):
+    as_it_is = pol.fallback is not None and flow_from in (None, (pol.model_config or {}).get("flow_from"))
+    if flow == "none" or as_it_is:
         return chosen
     from_tag = "" if flow_from is None else f"-from{flow_from}"
     beside = work / f"{weights_tag(chosen)}-with-{weights_tag(Path(flow))}{from_tag}.pt"
