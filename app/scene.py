@@ -94,12 +94,24 @@ class SceneView:
         self.scene.world_axes.visible = False
         self._static(env)
 
+    @staticmethod
+    def connect(client: viser.ClientHandle) -> None:
+        """Set up a newly connected browser's lighting: the default lights without shadows, and no
+        environment map.
+
+        A browser without a GPU (a remote desktop, a headless test) renders WebGL on the CPU, and
+        there the shadow pass and the environment map's lighting took most of a frame; they showed
+        only the cylinder's shadow and a sheen on the arm. Measured in two replay tests on 2 cores:
+        Chromium's GPU process 84–90 s of CPU with both, 46 s without, and the tests 20 % quicker.
+        """
+        client.scene.configure_default_lights(cast_shadow=False)
+        client.scene.configure_environment_map(hdri=None)
+
     def _static(self, env: Env) -> None:
         ws = self.workspace
         hx, hz = TABLE_HALF_M
         self.table = self.scene.add_box(
             "/table", color=TABLE_RGB, dimensions=(2 * hx, 0.01, 2 * hz), position=(0.0, -0.005, TABLE_CENTER_Z_M),
-            receive_shadow=True,
         )
         xr = (ws.x_min - 0.02, ws.x_max + 0.02)
         zr = (ws.z_min - 0.02, ws.r_out + 0.02)

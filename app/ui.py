@@ -140,6 +140,7 @@ class AppUI:
     def _connect(self, client: viser.ClientHandle) -> None:
         self._n_browsers += 1  # people count from 1
         self._names[client.client_id] = f"browser #{self._n_browsers}"
+        self.scene_view.connect(client)
         if self.state.controls.claim(client.client_id):
             client.add_notification("You hold the controls", "Other browsers that open this page can watch.",
                                     auto_close_seconds=4.0)

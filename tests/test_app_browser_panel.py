@@ -423,15 +423,14 @@ whose trigger values the test sets (the page's code reads it as it reads a real 
 
 def test_a_gamepads_triggers_set_the_two_tendons(app, page):
     sim = app.state.sim
-    before = app.state.controls.holder  # the page before its reload
     page.add_init_script(PAD)
     page.reload()
     page.locator("label", has_text="Left tendon").wait_for(timeout=60_000)
-    # The reloaded page may connect before the old one is gone, and watch until then: what a watcher
-    # sends is undone. Once the old page is gone the controls are free or the new page's, and the
-    # pad's first change claims them.
-    until(lambda: before not in app.viser.get_clients() and app.state.controls.holder in (None, *app.viser.get_clients()),
-          what="the page before the reload to let go of the controls")
+    # The reloaded page may connect before the pages it replaces are gone, and watch until then: what
+    # a watcher sends is undone, and the pad sends a value once. So wait until this page is the only
+    # one connected and the controls are free or its own; the pad's first change then claims them.
+    until(lambda: len(clients := app.viser.get_clients()) == 1 and app.state.controls.holder in (None, *clients),
+          what="the pages before the reload to let go of the controls")
     app.ui._set_sliders(np.zeros(2))
     sim.set_forces(np.zeros(2))
     page.evaluate("() => { window.__pad.connected = true; window.dispatchEvent(new Event('gamepadconnected')); }")
