@@ -90,15 +90,13 @@ class PolicyTabs:
         self.cancel_btn = gui.add_button("Cancel training", disabled=True)
         self.progress = gui.add_progress_bar(0.0, animated=False)
         self.train_md = gui.add_markdown("")
-        self.loss_plot = gui.add_uplot(
-            (np.zeros(1), np.ones(1), np.ones(1)),
+        self.loss_plot = gui.add_uplot((np.zeros(1), np.ones(1), np.ones(1)),
             (uplot.Series(label="step"), uplot.Series(label="training loss", stroke="black", width=1.5),
              uplot.Series(label="validation MSE", stroke="rgb(200,90,0)", width=2.0, dash=(6, 3))),
             title="training: flow-matching loss and validation MSE (log scale)",
             scales={"x": uplot.Scale(time=False, auto=True), "y": uplot.Scale(distr=3)},
             axes=(uplot.Axis(label="optimiser step"), uplot.Axis(label="loss / MSE", size=60)),
-            legend=uplot.Legend(show=True), padding=(18, 12, 0, 0), aspect=1.4, visible=False,
-        )
+            legend=uplot.Legend(show=True), padding=(18, 12, 0, 0), aspect=1.4, visible=False)
 
     def build_grasp(self, gui: Any) -> None:
         """The Grasp tab's widgets."""
@@ -121,13 +119,11 @@ class PolicyTabs:
                                          hint="sample 100 sequences, plot them and run them all in batch")
         self.sample_md = gui.add_markdown("")
         x0 = np.linspace(0, 1, 80)
-        self.sample_plot = gui.add_uplot(
-            tuple([x0] + [np.zeros(80)] * (2 * SAMPLE_N + 6)), band_series(),
+        self.sample_plot = gui.add_uplot(tuple([x0] + [np.zeros(80)] * (2 * SAMPLE_N + 6)), band_series(),
             title=f"{SAMPLE_N} sampled tendon force sequences",
             scales={"x": uplot.Scale(time=False, auto=True)}, legend=uplot.Legend(show=False),
             axes=(uplot.Axis(label="t / T"), uplot.Axis(label="force [N]", size=50)), bands=band_fills(),
-            padding=(14, 12, 0, 0), aspect=1.4, visible=False,
-        )
+            padding=(14, 12, 0, 0), aspect=1.4, visible=False)
         self.sample_legend = gui.add_markdown("", visible=False)
 
     def refresh_policy(self) -> None:
@@ -394,7 +390,11 @@ class PolicyTabs:
 
 
 def _counted(status: Any) -> str:
-    """A training job's count: optimiser steps, or the rollouts that measure a basin run."""
+    """A job's count: optimiser steps, the rollouts that measure a basin run, or what a finished
+    improving job kept (the steps of its last phase would say nothing of it)."""
+    if status.kind == "improve" and (rounds := status.settings.get("rounds")):
+        kept = sum(int(r["kept"]) for r in rounds)
+        return f"{len(rounds)} round{'s' * (len(rounds) > 1)}, kept {kept} verified grasps, {rounds[-1]['demos']} demos"
     if status.settings.get("model") == "basin":
         return f"{status.step}/{status.total} rollouts"
     return f"step {status.step}/{status.total}"

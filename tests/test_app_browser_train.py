@@ -112,6 +112,9 @@ def test_improve_from_its_own_grasps_is_a_job_whose_policy_joins_the_list_checke
         (rnd,) = done["settings"]["rounds"]
         assert rnd["rollouts"] == 6 and rnd["kept"] <= rnd["grasped_targets"] <= 3
         assert done["settings"]["improve_of"] == "default" and done["settings"]["replayed"] == "improved_demos.h5"
+        # The Train tab (and the job's notification) say what it kept, not the count of its last phase.
+        until(lambda: f"1 round, kept {rnd['kept']} verified grasps, {rnd['demos']} demos" in app.ui.learn.train_md.content,
+              what="the Train tab to sum the job up")
         # Its policy is listed with its check (never put in use by itself); the working dataset is untouched.
         listed = {e["id"]: e for e in http.get("/api/policies").json()["policies"]}
         assert listed[done["id"]]["check"]["one_sample"]["n"] == 4 and "improved" in listed[done["id"]]["label"]
