@@ -22,6 +22,14 @@ from sim.env import Env
 from sim.workspace import Workspace
 
 TABLE_RGB = (236, 234, 225)
+LIGHTING = ("full", "simple")
+"""The 3D view's lighting. full: viser's default lights with shadows and its environment map.
+simple: the lights without shadows, no environment map. A page rendered on the CPU (no GPU) spends
+most of a frame on shadows and the environment map: in two replay browser tests on 2 cores,
+Chromium's GPU process used 84-90 s of CPU with full and 46 s with simple, and the browser tests ran
+about 3x quicker (the suite's browser tests use simple). The page's click grasp, though, started
+moving later with simple (a median 6.5 s after the click at N = 32, against 3.4 s with full, on an
+AMD family-23 CPU, 4 clicks each, twice): so the app keeps full."""
 ARM_RGB = (160, 62, 8)  # dark: the default lights wash the upward faces out
 OBJECT_RGB = (64, 140, 217)
 OBSTACLE_RGB = (115, 115, 128)
@@ -80,8 +88,11 @@ def geom_mesh(model: mujoco.MjModel, g: int) -> trimesh.Trimesh | None:
 class SceneView:
     """Owns the viser scene nodes of one LiveSim and updates them from its frames."""
 
-    def __init__(self, server: viser.ViserServer, env: Env, workspace: Workspace) -> None:
+    def __init__(self, server: viser.ViserServer, env: Env, workspace: Workspace, lighting: str = "full") -> None:
+        if lighting not in LIGHTING:
+            raise ValueError(f"lighting must be one of {LIGHTING}, got {lighting!r}")
         self.server = server
+        self.lighting = lighting
         self.scene = server.scene
         self.workspace = workspace
         self._version = -1
@@ -94,24 +105,18 @@ class SceneView:
         self.scene.world_axes.visible = False
         self._static(env)
 
-    @staticmethod
-    def connect(client: viser.ClientHandle) -> None:
-        """Set up a newly connected browser's lighting: the default lights without shadows, and no
-        environment map.
-
-        A browser without a GPU (a remote desktop, a headless test) renders WebGL on the CPU, and
-        there the shadow pass and the environment map's lighting took most of a frame; they showed
-        only the cylinder's shadow and a sheen on the arm. Measured in two replay tests on 2 cores:
-        Chromium's GPU process 84–90 s of CPU with both, 46 s without, and the tests 20 % quicker.
-        """
-        client.scene.configure_default_lights(cast_shadow=False)
-        client.scene.configure_environment_map(hdri=None)
+    def connect(self, client: viser.ClientHandle) -> None:
+        """Set up a newly connected browser's lighting (viser applies it per browser)."""
+        if self.lighting == "simple":
+            client.scene.configure_default_lights(cast_shadow=False)
+            client.scene.configure_environment_map(hdri=None)
 
     def _static(self, env: Env) -> None:
         ws = self.workspace
         hx, hz = TABLE_HALF_M
         self.table = self.scene.add_box(
             "/table", color=TABLE_RGB, dimensions=(2 * hx, 0.01, 2 * hz), position=(0.0, -0.005, TABLE_CENTER_Z_M),
+            receive_shadow=True,
         )
         xr = (ws.x_min - 0.02, ws.x_max + 0.02)
         zr = (ws.z_min - 0.02, ws.r_out + 0.02)

@@ -14,6 +14,7 @@ import uvicorn
 import viser
 
 from app.api import create_app
+from app.scene import LIGHTING
 from app.state import AppState
 from app.ui import AppUI
 from sim.errors import SpiroflowError
@@ -93,7 +94,8 @@ def _one_torch_thread() -> None:
 
 def start(port: int = DEFAULT_PORT, host: str = "127.0.0.1", token: str | None = None,
           dataset: Path | None = None, workdir: Path = DEFAULT_WORKDIR, policy: Path | None = None,
-          shipped_policy: Path | None = None, check_set: Any = None, in_use: str | None = None) -> Running:
+          shipped_policy: Path | None = None, check_set: Any = None, in_use: str | None = None,
+          lighting: str = "full") -> Running:
     """Start the app in background threads and return once it accepts connections.
 
     Args:
@@ -109,11 +111,14 @@ def start(port: int = DEFAULT_PORT, host: str = "127.0.0.1", token: str | None =
         check_set: The fixed targets each policy trained in the page is checked on, against the policy
             in use (``policy.check.CheckSet``; ``spiroflow serve`` uses the default one). None: no check.
         in_use: The id of a listed shipped policy to put in use at start (e.g. "flow").
+        lighting: The 3D view's lighting, "full" or "simple" (``app.scene.LIGHTING``).
     """
     if not is_loopback(host) and not token:
         raise ServeError(f"--host {host} exposes the app beyond this machine; it needs --token as well")
     if token is not None and len(token) < 8:
         raise ServeError("--token must be at least 8 characters")
+    if lighting not in LIGHTING:
+        raise ServeError(f"lighting must be one of {', '.join(LIGHTING)}, got {lighting!r}")
     _one_torch_thread()
     state = AppState(dataset, workdir, check_set=check_set)
     if shipped_policy is not None:
@@ -128,7 +133,7 @@ def start(port: int = DEFAULT_PORT, host: str = "127.0.0.1", token: str | None =
     # verbose=False) would advertise that internal port, so it is swallowed.
     with contextlib.redirect_stdout(io.StringIO()):
         vs = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
-    ui = AppUI(vs, state)
+    ui = AppUI(vs, state, lighting)
     app = create_app(state, vs.get_port(), token)
     server = uvicorn.Server(uvicorn.Config(app, host=host, port=port, log_level="warning"))
     thread = threading.Thread(target=server.run, name="spiroflow-http", daemon=True)

@@ -51,12 +51,12 @@ SLIDER_STEP_N = 0.05
 class AppUI:
     """Builds the panel on a viser server and keeps it in sync with the app state."""
 
-    def __init__(self, server: viser.ViserServer, state: AppState) -> None:
+    def __init__(self, server: viser.ViserServer, state: AppState, lighting: str = "full") -> None:
         self.server = server
         self.state = state
         self.sim = state.sim
         self.gui = server.gui
-        self.scene_view = SceneView(server, self.sim.env, state.cfg.workspace)
+        self.scene_view = SceneView(server, self.sim.env, state.cfg.workspace, lighting)
         self._last_status = 0.0
         self._names: dict[int, str] = {}
         self._n_browsers = 0  # browsers that have connected so far

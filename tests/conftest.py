@@ -17,6 +17,11 @@ def env(cfg: SimConfig) -> Env:
     return e
 
 
+BROWSER_TEST_LIGHTING = "simple"
+"""The browser tests' servers light the 3D view simply: Chromium renders it on the CPU here, and
+with the app's full lighting the page took most of the 2 cores (``app.scene.LIGHTING``)."""
+
+
 @pytest.fixture(scope="module")
 def pw():
     """Playwright's sync API for a browser-test module (the browser itself is Debian's chromium)."""
@@ -31,7 +36,7 @@ def app(tmp_path_factory):
     module that needs another setup defines its own ``app``."""
     from app.server import start
 
-    running = start(port=0, workdir=tmp_path_factory.mktemp("app"))
+    running = start(port=0, workdir=tmp_path_factory.mktemp("app"), lighting=BROWSER_TEST_LIGHTING)
     yield running
     running.stop()
 

@@ -213,8 +213,11 @@ def test_token_is_required_when_set_and_for_other_hosts(tmp_path):
         start(port=0, host="0.0.0.0", workdir=tmp_path)
     with pytest.raises(ServeError, match="8 characters"):
         start(port=0, host="127.0.0.1", token="short", workdir=tmp_path)
+    with pytest.raises(ServeError, match="lighting"):
+        start(port=0, workdir=tmp_path, lighting="dim")
     running = start(port=0, token="s3cret-token", workdir=tmp_path)
     try:
+        assert running.ui.scene_view.lighting == "full"  # the app's own; the browser tests ask for simple
         with httpx.Client(base_url=running.url, timeout=30) as c:
             assert c.get("/api/health").status_code == 401
             assert c.get("/api/health", headers={"Authorization": "Bearer wrong-token"}).status_code == 401

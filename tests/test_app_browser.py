@@ -91,8 +91,8 @@ def test_a_slider_moves_the_arm(app, page):
     until(lambda: sim.forces[0] == 6.0, what="the left force to reach the sim")
     until(lambda: np.abs(sim.frame().geom_xpos - rest).max() > 0.02, what="the arm to curl")
     assert sim.forces[1] == 0.0
-    # The page draws the scene with the cheap lighting (app.scene.SceneView.connect): no light casts
-    # a shadow and there is no environment map, which a CPU-rendered WebGL page spent most of a frame on.
+    # The server lights the scene simply (tests/conftest.py): no light casts a shadow and there is no
+    # environment map, which a CPU-rendered WebGL page spent most of a frame on.
     until(lambda: page.evaluate("""() => { const s = window.__viserMutable.scene; let shadows = 0, lights = 0;
         s.traverse((o) => { if (o.isLight) { lights += 1; shadows += o.castShadow ? 1 : 0; } });
         return s.environment === null && lights > 0 && shadows === 0; }"""), what="lights without shadows, no environment map")

@@ -14,6 +14,7 @@ import pytest
 from app.cli_args import flow_policy_path
 from app.server import start
 from policy.check import CheckSet, paired_p, worse_than
+from tests.conftest import BROWSER_TEST_LIGHTING
 from tests.test_app_api import wait_job
 from tests.test_app_browser import CHROMIUM, close_webgl_notice, holding_page, until
 
@@ -26,7 +27,7 @@ SMALL = CheckSet(n_band=2, n_rval=2, best_of=2)
 @pytest.fixture(scope="module")
 def app(tmp_path_factory):
     running = start(port=0, workdir=tmp_path_factory.mktemp("train"), shipped_policy=flow_policy_path(),
-                    check_set=SMALL)
+                    check_set=SMALL, lighting=BROWSER_TEST_LIGHTING)
     yield running
     running.stop()
 
