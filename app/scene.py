@@ -89,8 +89,7 @@ class SceneView:
     """Owns the viser scene nodes of one LiveSim and updates them from its frames."""
 
     def __init__(self, server: viser.ViserServer, env: Env, workspace: Workspace, lighting: str = "full") -> None:
-        if lighting not in LIGHTING:
-            raise ValueError(f"lighting must be one of {LIGHTING}, got {lighting!r}")
+        """``lighting``: one of LIGHTING, checked by ``app.server.start`` before anything starts."""
         self.server = server
         self.lighting = lighting
         self.scene = server.scene
