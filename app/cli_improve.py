@@ -35,6 +35,11 @@ def _cmd_improve(a: argparse.Namespace) -> None:
     if out.resolve() == data.resolve() or data.resolve() in out.resolve().parents:
         raise UsageError("-o must be a new folder, not the dataset or a folder holding it")
     dataset.validate(data)  # a bad dataset fails here, in one line, before the policy runs
+    policy = a.policy
+    if a.flow is not None:  # its draws are the candidates past each target's 16 best demos
+        from experiments.ship_basin import flow_beside
+
+        policy = flow_beside(a.policy, a.flow, out / "start")
     cfg = ImproveConfig(rounds=a.rounds, targets=a.targets, verify=a.verify, keep=a.keep, region=a.region,
                         iters=a.iters, lr=a.lr, warm=not a.scratch, steps=a.steps, eval_n=a.eval_n, seed=a.seed,
                         n_threads=a.threads, device=a.device, robust=a.robust, basin_n=a.basin,
@@ -53,7 +58,7 @@ def _cmd_improve(a: argparse.Namespace) -> None:
         if done >= total:
             bar.close()
 
-    s = improve(a.policy, data, out, cfg, log=(lambda _m: None) if a.json else tqdm.write, progress=progress,
+    s = improve(policy, data, out, cfg, log=(lambda _m: None) if a.json else tqdm.write, progress=progress,
                 backend=a.backend, address=a.address)
     for bar in bars.values():
         bar.close()
@@ -95,6 +100,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--adopt", action="store_true",
                    help="a basin policy: play its open-loop choice at every target and the other candidates only "
                         "where it missed; keep the best grasp found there as a new demo and measure its basin")
+    p.add_argument("--flow", type=policy_arg, metavar="CKPT",
+                   help="a basin policy: put this flow beside it first, in place of any it has; its draws are the "
+                        "candidates past each target's 16 best demos (default: the policy's own flow, if any)")
     p.add_argument("--basin", type=int_in(0, 100_000), default=0, metavar="N",
                    help="also measure how many of each policy's own one-sample grasps at N R_val targets survive "
                         "those perturbations (default 0: skip)")

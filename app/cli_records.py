@@ -44,7 +44,7 @@ MEASURES: dict[str, tuple[str, str, str]] = {
 }
 """The subcommands that measure something, and the file each leaves in its ``-o`` folder."""
 
-INPUT_FLAGS = ("policy", "data", "plans", "expert", "coverage", "config", "file")
+INPUT_FLAGS = ("policy", "flow", "data", "plans", "expert", "coverage", "config", "file")
 """Arguments that name an input file; the record names each by file name and SHA-256."""
 
 

@@ -23,7 +23,7 @@ from pathlib import Path
 
 from experiments import records
 from experiments.improve import WHAT as IMPROVE_WHAT
-from experiments.improve import ImproveConfig, improve
+from experiments.improve import ImproveConfig, ImproveError, improve
 from experiments.ship import ASSETS, EVALS, IMPROVED_DATA, SHIPPED, measured_copy, weights_tag
 from experiments.steps import Steps
 from policy.policy import load
@@ -64,6 +64,22 @@ def _with_flow(chosen: Path, flow: str, work: Path, flow_from: int | None = None
     beside = work / f"{weights_tag(chosen)}-with-{weights_tag(Path(flow))}{from_tag}.pt"
     if not beside.is_file():
         pol.with_flow(pol.fallback or load(flow), flow_from).save(beside)
+    return beside
+
+
+def flow_beside(basin: Path, flow: Path, work: Path) -> Path:
+    """The basin policy at ``basin`` with the flow at ``flow`` beside it, in place of any flow it had
+    (``spiroflow improve --flow``); kept in ``work`` under a name made of both files, so a resumed run
+    finds it and another flow never reuses it. ImproveError when either is the wrong kind."""
+    pol, draws = load(basin), load(flow)
+    if pol.kind != "basin":
+        raise ImproveError(f"--flow goes beside a basin policy; {basin} is a {pol.kind} policy")
+    if draws.kind != "flow":
+        raise ImproveError(f"--flow names a flow policy; {flow} is a {draws.kind} policy")
+    beside = work / f"{weights_tag(basin)}-with-{weights_tag(flow)}.pt"
+    if not beside.is_file():
+        work.mkdir(parents=True, exist_ok=True)
+        pol.with_flow(draws).save(beside)
     return beside
 
 

@@ -8,6 +8,7 @@ import signal
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -102,12 +103,37 @@ def test_the_cli_resumes_a_killed_round_without_adding_its_grasps_twice(tmp_path
     (["--policy", "flow", "--confirm-seed", "1"], "--confirm-seed"),
     (["--policy", "flow", "--adopt"], "adopt grows a basin policy's memory"),
     (["--policy", "default", "--adopt", "--verify", "1"], "verify >= 2"),
+    (["--policy", "flow", "--flow", "flow"], "--flow goes beside a basin policy"),
+    (["--policy", "default", "--flow", "default"], "--flow names a flow policy"),
+    (["--policy", "default", "--flow", "nope.pt"], "no such checkpoint"),
 ])
 def test_bad_input_is_one_line_and_exit_2(tmp_path, argv, says):
     p = _cli(*argv, "-o", str(tmp_path / "o"))
     _, err = p.communicate(timeout=120)
     assert p.returncode == 2 and says in err and len(err.strip().splitlines()) == 1
     assert not (tmp_path / "o" / "round_0").exists()
+
+
+def test_a_flow_given_to_improve_replaces_the_basin_policys_own_and_is_made_once(tmp_path):
+    import torch
+
+    from experiments.ship_basin import flow_beside
+
+    flow = tmp_path / "other.pt"
+    other = load("policy/assets/default.pt")
+    assert other.net is not None
+    with torch.no_grad():
+        next(other.net.parameters()).add_(1.0)  # a flow that differs from the one the default carries
+    other.save(flow)
+    start = flow_beside(Path("policy/assets/basin.pt"), flow, tmp_path / "start")
+    got = load(start)
+    assert got.kind == "basin" and got.fallback is not None and got.fallback.net is not None
+    assert got.memory is not None and len(got.memory[0]) == len(load("policy/assets/basin.pt").memory[0])
+    for mine, theirs in zip(got.fallback.net.parameters(), other.net.parameters(), strict=True):
+        assert torch.equal(mine, theirs)
+    made = start.stat().st_mtime_ns
+    assert flow_beside(Path("policy/assets/basin.pt"), flow, tmp_path / "start") == start  # a resumed run finds it
+    assert start.stat().st_mtime_ns == made
 
 
 def test_an_output_that_cannot_be_written_is_refused(tmp_path):
