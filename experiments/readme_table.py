@@ -48,6 +48,10 @@ ROWS = (
     Row("From a light policy on the 30 band demos plus only its own verified grasps: 4 rounds of `spiroflow improve` "
         "(200 fresh targets × 32 candidates each), one sample, 1000 R_val targets", "improve_30demo_seed0.json",
         lambda r: r["rounds"][-1]["one_sample"], "97.5 % (from 30 demos)"),
+    Row("From the 30 band demos as a basin replay with a flow trained on them beside it, plus only the grasps it "
+        "adopts where its open-loop choice missed: 4 rounds of `spiroflow improve --adopt` (400 fresh targets, 32 "
+        "candidates), one open-loop sequence, 1000 R_val targets", "improve_30demo_basin_seed0.json",
+        lambda r: r["rounds"][-1]["one_sample"], "97.5 % (from 30 demos)"),
     Row("One open-loop sequence of the default policy: replay with measured basins of the shipped flow's 232 "
         "training demos and of the grasps it adopted where its open-loop choice missed, after 12 rounds of its "
         "own tries (`make policy`), 1000 R_val targets",
