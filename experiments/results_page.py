@@ -23,7 +23,8 @@ MAX_RATES = 40
 FIGURES = {
     "coverage_seed0.json": ["coverage.png"], "coverage_seed0_8param.json": ["coverage_8param.png"],
     "coverage_face_seed0.json": ["coverage_face.png"], "design_sweep_seed0.json": ["design_sweep.png"],
-    "grow_tightened_seed0.json": ["grow_tightened.png"], "improve_30demo_basin_seed0.json": ["improve_30demo_basin.png"], "verify_rates_seed0.json": ["verify_rates.png"],
+    "grow_tightened_seed0.json": ["grow_tightened.png"], "verify_rates_seed0.json": ["verify_rates.png"],
+    "improve_30demo_basin_seed0.json": ["improve_30demo_basin.png"],
     "verify_rates_base_seed0.json": ["verify_rates_20k.png"], "verify_rates_shipped_seed0.json": ["verify_rates_shipped.png"],
     "studies_tightened_seed0.json": [f"study_{s}.png" for s in ("size", "shape", "timescale", "friction",
                                                                  "obstacles", "distribution")],

@@ -52,16 +52,21 @@ against N over 1000 R_val targets (docs/grasping.md, "The click"): up to N = 32 
 demos grasp fewer new targets than as many more draws."""
 
 
+def _beside_path(chosen: Path, flow: Path, work: Path, flow_from: int | None = None) -> Path:
+    """Where ``chosen`` with ``flow`` beside it is kept in ``work``: named by both files (and
+    ``flow_from``), so other rounds or another flow never reuse it."""
+    from_tag = "" if flow_from is None else f"-from{flow_from}"
+    return work / f"{weights_tag(chosen)}-with-{weights_tag(flow)}{from_tag}.pt"
+
+
 def _with_flow(chosen: Path, flow: str, work: Path, flow_from: int | None = None) -> Path:
     """``chosen`` with the flow at ``flow`` beside it (``none``: as it is; a policy that has one keeps
-    its own), its draws from rank ``flow_from`` on (None: as it is); kept in ``work`` under a name
-    made of both files, so other rounds or another flow never reuse it."""
+    its own), its draws from rank ``flow_from`` on (None: as it is); kept in ``work`` (``_beside_path``)."""
     pol = load(chosen)
     as_it_is = pol.fallback is not None and flow_from in (None, (pol.model_config or {}).get("flow_from"))
     if flow == "none" or as_it_is:
         return chosen
-    from_tag = "" if flow_from is None else f"-from{flow_from}"
-    beside = work / f"{weights_tag(chosen)}-with-{weights_tag(Path(flow))}{from_tag}.pt"
+    beside = _beside_path(chosen, Path(flow), work, flow_from)
     if not beside.is_file():
         pol.with_flow(pol.fallback or load(flow), flow_from).save(beside)
     return beside
@@ -69,14 +74,14 @@ def _with_flow(chosen: Path, flow: str, work: Path, flow_from: int | None = None
 
 def flow_beside(basin: Path, flow: Path, work: Path) -> Path:
     """The basin policy at ``basin`` with the flow at ``flow`` beside it, in place of any flow it had
-    (``spiroflow improve --flow``); kept in ``work`` under a name made of both files, so a resumed run
-    finds it and another flow never reuses it. ImproveError when either is the wrong kind."""
+    (``spiroflow improve --flow``); kept in ``work`` (``_beside_path``), where a resumed run finds it.
+    ImproveError when either is the wrong kind."""
     pol, draws = load(basin), load(flow)
     if pol.kind != "basin":
         raise ImproveError(f"--flow goes beside a basin policy; {basin} is a {pol.kind} policy")
     if draws.kind != "flow":
         raise ImproveError(f"--flow names a flow policy; {flow} is a {draws.kind} policy")
-    beside = work / f"{weights_tag(basin)}-with-{weights_tag(flow)}.pt"
+    beside = _beside_path(basin, flow, work)
     if not beside.is_file():
         work.mkdir(parents=True, exist_ok=True)
         pol.with_flow(draws).save(beside)
