@@ -23,7 +23,6 @@ from sim import DEFAULT_TARGET, Env, ObjectSpec, SimConfig, scripted_grasp
 from sim.controls import force_controls
 from sim.errors import SpiroflowError
 from sim.limits import DEFAULT_OBJECT
-from sim.render import render_grasp
 
 EXIT_BAD_INPUT = 2
 EXIT_FAILED = 1
@@ -63,6 +62,8 @@ def run_grasp(
 
 def run_render(target: tuple[float, float], out: str | Path, obj: ObjectSpec | None = None) -> dict[str, Any]:
     """Draw the arm at rest, curled, approaching and wrapped for the scripted grasp; returns paths and result."""
+    from sim.render import render_grasp  # matplotlib: loaded by the one command that draws
+
     env = Env()
     env.reset(target=target, obj=obj or ObjectSpec())
     sched = scripted_grasp(env.target)

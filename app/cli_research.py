@@ -16,7 +16,7 @@ from tqdm import tqdm
 
 from app.cli_args import POLICY_HELP, float_in, int_in, policy_arg, seed_int
 from data.dataset import DEFAULT_DATASET
-from sim.limits import LIVE_SPEED_RANGE, MAX_VERIFY
+from sim.limits import LIVE_SPEED_RANGE, MAX_VERIFY, VERIFY_RATE_NS
 
 GOLDEN_DEMOS = Path(__file__).resolve().parent.parent / "tests" / "golden_demos.h5"
 
@@ -68,7 +68,7 @@ def _cmd_verify_rates(a: argparse.Namespace) -> None:
 def _cmd_behind_base(a: argparse.Namespace) -> None:
     from experiments import behind_base as B
 
-    cov = Path(a.coverage)
+    a.coverage = cov = B.DEFAULT_COVERAGE if a.coverage is None else Path(a.coverage)  # the record names it
     r = B.statics(cov, a.where, _log(a)) if a.statics else B.search_again(cov, a.where, a.n, a.threads, _log(a))
     _write(a.output, "behind_base", r, B.markdown(r), a.json)
 
@@ -124,8 +124,6 @@ def _add_grow(sub: argparse._SubParsersAction) -> None:
 
 
 def _add_verify_rates(sub: argparse._SubParsersAction) -> None:
-    from experiments.verify_rates import NS
-
     v = sub.add_parser("verify-rates", help="success against the number of verified candidates N, from one draw",
                        description="Sample up to 100 candidates per seeded target, run them all, and give the rate of "
                                    "the best of the first N for every N. Resumable; writes verify_rates.json/.md/.png.")
@@ -134,7 +132,7 @@ def _add_verify_rates(sub: argparse._SubParsersAction) -> None:
     v.add_argument("--n-band", type=int_in(0, 100_000), default=200)
     v.add_argument("--seed", type=seed_int, default=0)
     v.add_argument("--steps", type=int_in(1, 1000), default=30, help="Euler steps (default 30, the paper's)")
-    v.add_argument("--max-n", type=int, default=MAX_VERIFY, choices=[k for k in NS if k >= 8],
+    v.add_argument("--max-n", type=int, default=MAX_VERIFY, choices=[k for k in VERIFY_RATE_NS if k >= 8],
                    help=f"candidates drawn per target (default {MAX_VERIFY}; 32 costs a third)")
     v.add_argument("--top-up-from", type=int, default=0, choices=[0, 8, 16, 32, 64],
                    help="extend the finished draw of this many candidates to --max-n with a second, independent draw")
@@ -145,12 +143,12 @@ def _add_verify_rates(sub: argparse._SubParsersAction) -> None:
 
 
 def _add_behind_base(sub: argparse._SubParsersAction) -> None:
-    from experiments.behind_base import DEFAULT_COVERAGE
-
     b = sub.add_parser("behind-base", help="the expert's failures behind the base (or in the pocket) searched again",
                        description="Search a coverage run's failed targets again under several expert variants; "
                                    "--statics: how close held tension pairs' poses come to them, per design.")
-    b.add_argument("--coverage", default=str(DEFAULT_COVERAGE), metavar="COVERAGE.json")
+    # The default is resolved when the command runs: experiments.behind_base loads MuJoCo and the expert.
+    b.add_argument("--coverage", metavar="COVERAGE.json",
+                   help="a coverage run's record (default: the shipped results/coverage_seed0.json)")
     b.add_argument("--where", choices=("behind", "pocket"), default="behind")
     b.add_argument("--n", type=int_in(1, 10_000), default=10, help="failed targets to search again (default 10)")
     b.add_argument("--threads", type=int_in(1, 256), default=2)

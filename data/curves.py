@@ -10,13 +10,16 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 import numpy.typing as npt
-from scipy.interpolate import BSpline, make_lsq_spline
 
 from sim.controls import ForceFn
 from sim.errors import SpiroflowError
+
+if TYPE_CHECKING:  # scipy.interpolate takes most of a second to load: only where a curve is fitted
+    from scipy.interpolate import BSpline
 
 N_SAMPLES = 80
 """Fixed length N of a sampled action sequence (paper: 80 uniform steps over [0, T])."""
@@ -116,5 +119,7 @@ def fit(
     inner = np.quantile(tt, np.linspace(0, 1, n_int + 2)[1:-1]) if n_int else np.empty(0)
     lo, hi = min(0.0, float(tt[0])), max(end, float(tt[-1]))
     knots = np.concatenate([[lo] * (SPLINE_DEGREE + 1), inner, [hi] * (SPLINE_DEGREE + 1)])
+    from scipy.interpolate import make_lsq_spline
+
     spline = make_lsq_spline(tt, u, knots, k=SPLINE_DEGREE)
     return ForceCurve(spline, end, float(f_max_n))

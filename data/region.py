@@ -7,7 +7,6 @@ from dataclasses import dataclass, field
 
 import numpy as np
 import numpy.typing as npt
-from scipy.stats import qmc
 
 from sim.errors import SpiroflowError
 from sim.workspace import Workspace, area_of, sample_where
@@ -64,6 +63,8 @@ class Region:
             raise RegionError(f"need at least one target, got {n}")
         rng = np.random.default_rng(seed)
         if spread:
+            from scipy.stats import qmc  # here, not at import: scipy.stats takes a third of a second to load
+
             halton = qmc.Halton(d=2, scramble=True, seed=rng)
             return sample_where(self.contains, self.workspace.box(), n, lambda shape: halton.random(shape[0]))
         return sample_where(self.contains, self.workspace.box(), n, rng.random)

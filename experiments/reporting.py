@@ -9,12 +9,24 @@ import os
 import platform
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-import matplotlib
+if TYPE_CHECKING:
+    import matplotlib.pyplot as plt  # noqa: F401  (``from experiments.reporting import plt``: see __getattr__)
 
-matplotlib.use("Agg")  # headless: experiments write PNG files, never open windows
-import matplotlib.pyplot as plt  # noqa: E402,F401  (re-exported: ``from experiments.reporting import plt``)
+def __getattr__(name: str) -> Any:
+    """``plt``: matplotlib's pyplot, headless (experiments write PNG files, never open windows). Loaded
+    on first use, not with this module: pyplot takes half a second, and every command line and
+    record that needs none of it (``spiroflow --help``, a refused argument) would pay for it."""
+    if name == "plt":
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot
+
+        return matplotlib.pyplot
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
 
 Log = Callable[[str], None]
 """Where an experiment reports its progress in words (``print`` by default)."""

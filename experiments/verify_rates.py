@@ -26,10 +26,10 @@ from policy.evaluate import rate
 from policy.policy import REPLAYS, Policy
 from policy.verify import verify
 from sim.errors import SpiroflowError
-from sim.limits import MAX_VERIFY
+from sim.limits import MAX_VERIFY, VERIFY_RATE_NS
 from sim.rollout import BatchRunner
 
-NS = (1, 2, 4, 8, 16, 32, 64, 100)
+NS = VERIFY_RATE_NS
 LABELS = {"all": "uniform R_val targets", "train": "training-band targets"}
 SLICE = 20
 """Targets per saved step: 2000 rollouts at 100 candidates, about 1.5 min on 2 cores."""

@@ -56,6 +56,8 @@ MAX_TARGETS = 100_000
 """Most targets (or demos) one command evaluates or makes."""
 MAX_VERIFY = 100
 """Most candidate sequences checked in simulation per grasp (100 rollouts ≈ 5 s on 2 cores)."""
+VERIFY_RATE_NS = (1, 2, 4, 8, 16, 32, 64, 100)
+"""The candidate counts N that ``spiroflow verify-rates`` gives the success of (up to ``MAX_VERIFY``)."""
 PAGE_VERIFY = 32
 """The page's default: a verified click (32 candidates) returns in a few seconds on 2 cores."""
 

@@ -162,3 +162,18 @@ def test_the_cli_runs_without_the_app_extra_and_serve_says_what_to_install(tmp_p
     assert serve.returncode == 2
     lines = serve.stderr.strip().splitlines()
     assert len(lines) == 1 and "spiroflow[app]" in lines[0] and "viser" in lines[0]
+
+
+HEAVY_MODULES = ("torch", "matplotlib", "scipy.interpolate", "scipy.stats", "viser")
+"""What takes a second or more to load: a command that needs one loads it when it runs."""
+
+
+def test_help_and_a_refused_argument_load_no_heavy_module():
+    """Every subcommand's parser builds, and a refused argument is reported, before any of
+    :data:`HEAVY_MODULES` is loaded: help and errors come back in a fraction of a second."""
+    probe = ("import sys\nfrom app import cli\ncli.build_parser()\ncode = cli.main(['grasp', '--target', '9', '9'])\n"
+             f"print(code, [m for m in {HEAVY_MODULES!r} if m in sys.modules])")
+    p = subprocess.run([sys.executable, "-c", probe], check=False, capture_output=True, text=True, timeout=120)
+    assert p.returncode == 0, p.stderr
+    assert p.stdout.split(maxsplit=1) == ["2", "[]\n"], p.stdout
+    assert "outside the workspace" in p.stderr

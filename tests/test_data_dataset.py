@@ -2,12 +2,12 @@
 
 import hashlib
 import importlib.util
+import multiprocessing
 import os
 import shutil
 import signal
 import subprocess
 import sys
-import textwrap
 import time
 from dataclasses import replace
 from pathlib import Path
@@ -252,17 +252,13 @@ def test_bad_new_demos_are_refused(tmp_path, demos):
 
 
 # -- crash safety ------------------------------------------------------------------------------
-_WRITER = textwrap.dedent(
-    """
-    import sys
-    from data import dataset as D
-    src, dst = sys.argv[1], sys.argv[2]
+def _append_forever(src: Path, dst: Path, report: int) -> None:
+    """A writer that appends back to back and writes each demo's name to the pipe ``report`` once its
+    append is durable (renamed into place); it runs until it is killed."""
     demo = D.read(src).demos[0]
     while True:
         (name,) = D.append(dst, [demo])
-        print(name, flush=True)  # reported only once the append is durable (renamed into place)
-    """
-)
+        os.write(report, (name + "\n").encode())
 
 
 def test_kill_during_saves_never_loses_earlier_demos(h5, tmp_path):
@@ -272,18 +268,23 @@ def test_kill_during_saves_never_loses_earlier_demos(h5, tmp_path):
     rng = np.random.default_rng(0)
     reference = D.read(h5).demos[0]
     committed: set[str] = set()
-    env = {**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[1])}
+    # A forked writer: a process of its own, killed as any would be, without a fresh interpreter's
+    # imports (a second each) before its first save.
+    fork = multiprocessing.get_context("fork")
     for _ in range(30):
-        proc = subprocess.Popen([sys.executable, "-c", _WRITER, str(h5), str(dst)], stdout=subprocess.PIPE,
-                                text=True, env=env)
-        assert proc.stdout is not None
-        # Wait for one finished append, so the kill lands in a stream of saves, whatever the disk's speed.
-        first = proc.stdout.readline().strip()
-        assert first, "the writer exited before its first append"
-        time.sleep(rng.uniform(0.0, 0.4))
-        proc.send_signal(signal.SIGKILL)
-        proc.wait(timeout=30)
-        committed |= {first, *proc.stdout.read().split()}
+        read_end, write_end = os.pipe()
+        proc = fork.Process(target=_append_forever, args=(h5, dst, write_end), daemon=True)
+        proc.start()
+        os.close(write_end)
+        with os.fdopen(read_end) as names:
+            # Wait for one finished append, so the kill lands in a stream of saves, whatever the disk's speed.
+            first = names.readline().strip()
+            assert first, "the writer exited before its first append"
+            time.sleep(rng.uniform(0.0, 0.4))
+            os.kill(proc.pid, signal.SIGKILL)
+            proc.join(timeout=30)
+            assert proc.exitcode == -signal.SIGKILL
+            committed |= {first, *names.read().split()}
         ds = D.read(dst)  # raises if the kill left a damaged file
         # Every append the writer reported survived; at most the one in flight at the kill also landed.
         assert committed <= set(ds.names) and len(ds) <= len(committed) + 1
