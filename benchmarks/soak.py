@@ -35,9 +35,11 @@ Sample 100 loads torch's and MuJoCo's pools), or from here if none has by then."
 TARGET = [-0.144, 0.317]
 
 
-SWAP_AT_S = 20.0
-"""When the one download + upload runs: before the first Sample 100 (at 30 s), which can hold this
-thread for a minute on a loaded machine, so even a 2-minute soak swaps the dataset once."""
+FIRST_SAMPLE_S = 30.0
+"""When the first Sample 100 runs; then every minute."""
+SWAP_BEFORE_S = 10.0
+"""The one download + upload runs this long before the first Sample 100, which can hold this
+thread for a minute on a loaded machine: even the shortest soak swaps the dataset once."""
 
 
 def _rss_mb(pid: int) -> float:
@@ -62,9 +64,9 @@ def _serve(workdir: Path) -> tuple[subprocess.Popen, str]:
 class Soak:
     """The load: each activity in its own thread, every request timed and every failure kept."""
 
-    def __init__(self, url: str, minutes: float, save_every_s: float) -> None:
+    def __init__(self, url: str, minutes: float, save_every_s: float, first_sample_s: float = FIRST_SAMPLE_S) -> None:
         self.url, self.end = url, time.perf_counter() + 60.0 * minutes
-        self.save_every_s = save_every_s
+        self.save_every_s, self.first_sample_s = save_every_s, first_sample_s
         self.latency: dict[str, list[float]] = defaultdict(list)
         self.errors: list[str] = []
         self.rtf: list[tuple[float, float]] = []
@@ -111,14 +113,15 @@ class Soak:
             r = self.call(c, "POST", "/api/train", expect=202, json={"model": "light", "iters": 1_000_000})
             job = r.json()["id"] if r is not None and r.status_code == 202 else None
             # Sample 100 needs a policy: a nearest-demo one trains in a second once the long job is off.
-            next_sample, next_save, swapped = time.perf_counter() + 30, time.perf_counter() + 10, False
+            next_sample, next_save = time.perf_counter() + self.first_sample_s, time.perf_counter() + 10
+            swap_at, swapped = max(0.0, self.first_sample_s - SWAP_BEFORE_S), False
             while self.running():
                 now = time.perf_counter()
                 if now >= next_save:
                     forces = [[0.0, 0.0]] * 5 + [[4.0, 1.0]] * 40 + [[1.0, 6.0]] * 55
                     self.call(c, "POST", "/api/demos", expect=201, json={"target": TARGET, "forces": forces})
                     next_save = now + self.save_every_s
-                if not swapped and now - self.t0 > SWAP_AT_S:  # before the first (long) grasp call
+                if not swapped and now - self.t0 > swap_at:  # before the first (long) grasp call
                     r = self.call(c, "GET", "/api/dataset.h5")
                     if r is not None and r.status_code == 200:
                         self.call(c, "POST", "/api/dataset", content=r.content)
@@ -148,8 +151,9 @@ class Soak:
             time.sleep(0.2)
 
 
-def run(minutes: float = 30.0, save_every_s: float = 120.0) -> dict[str, Any]:
-    """Run the soak; returns the report (also what ``--json`` prints)."""
+def run(minutes: float = 30.0, save_every_s: float = 120.0, first_sample_s: float = FIRST_SAMPLE_S) -> dict[str, Any]:
+    """Run the soak; returns the report (also what ``--json`` prints). ``first_sample_s``: when the
+    first Sample 100 runs [s] (then every minute)."""
     from playwright.sync_api import sync_playwright
 
     with tempfile.TemporaryDirectory() as tmp:
@@ -157,7 +161,7 @@ def run(minutes: float = 30.0, save_every_s: float = 120.0) -> dict[str, Any]:
         try:
             with sync_playwright() as pw:
                 ctx, page = open_viewer(pw, url + "/")
-                soak = Soak(url, minutes, save_every_s)
+                soak = Soak(url, minutes, save_every_s, first_sample_s)
                 threads = [threading.Thread(target=f) for f in (soak.teleop, soak.health, soak.work)]
                 for th in threads:
                     th.start()

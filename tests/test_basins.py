@@ -1,6 +1,8 @@
 """Replay with measured basins: the offsets, the mirror, and which demo a query replays."""
 
 import json
+import shutil
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -81,23 +83,32 @@ def test_candidates_rank_each_block_of_nearest_demos_and_cycle_past_the_last():
         assert row[7:].tolist() == row[:2].tolist()  # ...then the list again
 
 
-def _basin_policy(tmp_path):
+@pytest.fixture(scope="module")
+def six_basin(tmp_path_factory):
+    """A basin policy trained on the first six shipped demos (its basins measured: 150 rollouts), once
+    per module; each test takes its own copy (:func:`_basin_policy`)."""
     from data import dataset as D
     from policy.train import TrainConfig, Trainer
 
-    tmp_path.mkdir(parents=True, exist_ok=True)
-    small = tmp_path / "six.h5"
-    D.create(small, demos=D.read(D.DEFAULT_DATASET).demos[:6])
-    tr = Trainer(small, TrainConfig(model="basin"), tmp_path / "run")
+    made = tmp_path_factory.mktemp("six_basin")
+    D.create(made / "six.h5", demos=D.read(D.DEFAULT_DATASET).demos[:6])
+    tr = Trainer(made / "six.h5", TrainConfig(model="basin"), made / "run")
     tr.run()
-    return tr
+    return made, tr.n_train
 
 
-def test_a_basin_policy_measures_its_demos_and_gives_a_target_its_candidates_in_rank_order(tmp_path):
+def _basin_policy(tmp_path, six_basin):
+    """``tmp_path/six.h5`` and the basin policy trained on it in ``tmp_path/run`` (``.out``, ``.n_train``)."""
+    made, n_train = six_basin
+    shutil.copytree(made, tmp_path, dirs_exist_ok=True)
+    return SimpleNamespace(out=tmp_path / "run", n_train=n_train)
+
+
+def test_a_basin_policy_measures_its_demos_and_gives_a_target_its_candidates_in_rank_order(tmp_path, six_basin):
     from policy.basin_measure import measure
     from policy.policy import PolicyError, load
 
-    tr = _basin_policy(tmp_path)
+    tr = _basin_policy(tmp_path, six_basin)
     pol = load(tmp_path / "run" / "best.pt")
     assert pol.kind == "basin" and pol.memory is not None and pol.basins is not None
     m = tr.n_train
@@ -118,12 +129,12 @@ def test_a_basin_policy_measures_its_demos_and_gives_a_target_its_candidates_in_
         type(pol)("basin", None, pol.model_config, pol.norm, pol.sim_config, pol.memory)
 
 
-def test_a_killed_basin_measurement_goes_on_from_its_last_slice(tmp_path, monkeypatch):
+def test_a_killed_basin_measurement_goes_on_from_its_last_slice(tmp_path, six_basin, monkeypatch):
     from policy import basin_measure as B
     from policy.policy import load
 
     monkeypatch.setattr(B, "SLICE_DEMOS", 2)  # several slices from a few demos
-    whole = load(_basin_policy(tmp_path / "a").out / "best.pt").basins
+    whole = load(_basin_policy(tmp_path / "a", six_basin).out / "best.pt").basins
     from data import dataset as D
     from policy.train import TrainConfig, Trainer
 
@@ -142,7 +153,7 @@ def test_a_killed_basin_measurement_goes_on_from_its_last_slice(tmp_path, monkey
     assert len(D.read(small)) == 6
 
 
-def test_a_basin_warm_start_keeps_what_it_learnt_and_measures_only_the_new_demos(tmp_path):
+def test_a_basin_warm_start_keeps_what_it_learnt_and_measures_only_the_new_demos(tmp_path, six_basin):
     from data import dataset as D
     from policy.basin_measure import measure
     from policy.basins import add_tries, mirror_rows
@@ -150,7 +161,7 @@ def test_a_basin_warm_start_keeps_what_it_learnt_and_measures_only_the_new_demos
     from policy.split import TrainError
     from policy.train import TrainConfig, Trainer
 
-    tr = _basin_policy(tmp_path)
+    tr = _basin_policy(tmp_path, six_basin)
     first = load(tmp_path / "run" / "best.pt")
     mt = first.memory[0]
     m = tr.n_train
@@ -182,12 +193,12 @@ def test_a_basin_warm_start_keeps_what_it_learnt_and_measures_only_the_new_demos
         Trainer(eight, TrainConfig(model="basin", mirror=False), tmp_path / "other", init=parent)
 
 
-def test_improve_teaches_a_basin_policy_every_try_and_adds_no_demo(tmp_path):
+def test_improve_teaches_a_basin_policy_every_try_and_adds_no_demo(tmp_path, six_basin):
     from data import dataset as D
     from experiments.improve import ImproveConfig, improve, round_targets
     from policy.policy import load
 
-    tr = _basin_policy(tmp_path)
+    tr = _basin_policy(tmp_path, six_basin)
     small, parent = tmp_path / "six.h5", tmp_path / "run" / "best.pt"
     cfg = ImproveConfig(rounds=1, targets=3, verify=4, region="train", eval_n=2)
     s = improve(parent, small, tmp_path / "imp", cfg, log=lambda _m: None)
@@ -211,11 +222,11 @@ def test_improve_teaches_a_basin_policy_every_try_and_adds_no_demo(tmp_path):
     np.testing.assert_array_equal(after.memory[1], before.memory[1])
 
 
-def test_a_flow_beside_a_basin_policy_draws_the_candidates_past_its_best_demos(tmp_path):
+def test_a_flow_beside_a_basin_policy_draws_the_candidates_past_its_best_demos(tmp_path, six_basin):
     from experiments.improve import ImproveConfig, improve
     from policy.policy import PolicyError, load
 
-    _basin_policy(tmp_path)
+    _basin_policy(tmp_path, six_basin)
     basin, flow = load(tmp_path / "run" / "best.pt"), load("policy/assets/default.pt")
     two = type(basin)("basin", None, {**basin.model_config, "flow_from": 2}, basin.norm, basin.sim_config,
                       basin.memory, basin.meta, basin.basins).with_flow(flow)
@@ -344,14 +355,14 @@ def test_basin_agreement_counts_pairs_of_one_demos_replays_by_their_distance(tmp
     assert "basin policy" in capsys.readouterr().err
 
 
-def test_an_adopting_round_keeps_the_grasps_found_where_the_open_loop_choice_missed_as_new_demos(tmp_path):
+def test_an_adopting_round_keeps_the_grasps_found_where_the_open_loop_choice_missed_as_new_demos(tmp_path, six_basin):
     from data import dataset as D
     from data.demo import record_demo
     from experiments.improve import ImproveConfig, ImproveError, improve, round_targets
     from policy.policy import load
     from sim import SimConfig
 
-    tr = _basin_policy(tmp_path)
+    tr = _basin_policy(tmp_path, six_basin)
     basin, flow = load(tmp_path / "run" / "best.pt"), load("policy/assets/default.pt")
     basin.with_flow(flow).save(tmp_path / "two.pt")  # candidates 16 and 17 are the flow's draws
     cfg = ImproveConfig(rounds=1, targets=4, verify=18, region="train", eval_n=0, adopt=True, seed=3)
