@@ -33,9 +33,12 @@ lint: $(STAMP)
 	$(BIN)/ruff check .
 	$(BIN)/mypy
 
+# compileall: the command lines and servers the tests start load the project compiled, even where
+# PYTHONDONTWRITEBYTECODE is set (each would otherwise compile it again, about a second each).
 test: $(STAMP)
 	$(BIN)/ruff check .
 	$(BIN)/mypy
+	$(BIN)/python -m compileall -q -j 0 app data policy experiments sim benchmarks
 	$(BIN)/python -m pytest -q --durations=60
 
 bench: $(STAMP)
