@@ -44,7 +44,7 @@ def _cmd_improve(a: argparse.Namespace) -> None:
                         iters=a.iters, lr=a.lr, warm=not a.scratch, steps=a.steps, eval_n=a.eval_n, seed=a.seed,
                         n_threads=a.threads, device=a.device, robust=a.robust, basin_n=a.basin,
                         demo_weight=a.demo_weight, curve=a.curve, confirm_seed=a.confirm_seed,
-                        adopt=a.adopt)
+                        adopt=a.adopt, adopt_tries=a.adopt_tries)
     bars: dict[str, tqdm] = {}
 
     def progress(phase: str, done: int, total: int) -> None:
@@ -100,6 +100,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--adopt", action="store_true",
                    help="a basin policy: play its open-loop choice at every target and the other candidates only "
                         "where it missed; keep the best grasp found there as a new demo and measure its basin")
+    p.add_argument("--adopt-tries", type=int_in(1, MAX_VERIFY), default=1, metavar="T",
+                   help="with --adopt: try a missed target's T best grasps in turn until one replays from its stored "
+                        "form (default 1: the best only)")
     p.add_argument("--flow", type=policy_arg, metavar="CKPT",
                    help="a basin policy: put this flow beside it first, in place of any it has; its draws are the "
                         "candidates past each target's 16 best demos (default: the policy's own flow, if any)")

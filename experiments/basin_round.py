@@ -35,12 +35,20 @@ def _rows(s: Samples, rows: np.ndarray) -> Samples:
     return Samples(s.forces[rows], s.durations[rows], s.seed, s.steps)
 
 
+def _grasp(s: Samples, demos: np.ndarray, group: list[GraspResult], row: int, c: int) -> dict[str, Any]:
+    """Candidate ``1 + c`` of a target (its sample ``row``) as ``kept.json`` holds a grasp."""
+    return {"forces": s.forces[row].tolist(), "duration_s": float(s.durations[row]), "result": group[c].to_dict(),
+            "candidate": 1 + c, "demo": int(demos[row])}
+
+
 def adopted_grasps(policy: Policy, targets: np.ndarray, n: int, r: int, steps: int, seed: int, runner: Any,
-                   progress: PhaseProgress | None = None) -> dict[str, Any]:
+                   progress: PhaseProgress | None = None, tries: int = 1) -> dict[str, Any]:
     """Round ``r`` of a basin policy at ``targets`` (K, 2) [m] with ``n`` candidates per target.
 
     The open-loop choice (candidate 0) plays at every target; candidates 1..n−1 only where it
-    missed. At each missed target that a later candidate grasps, the best (``grasp_rank``) is kept.
+    missed. At each missed target that a later candidate grasps, the best (``grasp_rank``) is kept;
+    with ``tries`` > 1 the next ``tries`` − 1 grasps there are kept beside it as its ``alternates``,
+    best first, for ``experiments.recording.record_kept`` to fall back on.
 
     Returns what ``kept.json`` holds: the kept grasps (target, forces (80, 2) [N], duration [s],
     verdict, candidate), every try (its target, the memory demo it replayed or −1 for a draw of the
@@ -62,13 +70,13 @@ def adopted_grasps(policy: Policy, targets: np.ndarray, n: int, r: int, steps: i
         groups = v.candidates
     kept = []
     for i, group in zip(missed, groups, strict=False):
-        wins = [c for c, res in enumerate(group) if res.enclosed]
+        # Best first; the sort is stable, so ties keep the candidates' order (as max() did).
+        wins = sorted((c for c, res in enumerate(group) if res.enclosed), key=lambda c: grasp_rank(group[c]),
+                      reverse=True)
         if wins:
-            c = max(wins, key=lambda c: grasp_rank(group[c]))
-            row = int(i) * n + 1 + c
-            kept.append({"target": targets[i].tolist(), "forces": s.forces[row].tolist(),
-                         "duration_s": float(s.durations[row]), "result": group[c].to_dict(), "candidate": 1 + c,
-                         "demo": int(demos[row])})
+            found = [_grasp(s, demos, group, int(i) * n + 1 + c, c) for c in wins[:tries]]
+            kept.append({"target": targets[i].tolist(), **found[0],
+                         **({"alternates": found[1:]} if tries > 1 else {})})
     played = np.concatenate([first, rest]).astype(int)
     hits = [int(h) for h in hit0] + [int(res.enclosed) for g in groups for res in g]
     return {"round": r, "targets": k, "open_loop_grasped": int(hit0.sum()),

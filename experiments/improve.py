@@ -31,18 +31,17 @@ import json
 import shutil
 import time
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, replace
+from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from data import dataset
-from data.demo import record_demo
 from data.region import REGIONS
-from data.schema import stored_forces
 from experiments.basin_round import adopted_grasps, grow_cost, grown, learned
 from experiments.extend import check_compatible
+from experiments.recording import record_kept
 from experiments.reporting import hardware, jsonable, phase_counter
 from policy.evaluate import evaluate
 from policy.policy import Policy, Samples, load
@@ -50,7 +49,6 @@ from policy.robust import ROBUST_TOP, own_basin, survived
 from policy.train import TrainConfig, train_to
 from policy.verify import grasp_rank, verify
 from sim.backends import make_runner
-from sim.env import Env
 from sim.errors import SpiroflowError
 from sim.limits import MAX_VERIFY
 from sim.metrics import GraspResult
@@ -101,6 +99,8 @@ class ImproveConfig:
             was made on, to confirm a decision taken on the evaluation seeds (None: skip).
         adopt: A basin policy plays its open-loop choice at every round target and its other
             candidates only where that missed, and keeps the best grasp found there as a new demo.
+        adopt_tries: With ``adopt``: a missed target's best grasps tried in rank order until one
+            replays from its stored form (``experiments.recording``); 1, the best only.
     """
 
     rounds: int = 3
@@ -124,12 +124,14 @@ class ImproveConfig:
     curve: bool = False
     confirm_seed: int | None = None
     adopt: bool = False
+    adopt_tries: int = 1
 
     def __post_init__(self) -> None:
         checks = {"rounds": (self.rounds, 1, 100), "targets": (self.targets, 1, MAX_TARGETS_PER_ROUND),
                   "verify": (self.verify, 1, MAX_VERIFY), "keep": (self.keep, 1, MAX_VERIFY),
                   "iters": (self.iters, 0, 1_000_000), "steps": (self.steps, 1, 1000), "eval_n": (self.eval_n, 0, 100_000),
-                  "basin_n": (self.basin_n, 0, 100_000), "n_threads": (self.n_threads, 1, 256)}
+                  "basin_n": (self.basin_n, 0, 100_000), "n_threads": (self.n_threads, 1, 256),
+                  "adopt_tries": (self.adopt_tries, 1, MAX_VERIFY)}
         for name, (v, lo, hi) in checks.items():
             if isinstance(v, bool) or not isinstance(v, int) or not lo <= v <= hi:
                 raise ImproveError(f"{name} must be an integer in {lo}..{hi}, got {v!r}")
@@ -140,6 +142,8 @@ class ImproveConfig:
         if self.adopt and (self.verify < 2 or self.keep != 1 or self.robust):
             raise ImproveError("adopt keeps one grasp per missed target among its other candidates: it needs "
                                f"verify >= 2, keep 1 and no robust (got verify {self.verify}, keep {self.keep})")
+        if self.adopt_tries > 1 and not self.adopt:
+            raise ImproveError(f"adopt_tries ({self.adopt_tries}) names the grasps an adopting round tries: it needs adopt")
         if self.keep > self.verify:
             raise ImproveError(f"keep ({self.keep}) cannot exceed verify ({self.verify}): it keeps verified candidates")
         if self.region not in REGIONS:
@@ -199,31 +203,6 @@ def kept_grasps(policy: Policy, targets: np.ndarray, cfg: ImproveConfig, r: int,
             "candidates_grasped": int(v.grasped.sum()), "rollouts": len(targets) * cfg.verify,
             "robust_rollouts": played, "kept": kept, **tries,
             **({"robust_shares": [[shares[i * cfg.verify + k] for k in o] for i, o in enumerate(orders)]} if cfg.robust else {})}
-
-
-def record_kept(policy: Policy, kept: dict[str, Any], parent: str,
-                progress: Callable[[str, int, int], None] | None = None) -> list:
-    """Each kept grasp recorded as a saved demo is (the same physics; its verdict checked again), and
-    kept only if the recorded demo, played back from its stored forces, grasps as well (``progress``: per grasp)."""
-    env = Env(policy.sim_config)
-    f_max = policy.sim_config.f_max_n
-    demos = []
-    tick = phase_counter(f"round {kept['round']}: recording the kept grasps", len(kept["kept"]), progress)
-    tick(0)  # two single-Env rollouts per grasp: long enough that the phase must show from its start
-    for g in kept["kept"]:
-        s = Samples(np.array([g["forces"]]), np.array([g["duration_s"]]), 0, 0)
-        demo, res = record_demo(s.curve(0, f_max), g["duration_s"], tuple(g["target"]), env=env, source="policy")
-        if not res.enclosed:  # the batch and the single Env step the same controls: this would be a bug
-            raise ImproveError(f"a verified grasp at {g['target']} did not enclose when recorded")
-        # What trains and replays is the stored form (forces at the dataset rate in float32, fitted
-        # again), which differs from the sampled curve by a little: a grasp that needs that little is
-        # not kept.
-        stored = replace(demo, forces=stored_forces(demo.forces))
-        _, again = record_demo(stored.curve(f_max), demo.duration_s, demo.target, env=env, source="policy")
-        if again.enclosed:
-            demos.append(replace(demo, provenance={"improve_round": kept["round"], "parent": parent}))
-        tick(1)
-    return demos
 
 
 def _phase_seconds(kept: dict[str, Any], rd: Path, ev: dict[str, Any] | None) -> dict[str, float | None]:
@@ -315,7 +294,8 @@ def _kept_file(policy: Policy, cfg: ImproveConfig, r: int, path: Path, runner: A
     if not path.is_file():
         t0 = time.perf_counter()
         if cfg.adopt:
-            kept = adopted_grasps(policy, round_targets(cfg, r), cfg.verify, r, cfg.steps, cfg.seed, runner, progress)
+            kept = adopted_grasps(policy, round_targets(cfg, r), cfg.verify, r, cfg.steps, cfg.seed, runner, progress,
+                                  tries=cfg.adopt_tries)
         else:
             tick = phase_counter(f"round {r}: verify", cfg.targets * cfg.verify, progress)
             kept = kept_grasps(policy, round_targets(cfg, r), cfg, r, progress=tick, runner=runner)

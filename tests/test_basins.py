@@ -355,6 +355,28 @@ def test_basin_agreement_counts_pairs_of_one_demos_replays_by_their_distance(tmp
     assert "basin policy" in capsys.readouterr().err
 
 
+def _each_new_demo_is_the_first_of_its_grasps_that_replays(kept: list, new: list, policy) -> None:
+    """A kept target's grasps come best first (its ``alternates`` after it), all verified and distinct;
+    its demo, if it has one, is the first of them whose stored form grasps."""
+    from experiments.recording import _replayed
+    from policy.verify import grasp_rank
+    from sim.env import Env
+    from sim.metrics import GraspResult
+
+    env, by_target = Env(policy.sim_config), {d.target: d for d in new}
+    for g in kept:
+        options = [g, *g["alternates"]]
+        ranks = [grasp_rank(GraspResult(**o["result"])) for o in options]
+        assert len(options) <= 3 and all(r[0] for r in ranks) and ranks == sorted(ranks, reverse=True)
+        assert len({o["candidate"] for o in options}) == len(options)
+        replays = [_replayed(env, {**o, "target": g["target"]}, policy.sim_config.f_max_n) for o in options]
+        first = next((d for d in replays if d is not None), None)
+        demo = by_target.get(tuple(g["target"]))
+        assert (first is None) == (demo is None)
+        if demo is not None:
+            np.testing.assert_allclose(demo.forces, first.forces, atol=1e-6)  # the file holds float32
+
+
 def test_an_adopting_round_keeps_the_grasps_found_where_the_open_loop_choice_missed_as_new_demos(tmp_path, six_basin):
     from data import dataset as D
     from data.demo import record_demo
@@ -365,7 +387,8 @@ def test_an_adopting_round_keeps_the_grasps_found_where_the_open_loop_choice_mis
     tr = _basin_policy(tmp_path, six_basin)
     basin, flow = load(tmp_path / "run" / "best.pt"), load("policy/assets/default.pt")
     basin.with_flow(flow).save(tmp_path / "two.pt")  # candidates 16 and 17 are the flow's draws
-    cfg = ImproveConfig(rounds=1, targets=4, verify=18, region="train", eval_n=0, adopt=True, seed=3)
+    # Each missed target keeps its 3 best grasps: the first whose stored form replays becomes the demo.
+    cfg = ImproveConfig(rounds=1, targets=4, verify=18, region="train", eval_n=0, adopt=True, seed=3, adopt_tries=3)
     phases: dict[str, tuple[int, int]] = {}
     s = improve(tmp_path / "two.pt", tmp_path / "six.h5", tmp_path / "imp", cfg, log=lambda _m: None,
                 progress=lambda ph, done, total: phases.__setitem__(ph, (done, total)))
@@ -383,6 +406,8 @@ def test_an_adopting_round_keeps_the_grasps_found_where_the_open_loop_choice_mis
     assert len(new) == row["kept"] and {d.target for d in new} <= firsts  # only at the open-loop misses
     for d in new:
         assert record_demo(d.curve(SimConfig().f_max_n), d.duration_s, d.target)[1].enclosed
+    assert any(g["alternates"] for g in kept["kept"])  # seeded: a missed target that 2 candidates grasp
+    _each_new_demo_is_the_first_of_its_grasps_that_replays(kept["kept"], new, basin)
     grown = load(tmp_path / "imp" / row["policy"])
     m = tr.n_train
     n_add = grown.meta["added_demos"]  # the new demos (and a demo the random held-out tenth no longer holds out)
@@ -394,3 +419,5 @@ def test_an_adopting_round_keeps_the_grasps_found_where_the_open_loop_choice_mis
         improve("policy/assets/default.pt", tmp_path / "six.h5", tmp_path / "no", cfg, log=lambda _m: None)
     with pytest.raises(ImproveError, match="verify >= 2"):
         ImproveConfig(verify=1, keep=1, adopt=True)
+    with pytest.raises(ImproveError, match="it needs adopt"):
+        ImproveConfig(adopt_tries=2)

@@ -103,6 +103,7 @@ def test_the_cli_resumes_a_killed_round_without_adding_its_grasps_twice(tmp_path
     (["--policy", "flow", "--confirm-seed", "1"], "--confirm-seed"),
     (["--policy", "flow", "--adopt"], "adopt grows a basin policy's memory"),
     (["--policy", "default", "--adopt", "--verify", "1"], "verify >= 2"),
+    (["--policy", "default", "--adopt-tries", "4"], "it needs adopt"),
     (["--policy", "flow", "--flow", "flow"], "--flow goes beside a basin policy"),
     (["--policy", "default", "--flow", "default"], "--flow names a flow policy"),
     (["--policy", "default", "--flow", "nope.pt"], "no such checkpoint"),
