@@ -10,8 +10,8 @@ targets where they disagree; that is far sharper than two overlapping intervals.
         [--pair "round 3, seed 1=runs/a:2/seed1" "start, seed 1=runs/a:start/seed1"] -o RECORD.json
 
 ``DIR:ROUND`` names a round's measurement (``start`` for the starting policy's), and
-``DIR:ROUND/seedS`` or ``/band`` the ``--curve`` and ``--confirm-seed`` measurements beside it. The
-record lists,
+``DIR:ROUND/seedS`` or ``/band`` the ``--curve`` and ``--confirm-seed`` measurements beside it; a
+``spiroflow eval`` record is named by its path (``DIR/eval.json``). The record lists,
 for each variant against the reference: both rates, the targets won and lost, and the two-sided
 p-value.
 """
@@ -42,7 +42,12 @@ names the R_val measurement of seed S (``--curve``'s other evaluation seed, or `
 
 
 def eval_file(spec: str) -> Path:
-    """``DIR:ROUND`` (or ``DIR:start``), optionally ``/seedS`` or ``/band`` -> that measurement's file."""
+    """``DIR:ROUND`` (or ``DIR:start``), optionally ``/seedS`` or ``/band`` -> that measurement's file;
+    a path ending in ``.json`` (``spiroflow eval -o DIR``'s ``eval.json``) is that file."""
+    if spec.endswith(".json"):
+        if not Path(spec).is_file():
+            raise CompareError(f"{spec}: no such measurement")
+        return Path(spec)
     where, _, rest = spec.rpartition(":")
     rnd, _, which = rest.partition("/")
     seed = which[4:] if which.startswith("seed") else ""
@@ -58,6 +63,8 @@ def eval_file(spec: str) -> Path:
 
 def _hits(path: Path) -> tuple[np.ndarray, tuple[Any, ...]]:
     e = json.loads(path.read_text())
+    if "hits" not in e and "trials" in e:  # spiroflow eval's own record: each target's verdict in its trial
+        e["hits"] = [t["success"] for t in e["trials"]]
     if "hits" not in e:
         raise CompareError(f"{path}: made before measurements kept their per-target hits; delete it and resume "
                            "the run to measure it again")

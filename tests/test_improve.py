@@ -178,3 +178,12 @@ def test_a_finished_run_resumed_with_a_confirmation_seed_measures_only_that(one_
     rec = tmp_path / "cmp.json"
     assert improve_compare.main(["--ref", f"s={out}:start/seed2", f"r={out}:0/seed2", "-o", str(rec)]) == 0
     assert json.loads(rec.read_text())["comparisons"][0]["rate"]["n"] == 2
+    # spiroflow eval's record, named by its path, compares with the round's own measurement of the
+    # same policy at the same targets, and agrees target by target
+    from app import cli
+
+    pol = out / again["rounds"][0]["policy"]
+    assert cli.main(["eval", "--policy", str(pol), "--n", "2", "--seed", "2", "-o", str(tmp_path / "ev")]) == 0
+    assert improve_compare.main(["--pair", f"e={tmp_path / 'ev' / 'eval.json'}", f"r={out}:0/seed2", "-o", str(rec)]) == 0
+    row = json.loads(rec.read_text())["comparisons"][0]
+    assert row["rate"] == row["ref_rate"] and row["won"] == row["lost"] == 0
