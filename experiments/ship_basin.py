@@ -5,7 +5,7 @@ data, taught its own tries, measured, written into ``policy/assets``.
 (every training demo played at the 25 offsets around its target), then the rounds of ``STAGES``
 (``experiments.improve``: at fresh targets its best candidates are tried and every try is learnt
 into the basins; in the adopting stages the grasps its search finds where its open-loop choice
-missed become new demos), then the README's evaluations (one open-loop sequence over 1000 uniform R_val and
+missed become new demos), then those of ``CLICK_STAGES`` with its draws as a click makes them, then the README's evaluations (one open-loop sequence over 1000 uniform R_val and
 200 training-band targets; the best of 32 verified over 200 R_val). Writes ``policy/assets/basin.pt``
 and ``basin.json`` beside it (the recipe, the rounds' costs and the measured rates, which the page
 shows beside the policy). Each phase keeps its files in ``--work``, so a killed run goes on. About
@@ -52,6 +52,13 @@ against N over 1000 R_val targets (docs/grasping.md, "The click"): up to N = 32 
 demos grasp fewer new targets than as many more draws."""
 
 
+CLICK_STAGES: tuple[ImproveConfig, ...] = ()
+"""Rounds after ``STAGES`` with the policy as it clicks (its draws of the flow from rank
+``CLICK_FLOW_FROM`` on), each stage from the last one's policy and its dataset (the first from the
+shipped demos), as ``spiroflow improve --policy P --data D`` goes on from a shipped policy. None
+yet: the shipped policy is the last of ``STAGES``."""
+
+
 def _beside_path(chosen: Path, flow: Path, work: Path, flow_from: int | None = None) -> Path:
     """Where ``chosen`` with ``flow`` beside it is kept in ``work``: named by both files (and
     ``flow_from``), so other rounds or another flow never reuse it."""
@@ -88,9 +95,25 @@ def flow_beside(basin: Path, flow: Path, work: Path) -> Path:
     return beside
 
 
+def _stage(i: int, stage: ImproveConfig, chosen: Path, data: Path, folder: Path, rows: list[dict]) -> tuple[Path, Path]:
+    """Stage ``i`` (from 0) of the recipe: ``stage``'s rounds from ``chosen`` on ``data`` in ``folder``,
+    its rows added to ``rows``. Returns its last policy and that round's dataset (the inputs where it
+    ran no round)."""
+    summary = improve(chosen, data, folder, stage)
+    if stage.curve:  # its curve is a result: a record, with this command and its inputs
+        records.stamp_file(folder / "improve.json", "improve", IMPROVE_WHAT, [chosen, data])
+    rows += [{"stage": i + 1, **{k: r[k] for k in ("round", "grasped_targets", "rollouts", "phase_s")},
+              "adopted": r["kept"] if stage.adopt else 0, "basin_rollouts": r.get("basin_rollouts", 0)}
+             for r in summary["rounds"]]
+    if not summary["rounds"]:
+        return chosen, data
+    last = summary["rounds"][-1]
+    return folder / last["policy"], folder / f"round_{last['round']}" / "demos.h5"
+
+
 def main(argv: list[str] | None = None, stages: tuple[ImproveConfig, ...] = STAGES,
-         evals: dict[str, tuple[int, str, int]] = EVALS) -> None:
-    """``make policy`` (``stages`` and ``evals``: smaller budgets, for tests)."""
+         evals: dict[str, tuple[int, str, int]] = EVALS, click_stages: tuple[ImproveConfig, ...] = CLICK_STAGES) -> None:
+    """``make policy`` (``stages``, ``click_stages`` and ``evals``: smaller budgets, for tests)."""
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--data", default=str(IMPROVED_DATA), help="its demos (default data/assets/improved_demos.h5)")
     ap.add_argument("--work", default="runs/ship_basin", help="the basins, the rounds and the evaluations")
@@ -102,22 +125,20 @@ def main(argv: list[str] | None = None, stages: tuple[ImproveConfig, ...] = STAG
     work = Path(a.work)
     steps = Steps(work)
     chosen = train_to(a.data, TrainConfig(model="basin"), work / "base").out / "last.pt"
-    rows = []
+    rows: list[dict] = []
     for i, stage in enumerate(stages):
         if stage.adopt:  # its search needs the flow's draws: attach it first
             chosen = _with_flow(chosen, a.flow, work)
-        folder = work / ("improve" if i == 0 else f"improve{i + 1}")  # stage 1 keeps its first folder name
-        summary = improve(chosen, a.data, folder, stage)
-        if stage.curve:  # its curve is a result: a record, with this command and its inputs
-            records.stamp_file(folder / "improve.json", "improve", IMPROVE_WHAT, [chosen, a.data])
-        rows += [{"stage": i + 1, **{k: r[k] for k in ("round", "grasped_targets", "rollouts", "phase_s")},
-                  "adopted": r["kept"] if stage.adopt else 0, "basin_rollouts": r.get("basin_rollouts", 0)}
-                 for r in summary["rounds"]]
-        chosen = folder / summary["rounds"][-1]["policy"] if summary["rounds"] else chosen
+        # stage 1 keeps its first folder name; every searching stage starts from the shipped demos
+        chosen, _ = _stage(i, stage, chosen, Path(a.data), work / ("improve" if i == 0 else f"improve{i + 1}"), rows)
     chosen = _with_flow(chosen, a.flow, work, CLICK_FLOW_FROM)
+    data = Path(a.data)
+    for i, stage in enumerate(click_stages, start=len(stages)):  # as it clicks, each from the last one's data
+        chosen, data = _stage(i, stage, chosen, data, work / f"improve{i + 1}", rows)
     out = Path(a.out)
     measured = measured_copy(steps, chosen, evals, out)
     record = {"recipe": {"model": "basin", "data": Path(a.data).name, "stages": [asdict(s) for s in stages],
+                         "click_stages": [asdict(s) for s in click_stages],
                          "flow": None if a.flow == "none" else Path(a.flow).name,
                          "flow_from": None if a.flow == "none" else CLICK_FLOW_FROM},
               "improve": rows, "trained_on": Path(a.data).name, "measured": measured}

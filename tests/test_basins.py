@@ -286,25 +286,38 @@ def test_make_basin_policy_in_small_ships_the_last_round_with_its_rates(tmp_path
     stages = (ImproveConfig(rounds=1, targets=2, verify=3, region="train", eval_n=0),
               ImproveConfig(rounds=1, targets=2, verify=2, region="train", eval_n=0, seed=1),
               ImproveConfig(rounds=1, targets=2, verify=2, region="train", eval_n=0, seed=2, adopt=True))
-    ship_basin.main(argv, stages, {"band": (2, "train", 1)})
+    # then, as it clicks: an adopting stage, and one that learns its tries on the dataset that one grew
+    clicks = (ImproveConfig(rounds=1, targets=2, verify=2, region="train", eval_n=0, seed=3, adopt=True),
+              ImproveConfig(rounds=1, targets=2, verify=2, region="train", eval_n=0, seed=4))
+    ship_basin.main(argv, stages, {"band": (2, "train", 1)}, clicks)
     rec = json.loads(out.with_suffix(".json").read_text())
     assert rec["recipe"]["model"] == "basin" and rec["trained_on"] == "six.h5"
     assert rec["measured"]["band"]["n"] == 2
     third = json.loads((tmp_path / "work" / "improve3" / "round_0" / "kept.json").read_text())
     missed = 2 - third["open_loop_grasped"]  # the adopting stage plays the second candidate only there
-    assert [(r["stage"], r["rollouts"]) for r in rec["improve"]] == [(1, 6), (2, 4), (3, 2 + missed)]
+    fourth = json.loads((tmp_path / "work" / "improve4" / "round_0" / "kept.json").read_text())
+    missed4 = 2 - fourth["open_loop_grasped"]
+    assert [(r["stage"], r["rollouts"]) for r in rec["improve"]] == [(1, 6), (2, 4), (3, 2 + missed), (4, 2 + missed4),
+                                                                     (5, 4)]
+    assert len(rec["recipe"]["click_stages"]) == 2
     assert load(tmp_path / "work" / "improve3" / "round_0" / "train" / "last.pt").fallback is not None  # flow first
+    for k in (4, 5):  # the click stages search as the policy clicks
+        assert load(tmp_path / "work" / f"improve{k}" / "round_0" / "train" / "last.pt").model_config["flow_from"] == 12
+    summaries = [json.loads((tmp_path / "work" / f"improve{k}" / "improve.json").read_text()) for k in (3, 4, 5)]
+    assert [x["start_data"] for x in summaries] == ["six.h5", "six.h5", "demos.h5"]  # the fifth: the fourth's data
     pol = load(out)
-    assert pol.kind == "basin" and pol.meta["basin_tries"] == 10 + 2 + missed  # each stage went on from the last
+    # each stage went on from the last: every try learnt (a click's 2 candidates are demos, none a draw)
+    assert pol.kind == "basin" and pol.meta["basin_tries"] == 10 + 2 + missed + 2 + missed4 + 4
     assert pol.fallback is not None and pol.fallback.kind == "flow" and rec["recipe"]["flow"] == "default.pt"
     # it searched with the flow past its 16 best demos; shipped, a click's draws start earlier
     searched = load(tmp_path / "work" / "improve3" / "round_0" / "train" / "last.pt")
     assert BasinConfig.from_dict(searched.model_config).flow_from == 16
     assert pol.model_config["flow_from"] == rec["recipe"]["flow_from"] == ship_basin.CLICK_FLOW_FROM < 16
-    np.testing.assert_array_equal(pol.memory[1], searched.memory[1])  # the same demos
+    last = load(tmp_path / "work" / "improve5" / "round_0" / "train" / "last.pt")
+    np.testing.assert_array_equal(pol.memory[1], last.memory[1])  # the last stage's demos, as it clicks
     cache = tmp_path / "work" / "base" / "basins.npz"
     mtime = cache.stat().st_mtime_ns
-    ship_basin.main(argv, stages, {"band": (2, "train", 1)})  # resumed: every phase read back
+    ship_basin.main(argv, stages, {"band": (2, "train", 1)}, clicks)  # resumed: every phase read back
     assert cache.stat().st_mtime_ns == mtime  # no basin measured again
     assert load(out).basins[1].tobytes() == pol.basins[1].tobytes()
 
