@@ -5,8 +5,9 @@ data, taught its own tries, measured, written into ``policy/assets``.
 (every training demo played at the 25 offsets around its target), then the rounds of ``STAGES``
 (``experiments.improve``: at fresh targets its best candidates are tried and every try is learnt
 into the basins; in the adopting stages the grasps its search finds where its open-loop choice
-missed become new demos), then those of ``CLICK_STAGES`` with its draws as a click makes them, then the README's evaluations (one open-loop sequence over 1000 uniform R_val and
-200 training-band targets; the best of 32 verified over 200 R_val). Writes ``policy/assets/basin.pt``
+missed become new demos), then those of ``CLICK_STAGES`` with its draws as a click makes them,
+then the README's evaluations (one open-loop sequence over 1000 uniform R_val and 200
+training-band targets; the best of 32 verified over 200 R_val). Writes ``policy/assets/basin.pt``
 and ``basin.json`` beside it (the recipe, the rounds' costs and the measured rates, which the page
 shows beside the policy). Each phase keeps its files in ``--work``, so a killed run goes on. About
 2 h 20 min on 2 cores.
