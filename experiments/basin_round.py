@@ -25,7 +25,7 @@ from experiments.reporting import phase_counter
 from policy.basins import add_tries, mirror_rows
 from policy.policy import Policy, Samples
 from policy.train import TrainConfig, train_to
-from policy.verify import grasp_rank, verify
+from policy.verify import enclosing_best_first, verify
 from sim.metrics import GraspResult
 
 PhaseProgress = Callable[[str, int, int], None]
@@ -70,9 +70,7 @@ def adopted_grasps(policy: Policy, targets: np.ndarray, n: int, r: int, steps: i
         groups = v.candidates
     kept = []
     for i, group in zip(missed, groups, strict=False):
-        # Best first; the sort is stable, so ties keep the candidates' order (as max() did).
-        wins = sorted((c for c, res in enumerate(group) if res.enclosed), key=lambda c: grasp_rank(group[c]),
-                      reverse=True)
+        wins = enclosing_best_first(group)  # ties keep the candidates' order, as max() did
         if wins:
             found = [_grasp(s, demos, group, int(i) * n + 1 + c, c) for c in wins[:tries]]
             kept.append({"target": targets[i].tolist(), **found[0],

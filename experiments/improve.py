@@ -47,11 +47,10 @@ from policy.evaluate import evaluate
 from policy.policy import Policy, Samples, load
 from policy.robust import ROBUST_TOP, own_basin, survived
 from policy.train import TrainConfig, train_to
-from policy.verify import grasp_rank, verify
+from policy.verify import enclosing_best_first, verify
 from sim.backends import make_runner
 from sim.errors import SpiroflowError
 from sim.limits import MAX_VERIFY
-from sim.metrics import GraspResult
 from sim.rollout import BatchRunner
 
 TARGET_SEED_SALT = 7_919_000
@@ -159,11 +158,6 @@ def round_targets(cfg: ImproveConfig, r: int) -> np.ndarray:
     return REGIONS[cfg.region].sample(cfg.targets, seed=TARGET_SEED_SALT + 1000 * cfg.seed + r, spread=False)
 
 
-def _ranked(group: list[GraspResult]) -> list[int]:
-    """A target's enclosing candidates, best first by ``grasp_rank``."""
-    return sorted((k for k, res in enumerate(group) if res.enclosed), key=lambda k: grasp_rank(group[k]), reverse=True)
-
-
 def kept_grasps(policy: Policy, targets: np.ndarray, cfg: ImproveConfig, r: int,
                 progress: Callable[[int], None] | None = None, runner: Any | None = None) -> dict[str, Any]:
     """Sample N candidates per target, run them in one batch, keep up to M grasps per target.
@@ -175,7 +169,7 @@ def kept_grasps(policy: Policy, targets: np.ndarray, cfg: ImproveConfig, r: int,
     reps = np.repeat(targets, cfg.verify, axis=0)  # (K·N, 2): a target's candidates are adjacent
     s = policy.sample(reps, steps=cfg.steps, seed=cfg.seed * 1000 + r)
     v = verify(policy, targets, cfg.verify, steps=cfg.steps, samples=s, runner=runner, progress=progress)
-    orders = [_ranked(g) for g in v.candidates]
+    orders = [enclosing_best_first(g) for g in v.candidates]
     shares: dict[int, float] = {}
     played = 0
     if cfg.robust:  # the best few of each target played under the perturbations; the survivors first

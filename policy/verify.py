@@ -60,6 +60,11 @@ def grasp_rank(r: GraspResult) -> tuple[bool, int, float, bool]:
     return (bool(r.enclosed), int(r.links_in_contact), float(r.coverage_deg), bool(r.caged))
 
 
+def enclosing_best_first(results: list[GraspResult]) -> list[int]:
+    """Indices of the results that enclose, best first by :func:`grasp_rank` (equals in their order)."""
+    return sorted((k for k, r in enumerate(results) if r.enclosed), key=lambda k: grasp_rank(results[k]), reverse=True)
+
+
 def best_index(results: list[GraspResult]) -> int:
     """Index of the best result by :func:`grasp_rank` (the first of equals)."""
     return max(range(len(results)), key=lambda i: (grasp_rank(results[i]), -i))
